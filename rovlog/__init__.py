@@ -1,0 +1,1 @@
+"""rovlog — record, replay and inspect dives of an autonomous fish-tracking ROV."""

@@ -1,0 +1,243 @@
+"""``RovLink``: the topside end of the tether's serial link.
+
+Opens any pyserial URL or device path (``/dev/ttyUSB0``, ``socket://host:port``, a pty), runs the
+request/reply loop of the chosen protocol at a fixed rate on its own thread, delivers timestamped
+telemetry and the commands actually sent, and survives the port vanishing and coming back.
+
+The framing parser (see :mod:`hwlink.framing`) only receives bytes; this module owns the I/O.
+Time comes from an injected :class:`hwlink.clock.Clock`.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import serial
+
+from hwlink.clock import Clock
+from hwlink.messages import STOP, Telemetry, ThrusterCommand
+from hwlink.protocols import ProtocolSpec
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class TelemetrySample:
+    """One vehicle reply. ``cycle`` numbers request cycles, so missing cycles (timeouts) show as gaps."""
+
+    t_ns: int
+    cycle: int
+    telemetry: Telemetry
+    aux: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class CommandSample:
+    """A thruster command as written to the wire, with who asked for it."""
+
+    t_ns: int
+    cycle: int
+    command: ThrusterCommand
+    source: str
+
+
+@dataclass(frozen=True, slots=True)
+class LinkEvent:
+    """A change of link state: ``connected``, ``disconnected``, ``no-reply``, ``replying``, ``closed``."""
+
+    t_ns: int
+    state: str
+    message: str
+    counters: dict[str, int] = field(default_factory=dict)
+
+
+LinkMessage = TelemetrySample | CommandSample | LinkEvent
+Sink = Callable[[LinkMessage], None]
+PortOpener = Callable[[str, int], Any]
+
+
+def open_serial(url: str, baudrate: int) -> serial.SerialBase:
+    """Open a pyserial URL or device path, 8-N-1, non-blocking-ish reads."""
+    return serial.serial_for_url(
+        url, baudrate=baudrate, bytesize=8, parity="N", stopbits=1, timeout=0.005, write_timeout=1.0
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class LinkConfig:
+    rate_hz: float = 20.0
+    reply_timeout_s: float | None = None  # None: derived from the protocol's wire time
+    aux_period_s: float = 1.0  # PRO 4: a full CSR read this often (tether voltage); 0 disables
+    reconnect_s: float = 0.5
+    no_reply_after: int = 5  # consecutive timeouts before the link is reported as not replying
+
+
+class RovLink:
+    """Request/reply loop over a serial port. Thread-safe ``set_command``; callbacks run on the link thread."""
+
+    def __init__(
+        self,
+        url: str,
+        protocol: ProtocolSpec,
+        *,
+        clock: Clock,
+        sink: Sink,
+        config: LinkConfig | None = None,
+        opener: PortOpener = open_serial,
+    ) -> None:
+        self.url = url
+        self.protocol = protocol
+        self.config = config or LinkConfig()
+        self._clock = clock
+        self._sink = sink
+        self._opener = opener
+        self._lock = threading.Lock()
+        self._command: ThrusterCommand = STOP
+        self._source = "idle"
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._port: Any = None
+        self._parser = protocol.make_reply_parser()
+        self.state = "closed"
+        self.cycles = 0
+        self.replies = 0
+        self.reconnects = 0
+        self.write_errors = 0
+        self._consecutive_timeouts = 0
+        period = 1.0 / self.config.rate_hz
+        wire = protocol.cycle_wire_time_s
+        self._reply_timeout = self.config.reply_timeout_s or min(max(0.9 * period, wire), wire + 0.04)
+
+    # -- control -------------------------------------------------------------------------------------
+    def set_command(self, command: ThrusterCommand, source: str = "manual") -> None:
+        with self._lock:
+            self._command = command.clamped()
+            self._source = source
+
+    def start(self) -> None:
+        if self._thread is not None:
+            raise RuntimeError("RovLink already started")
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f"rovlink:{self.url}", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the loop; the last thing sent is a stop command when the port is open."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    def counters(self) -> dict[str, int]:
+        c = self._parser.stats.as_dict()
+        c.update(
+            cycles=self.cycles, replies=self.replies, reconnects=self.reconnects, write_errors=self.write_errors
+        )
+        return c
+
+    # -- loop ------------------------------------------------------------------------------------------
+    def _emit_event(self, state: str, message: str) -> None:
+        self.state = state
+        log.info("link %s: %s", state, message)
+        self._sink(LinkEvent(self._clock.now_ns(), state, message, self.counters()))
+
+    def _open(self) -> bool:
+        try:
+            self._port = self._opener(self.url, self.protocol.baudrate)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            if self.state != "disconnected":
+                self._emit_event("disconnected", f"cannot open {self.url}: {exc}")
+            return False
+        self._parser.reset()
+        self._consecutive_timeouts = 0
+        if self.state == "disconnected":
+            self.reconnects += 1
+            self._emit_event("connected", f"reconnected to {self.url} ({self.protocol.name})")
+        else:
+            self._emit_event("connected", f"opened {self.url} ({self.protocol.name}, {self.protocol.baudrate} baud)")
+        return True
+
+    def _close(self, reason: str) -> None:
+        port, self._port = self._port, None
+        if port is not None:
+            try:
+                port.close()
+            except (serial.SerialException, OSError) as exc:
+                log.debug("closing %s: %s", self.url, exc)
+        self._emit_event("disconnected", reason)
+
+    def _run(self) -> None:
+        period_ns = round(1e9 / self.config.rate_hz)
+        aux_every = round(self.config.aux_period_s * self.config.rate_hz) if self.config.aux_period_s > 0 else 0
+        next_ns = self._clock.monotonic_ns()
+        try:
+            while not self._stop.is_set():
+                if self._port is None and not self._open():
+                    self._stop.wait(self.config.reconnect_s)
+                    continue
+                try:
+                    self._cycle(aux_every)
+                except (serial.SerialException, OSError) as exc:
+                    self._close(f"port lost: {exc}")
+                    continue
+                next_ns += period_ns
+                now = self._clock.monotonic_ns()
+                if next_ns < now:  # late: do not try to catch up in a burst
+                    next_ns = now
+                self._stop.wait((next_ns - now) / 1e9)
+        finally:
+            self._shutdown()
+
+    def _shutdown(self) -> None:
+        if self._port is not None:
+            try:
+                self._port.write(self.protocol.encode_command(STOP))
+                self._port.flush()
+            except (serial.SerialException, OSError) as exc:
+                log.debug("final stop command not sent: %s", exc)
+            self._close("link stopped")
+        self.state = "closed"
+
+    def _cycle(self, aux_every: int) -> None:
+        self.cycles += 1
+        cycle = self.cycles
+        aux = self.protocol.encode_aux_request() if aux_every and cycle % aux_every == 0 else None
+        if aux is not None:
+            request = aux
+        else:
+            with self._lock:
+                command, source = self._command, self._source
+            request = self.protocol.encode_command(command)
+        self._port.reset_input_buffer()
+        self._port.write(request)
+        if aux is None:
+            self._sink(CommandSample(self._clock.now_ns(), cycle, command, source))
+        telemetry = self._await_reply()
+        if telemetry is None:
+            self._parser.timeout()
+            self._consecutive_timeouts += 1
+            if self._consecutive_timeouts == self.config.no_reply_after:
+                self._emit_event("no-reply", f"no reply for {self._consecutive_timeouts} cycles")
+            return
+        if self._consecutive_timeouts >= self.config.no_reply_after:
+            self._emit_event("connected", "vehicle replying again")
+        self._consecutive_timeouts = 0
+        self.replies += 1
+        self._sink(TelemetrySample(self._clock.now_ns(), cycle, telemetry, aux=aux is not None))
+
+    def _await_reply(self) -> Telemetry | None:
+        deadline = self._clock.monotonic_ns() + round(self._reply_timeout * 1e9)
+        port = self._port
+        while self._clock.monotonic_ns() < deadline:
+            data = port.read(max(1, port.in_waiting))
+            if not data:
+                continue
+            for frame in self._parser.data_received(data):
+                telemetry = self.protocol.reply_to_telemetry(frame)
+                if telemetry is not None:
+                    return telemetry
+        return None

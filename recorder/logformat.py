@@ -1,0 +1,475 @@
+"""The rovlog log format: topics, schemas and codecs, and a robust streaming reader. One module.
+
+Every topic has one :class:`TopicSpec` (name, schema, encodings) that carries its own codec. Telemetry is
+JSON with a JSON Schema (so Foxglove plots it); camera topics use Foxglove's well-known protobuf schemas.
+JSON is written canonically (sorted keys, no spaces) so identical content gives identical bytes.
+
+Reading never loads a whole file: :func:`iter_log` walks the records in file order, one chunk in memory
+at a time, and reads what it can of a truncated or damaged file, saying what it skipped in a
+:class:`ReadReport`. See ``docs/log-format.md`` for every field, unit and frame.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from hwlink.camera_model import CameraIntrinsics
+from recorder.errors import IncompatibleLogVersion, LogFormatError, NotAnMcapFile
+
+log = logging.getLogger(__name__)
+
+LOG_FORMAT_VERSION = 1
+"""Bumped when a reader of the previous version could not read the new files correctly."""
+
+METADATA_NAME = "rovlog"
+PROFILE = ""
+
+TOPIC_IMAGE = "/camera/image"
+TOPIC_CALIBRATION = "/camera/calibration"
+TOPIC_COMPASS = "/rov/compass"
+TOPIC_DEPTH = "/rov/depth"
+TOPIC_THRUSTERS = "/rov/thrusters"
+TOPIC_LINK_STATUS = "/link/status"
+TOPIC_TRUTH = "/sim/truth"
+
+
+# ---------------------------------------------------------------------------------------------------
+# JSON topics
+# ---------------------------------------------------------------------------------------------------
+
+
+def canonical_json(obj: Mapping[str, Any]) -> bytes:
+    """Deterministic JSON bytes: sorted keys, compact separators, no NaN (use null)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _num(description: str, nullable: bool = True) -> dict[str, Any]:
+    return {"type": ["number", "null"] if nullable else "number", "description": description}
+
+
+@dataclass(frozen=True)
+class JsonTopic:
+    """A JSON-encoded topic with its JSON Schema; ``required`` keys must be present when encoding."""
+
+    topic: str
+    schema_name: str
+    title: str
+    properties: Mapping[str, Any]
+    required: tuple[str, ...]
+
+    message_encoding = "json"
+    schema_encoding = "jsonschema"
+
+    def schema_bytes(self) -> bytes:
+        schema = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": self.title,
+            "type": "object",
+            "properties": dict(self.properties),
+            "required": list(self.required),
+        }
+        return canonical_json(schema)
+
+    def encode(self, message: Mapping[str, Any]) -> bytes:
+        missing = [k for k in self.required if k not in message]
+        if missing:
+            raise LogFormatError(self.topic, f"missing field(s) {', '.join(missing)}")
+        try:
+            return canonical_json(message)
+        except (TypeError, ValueError) as exc:
+            raise LogFormatError(self.topic, f"not encodable as JSON: {exc}") from exc
+
+    def decode(self, data: bytes) -> dict[str, Any]:
+        try:
+            obj = json.loads(data)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise LogFormatError(self.topic, f"bad JSON at byte {getattr(exc, 'pos', 0)}: {exc}") from exc
+        if not isinstance(obj, dict):
+            raise LogFormatError(self.topic, "message is not a JSON object")
+        return obj
+
+
+COMPASS = JsonTopic(
+    TOPIC_COMPASS,
+    "rovlog.Compass",
+    "Vehicle attitude from the compass/attitude sensor",
+    {
+        "heading_deg": _num("Magnetic heading, degrees clockwise from north, 0..360", nullable=False),
+        "pitch_deg": _num("Pitch, degrees, nose up positive (PRO 4 only; null on PRO 3)"),
+        "roll_deg": _num("Roll, degrees, starboard down positive (PRO 4 only; null on PRO 3)"),
+    },
+    ("heading_deg",),
+)
+
+DEPTH = JsonTopic(
+    TOPIC_DEPTH,
+    "rovlog.Depth",
+    "Depth gauge and water temperature",
+    {
+        "depth_m": _num("Depth below the surface, metres, from gauge pressure (fresh water)", nullable=False),
+        "pressure_mbar": _num("Gauge pressure, millibar"),
+        "water_temp_c": _num("Water temperature, degrees Celsius (PRO 4 only)"),
+        "tether_voltage_v": _num("Tether voltage at the vehicle, volts (PRO 4 full CSR read only)"),
+    },
+    ("depth_m",),
+)
+
+THRUSTERS = JsonTopic(
+    TOPIC_THRUSTERS,
+    "rovlog.Thrusters",
+    "The thruster command actually written to the link",
+    {
+        "port": _num("Port thruster, -1..1, positive pushes the vehicle forward", nullable=False),
+        "starboard": _num("Starboard thruster, -1..1, positive pushes the vehicle forward", nullable=False),
+        "vertical": _num("Vertical thruster, -1..1, positive pushes the vehicle down", nullable=False),
+        "lights": _num("Main lights, 0..1", nullable=False),
+        "camera_tilt_deg": _num("Camera tilt command, degrees"),
+        "source": {"type": "string", "description": "Who commanded it: idle, manual, controller, stop"},
+    },
+    ("port", "starboard", "vertical", "lights", "source"),
+)
+
+LINK_STATUS = JsonTopic(
+    TOPIC_LINK_STATUS,
+    "rovlog.LinkStatus",
+    "Link, camera and writer state changes and periodic counters",
+    {
+        "kind": {"type": "string", "description": "event (a state change) or counters (periodic)"},
+        "component": {"type": "string", "description": "link, camera, truth or writer"},
+        "state": {"type": "string", "description": "e.g. connected, disconnected, no-reply, streaming, ended"},
+        "message": {"type": "string", "description": "Human-readable explanation"},
+        "counters": {"type": "object", "description": "Counters at this time (bytes_in, frames_ok, ...)"},
+    },
+    ("kind", "component", "state"),
+)
+
+TRUTH = JsonTopic(
+    TOPIC_TRUTH,
+    "rovlog.SimTruth",
+    "Simulator ground truth for one rendered camera frame",
+    {
+        "frame_seq": {"type": "integer", "description": "Simulator frame number"},
+        "render_time_ns": {"type": "integer", "description": "When the frame was rendered, ns (sim clock)"},
+        "fish_in_view": {"type": "boolean", "description": "The fish is visible in this frame"},
+        "relative": {
+            "type": "object",
+            "description": "Fish relative to the camera (x right, y down, z forward)",
+            "properties": {
+                "range_m": _num("sqrt(forward^2 + right^2), metres"),
+                "bearing_deg": _num("atan2(right, forward), degrees, positive right of centre"),
+                "z_m": _num("Down offset, metres, positive below the optical axis"),
+            },
+        },
+        "vehicle": {"type": "object", "description": "Vehicle pose in the world (x north, y east, z down)"},
+        "fish": {"type": "object", "description": "Fish pose and size"},
+    },
+    ("frame_seq", "render_time_ns", "fish_in_view", "relative"),
+)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Protobuf topics (Foxglove well-known schemas)
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ProtobufTopic:
+    topic: str
+    message_class: Any
+
+    message_encoding = "protobuf"
+    schema_encoding = "protobuf"
+
+    @property
+    def schema_name(self) -> str:
+        return str(self.message_class.DESCRIPTOR.full_name)
+
+    def schema_bytes(self) -> bytes:
+        return bytes(build_file_descriptor_set(self.message_class).SerializeToString())
+
+    def decode(self, data: bytes) -> Any:
+        msg = self.message_class()
+        try:
+            msg.ParseFromString(data)
+        except Exception as exc:  # protobuf raises its own DecodeError, not a subclass of ValueError
+            raise LogFormatError(self.topic, f"bad {self.schema_name} message: {exc}") from exc
+        return msg
+
+
+RAW_IMAGE = ProtobufTopic(TOPIC_IMAGE, RawImage)
+COMPRESSED_IMAGE = ProtobufTopic(TOPIC_IMAGE, CompressedImage)
+CALIBRATION = ProtobufTopic(TOPIC_CALIBRATION, CameraCalibration)
+
+TopicSpec = JsonTopic | ProtobufTopic
+
+JSON_TOPICS: Mapping[str, JsonTopic] = {t.topic: t for t in (COMPASS, DEPTH, THRUSTERS, LINK_STATUS, TRUTH)}
+
+
+def _set_stamp(msg: Any, t_ns: int) -> None:
+    msg.timestamp.seconds, msg.timestamp.nanos = divmod(t_ns, 1_000_000_000)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Image codecs: an explicit table
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ImageCodec:
+    """How ``/camera/image`` frames are stored. ``encode`` takes an H×W×3 uint8 BGR frame."""
+
+    name: str
+    spec: ProtobufTopic
+    format: str  # CompressedImage.format, or RawImage.encoding for raw
+
+    def encode(self, frame: np.ndarray, t_ns: int, frame_id: str = "camera") -> bytes:
+        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+            raise LogFormatError(TOPIC_IMAGE, f"expected H×W×3 uint8 BGR, got {frame.dtype} {frame.shape}")
+        if self.name == "raw":
+            msg = RawImage(
+                frame_id=frame_id,
+                width=frame.shape[1],
+                height=frame.shape[0],
+                encoding="bgr8",
+                step=frame.shape[1] * 3,
+                data=np.ascontiguousarray(frame).tobytes(),
+            )
+        else:
+            ext = ".png" if self.name == "png" else ".jpg"
+            params = [int(cv2.IMWRITE_PNG_COMPRESSION), 1] if self.name == "png" else [int(cv2.IMWRITE_JPEG_QUALITY), 90]
+            ok, buf = cv2.imencode(ext, frame, params)
+            if not ok:
+                raise LogFormatError(TOPIC_IMAGE, f"{self.name} encoding failed")
+            msg = CompressedImage(frame_id=frame_id, format=self.format, data=buf.tobytes())
+        _set_stamp(msg, t_ns)
+        return bytes(msg.SerializeToString())
+
+
+IMAGE_CODECS: Mapping[str, ImageCodec] = {
+    "raw": ImageCodec("raw", RAW_IMAGE, "bgr8"),
+    "png": ImageCodec("png", COMPRESSED_IMAGE, "png"),
+    "jpeg": ImageCodec("jpeg", COMPRESSED_IMAGE, "jpeg"),
+}
+
+
+def get_image_codec(name: str) -> ImageCodec:
+    try:
+        return IMAGE_CODECS[name]
+    except KeyError:
+        raise LogFormatError("--image-codec", f"unknown codec {name!r}; known: {', '.join(IMAGE_CODECS)}") from None
+
+
+_RAW_ENCODINGS = {"bgr8": (3, False), "rgb8": (3, True), "mono8": (1, False)}
+
+
+def decode_image(schema_name: str, data: bytes) -> np.ndarray:
+    """Decode a ``/camera/image`` message to H×W×3 uint8 BGR — exactly what later stages consume."""
+    if schema_name == RAW_IMAGE.schema_name:
+        msg = RAW_IMAGE.decode(data)
+        if msg.encoding not in _RAW_ENCODINGS:
+            raise LogFormatError(TOPIC_IMAGE, f"unsupported raw encoding {msg.encoding!r}")
+        channels, rgb = _RAW_ENCODINGS[msg.encoding]
+        row = msg.width * channels
+        if msg.step < row or len(msg.data) < msg.step * msg.height:
+            raise LogFormatError(TOPIC_IMAGE, f"raw image data too short for {msg.width}×{msg.height}")
+        arr = np.frombuffer(msg.data, np.uint8, count=msg.step * msg.height).reshape(msg.height, msg.step)
+        arr = arr[:, :row].reshape(msg.height, msg.width, channels)
+        if channels == 1:
+            return cv2.cvtColor(arr, cv2.COLOR_GRAY2BGR)
+        return np.ascontiguousarray(arr[:, :, ::-1]) if rgb else arr
+    if schema_name == COMPRESSED_IMAGE.schema_name:
+        msg = COMPRESSED_IMAGE.decode(data)
+        img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
+        if img is None:
+            raise LogFormatError(TOPIC_IMAGE, f"undecodable {msg.format or 'compressed'} image")
+        return img
+    raise LogFormatError(TOPIC_IMAGE, f"unknown image schema {schema_name!r}")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Camera calibration
+# ---------------------------------------------------------------------------------------------------
+
+
+def encode_calibration(cam: CameraIntrinsics, t_ns: int) -> bytes:
+    """``foxglove.CameraCalibration``: K row-major 3×3, R identity, P = [K | 0], plumb-bob D."""
+    k = [cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0]
+    msg = CameraCalibration(
+        frame_id=cam.frame_id,
+        width=cam.width,
+        height=cam.height,
+        distortion_model="plumb_bob",
+        D=list(cam.distortion),
+        K=k,
+        R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        P=[cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    )
+    _set_stamp(msg, t_ns)
+    return bytes(msg.SerializeToString())
+
+
+def decode_calibration(data: bytes) -> CameraIntrinsics:
+    msg = CALIBRATION.decode(data)
+    if len(msg.K) != 9:
+        raise LogFormatError(TOPIC_CALIBRATION, f"K has {len(msg.K)} elements, expected 9")
+    return CameraIntrinsics(
+        width=msg.width,
+        height=msg.height,
+        fx=msg.K[0],
+        fy=msg.K[4],
+        cx=msg.K[2],
+        cy=msg.K[5],
+        distortion=tuple(msg.D),
+        frame_id=msg.frame_id or "camera",
+    )
+
+
+# ---------------------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class LogMessage:
+    topic: str
+    schema_name: str
+    message_encoding: str
+    log_time: int
+    publish_time: int
+    sequence: int
+    data: bytes
+
+
+@dataclass
+class ReadReport:
+    """What :func:`iter_log` could and could not read."""
+
+    path: str
+    messages: int = 0
+    complete: bool = False  # a footer was reached: the file was closed properly
+    truncated: bool = False
+    skipped_chunks: int = 0
+    problems: list[str] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    unknown_channel_messages: int = 0
+
+    def add_problem(self, text: str) -> None:
+        log.info("%s", text)
+        self.problems.append(text)
+
+
+def check_version(path: str, metadata: Mapping[str, str]) -> None:
+    found = metadata.get("log_format_version")
+    if found is None:
+        return
+    try:
+        major = int(str(found).split(".")[0])
+    except ValueError:
+        raise LogFormatError(f"{path}: metadata log_format_version", f"not a version: {found!r}") from None
+    if major > LOG_FORMAT_VERSION:
+        raise IncompatibleLogVersion(path, str(found), LOG_FORMAT_VERSION)
+
+
+def _stream_offset(reader: StreamReader, fallback: int) -> int:
+    """Bytes the stream reader has consumed so far (its data stream keeps the count)."""
+    stream = getattr(reader, "_stream", None)
+    count = getattr(stream, "count", None)
+    return int(count) if isinstance(count, int) else fallback
+
+
+RECORD_SIZE_LIMIT = 512 * 2**20
+"""No record rovlog writes is near this; a larger length field is garbage, not a reason to allocate."""
+
+
+def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadReport | None = None) -> Iterator[LogMessage]:
+    """Yield messages in file order, one chunk in memory at a time.
+
+    Reads truncated files (a killed recorder) up to the last whole record, and skips damaged chunks;
+    ``report`` says what happened. Raises :class:`NotAnMcapFile` for a file that is not MCAP at all and
+    :class:`IncompatibleLogVersion` for a log from a newer, incompatible format.
+    """
+    path = str(path)
+    report = report if report is not None else ReadReport(path)
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        reader = StreamReader(f, emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT)
+        records = reader.records
+        good_offset = 0
+        first = True
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except Exception as exc:  # the mcap library raises many types on damaged bytes; all are reported
+                if first:
+                    raise NotAnMcapFile(path, str(exc) or type(exc).__name__) from exc
+                report.truncated = True
+                report.add_problem(
+                    f"{path}: unreadable after byte {good_offset} of {size} "
+                    f"(last whole record ends there): {exc or type(exc).__name__}"
+                )
+                break
+            first = False
+            good_offset = _stream_offset(reader, good_offset)
+            if isinstance(record, Chunk):
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except Exception as exc:  # any decompression or CRC failure loses this one chunk only
+                    report.skipped_chunks += 1
+                    report.add_problem(
+                        f"{path}: skipped a damaged chunk ending at byte {good_offset} "
+                        f"({record.message_start_time}..{record.message_end_time} ns): {exc}"
+                    )
+                    continue
+            else:
+                inner = [record]
+            for rec in inner:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Metadata):
+                    report.metadata[rec.name] = dict(rec.metadata)
+                    if rec.name == METADATA_NAME:
+                        check_version(path, rec.metadata)
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id)
+                    if ch is None:
+                        report.unknown_channel_messages += 1
+                        continue
+                    if topics is not None and ch.topic not in topics:
+                        continue
+                    sc = schemas.get(ch.schema_id)
+                    report.messages += 1
+                    yield LogMessage(
+                        topic=ch.topic,
+                        schema_name=sc.name if sc else "",
+                        message_encoding=ch.message_encoding,
+                        log_time=rec.log_time,
+                        publish_time=rec.publish_time,
+                        sequence=rec.sequence,
+                        data=bytes(rec.data),
+                    )
+                elif isinstance(rec, Footer):
+                    report.complete = True
+    if not report.complete and not report.truncated:
+        report.truncated = True
+        report.add_problem(f"{path}: no footer — the recorder did not close this file (killed?)")

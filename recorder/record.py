@@ -1,0 +1,348 @@
+"""``Recorder``: camera frames, compass, depth, thruster commands, link status and sim truth into MCAP.
+
+Threads: the camera, the truth reader and the :class:`hwlink.link.RovLink` each push
+``(topic, log_time, publish_time, sequence, bytes)`` onto one bounded queue; the thread that calls
+:meth:`Recorder.run` is the only writer. Camera frames that find the queue full are dropped and
+counted (their sequence numbers leave a visible gap); telemetry waits for room.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hwlink.camera_model import NOMINAL_PRO_CAMERA, CameraIntrinsics
+from hwlink.clock import Clock
+from hwlink.link import CommandSample, LinkConfig, LinkEvent, LinkMessage, RovLink, TelemetrySample
+from hwlink.protocols import get_protocol
+from recorder import logformat as lf
+from recorder.calibration import load_calibration
+from recorder.sources import CameraSource, Frame, SourceEvent, TruthLine, TruthSource
+from recorder.writer import LogWriter, WriterConfig, check_writable
+
+log = logging.getLogger(__name__)
+
+QUEUE_ITEMS = 128
+STATUS_PERIOD_S = 1.0
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    link: str
+    camera: str
+    out: Path
+    truth: str | None = None
+    protocol: str = "pro4"
+    duration_s: float | None = None
+    image_codec: str = "raw"
+    compression: str = "zstd"
+    split_size_mb: float | None = None
+    split_duration_s: float | None = None
+    calibration: Path | None = None
+    link_rate_hz: float = 20.0
+    operator: str = ""
+    site: str = ""
+    notes: str = ""
+    extra_metadata: Mapping[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class RecordResult:
+    paths: list[Path]
+    frames: int
+    frames_dropped: int
+    telemetry: int
+    messages: int
+    bytes_written: int
+    duration_s: float
+    write_errors: int
+    problems: list[str]
+
+
+Item = tuple[str, int, int, int, bytes]
+
+
+class Recorder:
+    """Wire the sources to a :class:`LogWriter`; :meth:`run` blocks until the duration or :meth:`stop`."""
+
+    def __init__(
+        self,
+        config: RecordConfig,
+        clock: Clock,
+        *,
+        status: Callable[[str], None] | None = None,
+        open_capture: Callable[[int | str], Any] | None = None,
+    ) -> None:
+        self.config = config
+        self._clock = clock
+        self._status = status
+        self.protocol = get_protocol(config.protocol)
+        self.codec = lf.get_image_codec(config.image_codec)
+        check_writable(Path(config.out))
+        if config.calibration is not None:
+            self.calibration: CameraIntrinsics = load_calibration(config.calibration)
+            self.calibration_source = str(config.calibration)
+        else:
+            self.calibration = NOMINAL_PRO_CAMERA
+            self.calibration_source = "nominal"
+        self._queue: queue.Queue[Item] = queue.Queue(QUEUE_ITEMS)
+        self._stop = threading.Event()
+        self.frames = 0
+        self.frames_dropped = 0
+        self.telemetry = 0
+        self.write_errors = 0
+        self.problems: list[str] = []
+        self.truth_bad = 0
+        self._seq_lock = threading.Lock()
+        self._status_seq = 0
+        self._cal_seq = 0
+        self._cal_size: tuple[int, int] | None = None
+        cam_kwargs = {"open_capture": open_capture} if open_capture is not None else {}
+        self.camera = CameraSource(config.camera, clock, self._on_frame, self._on_source_event, **cam_kwargs)
+        self.truth = TruthSource(config.truth, clock, self._on_truth, self._on_source_event) if config.truth else None
+        self.link = RovLink(
+            config.link, self.protocol, clock=clock, sink=self._on_link, config=LinkConfig(rate_hz=config.link_rate_hz)
+        )
+        topics: dict[str, lf.TopicSpec] = dict(lf.JSON_TOPICS)
+        if not config.truth:
+            topics.pop(lf.TOPIC_TRUTH)
+        topics[lf.TOPIC_IMAGE] = self.codec.spec
+        topics[lf.TOPIC_CALIBRATION] = lf.CALIBRATION
+        split_bytes = round(config.split_size_mb * 1e6) if config.split_size_mb else None
+        self.writer = LogWriter(
+            Path(config.out),
+            topics,
+            metadata=self._metadata(),
+            monotonic_ns=clock.monotonic_ns,
+            config=WriterConfig(
+                compression=config.compression, split_size_bytes=split_bytes, split_duration_s=config.split_duration_s
+            ),
+            sticky=(lf.TOPIC_CALIBRATION,),
+        )
+
+    def _metadata(self) -> dict[str, str]:
+        c = self.config
+        meta = {
+            "log_format_version": str(lf.LOG_FORMAT_VERSION),
+            "vehicle": "VideoRay PRO 4" if self.protocol.name == "pro4" else "VideoRay PRO 3",
+            "protocol": self.protocol.name,
+            "link": c.link,
+            "link_rate_hz": f"{c.link_rate_hz:g}",
+            "camera_source": c.camera,
+            "image_codec": self.codec.name,
+            "compression": c.compression,
+            "calibration_source": self.calibration_source,
+            "calibration_nominal": "true" if self.calibration_source == "nominal" else "false",
+            "truth_source": c.truth or "",
+            "operator": c.operator,
+            "site": c.site,
+            "notes": c.notes,
+            "start_time_ns": str(self._clock.now_ns()),
+        }
+        meta.update(c.extra_metadata)
+        return meta
+
+    # -- producers (other threads) ---------------------------------------------------------------------
+    def _put(self, item: Item, drop_if_full: bool = False) -> bool:
+        if drop_if_full:
+            try:
+                self._queue.put_nowait(item)
+                return True
+            except queue.Full:
+                return False
+        while not self._stop.is_set():
+            try:
+                self._queue.put(item, timeout=0.2)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _next_seq(self, which: str) -> int:
+        with self._seq_lock:
+            value = getattr(self, which) + 1
+            setattr(self, which, value)
+            return value
+
+    def _calibration_item(self, t_ns: int, width: int, height: int) -> Item:
+        """The calibration for frames of this size: the given one, or the nominal one rescaled."""
+        cal = self.calibration
+        if (width, height) != (cal.width, cal.height) and self.calibration_source == "nominal":
+            sx, sy = width / cal.width, height / cal.height
+            cal = CameraIntrinsics(
+                width=width, height=height, fx=cal.fx * sx, fy=cal.fy * sy,
+                cx=(cal.cx + 0.5) * sx - 0.5, cy=(cal.cy + 0.5) * sy - 0.5,
+                distortion=cal.distortion, frame_id=cal.frame_id,
+            )  # fmt: skip
+        self._cal_size = (width, height)
+        seq = self._next_seq("_cal_seq")
+        return (lf.TOPIC_CALIBRATION, t_ns, t_ns, seq, lf.encode_calibration(cal, t_ns))
+
+    def _on_frame(self, frame: Frame) -> None:
+        h, w = frame.image.shape[:2]
+        if (w, h) != self._cal_size:
+            self._put(self._calibration_item(frame.t_ns, w, h))
+        data = self.codec.encode(frame.image, frame.t_ns, self.calibration.frame_id)
+        if self._put((lf.TOPIC_IMAGE, frame.t_ns, frame.publish_ns, frame.seq, data), drop_if_full=True):
+            self.frames += 1
+        else:
+            self.frames_dropped += 1
+
+    def _on_link(self, msg: LinkMessage) -> None:
+        if isinstance(msg, TelemetrySample):
+            t = msg.telemetry
+            self.telemetry += 1
+            if t.heading_deg is not None:
+                compass = {"heading_deg": t.heading_deg, "pitch_deg": t.pitch_deg, "roll_deg": t.roll_deg}
+                self._put((lf.TOPIC_COMPASS, msg.t_ns, msg.t_ns, msg.cycle, lf.COMPASS.encode(compass)))
+            if t.depth_m is not None:
+                depth = {
+                    "depth_m": t.depth_m,
+                    "pressure_mbar": t.pressure_mbar,
+                    "water_temp_c": t.water_temp_c,
+                    "tether_voltage_v": t.tether_voltage_v,
+                }
+                self._put((lf.TOPIC_DEPTH, msg.t_ns, msg.t_ns, msg.cycle, lf.DEPTH.encode(depth)))
+        elif isinstance(msg, CommandSample):
+            c = msg.command
+            cmd = {
+                "port": c.port,
+                "starboard": c.starboard,
+                "vertical": c.vertical,
+                "lights": c.lights,
+                "camera_tilt_deg": c.camera_tilt_deg,
+                "source": msg.source,
+            }
+            self._put((lf.TOPIC_THRUSTERS, msg.t_ns, msg.t_ns, msg.cycle, lf.THRUSTERS.encode(cmd)))
+        elif isinstance(msg, LinkEvent):
+            self._status_event(msg.t_ns, "link", msg.state, msg.message, msg.counters)
+
+    def _on_source_event(self, ev: SourceEvent) -> None:
+        self._status_event(ev.t_ns, ev.component, ev.state, ev.message, None)
+
+    def _on_truth(self, line: TruthLine) -> None:
+        rec = line.record
+        if not all(k in rec for k in lf.TRUTH.required):
+            self.truth_bad += 1
+            return
+        publish = int(rec.get("render_time_ns", line.t_ns))
+        seq = int(rec.get("frame_seq", 0))
+        self._put((lf.TOPIC_TRUTH, line.t_ns, publish, seq, lf.TRUTH.encode(rec)))
+
+    def _status_event(self, t_ns: int, component: str, state: str, message: str, counters: dict[str, int] | None) -> None:
+        if state in ("disconnected", "ended", "unavailable", "reconnecting", "no-reply"):
+            self.problems.append(f"{component} {state}: {message}")
+        body: dict[str, Any] = {"kind": "event", "component": component, "state": state, "message": message}
+        if counters is not None:
+            body["counters"] = counters
+        self._put_status(t_ns, body)
+
+    def _put_status(self, t_ns: int, body: dict[str, Any]) -> None:
+        seq = self._next_seq("_status_seq")
+        self._put((lf.TOPIC_LINK_STATUS, t_ns, t_ns, seq, lf.LINK_STATUS.encode(body)))
+
+    # -- the writer loop (caller's thread) ---------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop.set()
+
+    def counters(self) -> dict[str, Any]:
+        link = self.link.counters()
+        return {
+            "link_state": self.link.state,
+            "link": link,
+            "camera": {
+                "frames": self.frames,
+                "dropped": self.frames_dropped,
+                "read_failures": self.camera.read_failures,
+            },
+            "writer": {"messages": self.writer.messages, "bytes": self.writer.bytes_written, "errors": self.write_errors},
+        }
+
+    def _write(self, item: Item) -> None:
+        topic, log_time, publish_time, seq, data = item
+        try:
+            self.writer.write(topic, log_time, publish_time, seq, data)
+        except OSError as exc:
+            self.write_errors += 1
+            msg = f"write to {self.writer.paths[-1] if self.writer.paths else self.config.out} failed: {exc}"
+            log.error("%s", msg)
+            if self.write_errors == 1:
+                self.problems.append(msg)
+
+    def run(self) -> RecordResult:
+        clock = self._clock
+        t0 = clock.monotonic_ns()
+        start_ns = clock.now_ns()
+        self._write(self._calibration_item(start_ns, self.calibration.width, self.calibration.height))
+        self.link.start()
+        self.camera.start()
+        if self.truth:
+            self.truth.start()
+        next_status = t0
+        deadline = t0 + round(self.config.duration_s * 1e9) if self.config.duration_s else None
+        try:
+            while True:
+                now = clock.monotonic_ns()
+                if self._stop.is_set() or (deadline is not None and now >= deadline):
+                    break
+                try:
+                    item = self._queue.get(timeout=0.1)
+                    self._write(item)
+                except queue.Empty:
+                    pass
+                self.writer.tick()
+                if now >= next_status:
+                    next_status = now + round(STATUS_PERIOD_S * 1e9)
+                    self._put_counters()
+                    if self._status:
+                        self._status(self.status_line((now - t0) / 1e9))
+        finally:
+            self._shutdown()
+        return RecordResult(
+            paths=list(self.writer.paths),
+            frames=self.frames,
+            frames_dropped=self.frames_dropped,
+            telemetry=self.telemetry,
+            messages=self.writer.messages,
+            bytes_written=self.writer.bytes_written,
+            duration_s=(clock.monotonic_ns() - t0) / 1e9,
+            write_errors=self.write_errors,
+            problems=list(self.problems),
+        )
+
+    def _put_counters(self) -> None:
+        t = self._clock.now_ns()
+        body = {"kind": "counters", "component": "recorder", "state": self.link.state, "message": "", "counters": {}}
+        c = self.counters()
+        body["counters"] = {**c["link"], **{f"camera_{k}": v for k, v in c["camera"].items()},
+                            **{f"writer_{k}": v for k, v in c["writer"].items()}}  # fmt: skip
+        item = (lf.TOPIC_LINK_STATUS, t, t, self._next_seq("_status_seq"), lf.LINK_STATUS.encode(body))
+        self._write(item)
+
+    def status_line(self, elapsed_s: float) -> str:
+        hz = self.frames / elapsed_s if elapsed_s > 0 else 0.0
+        mb = self.writer.bytes_written / 1e6
+        return (
+            f"{elapsed_s:6.1f} s | frames {self.frames} ({hz:4.1f} Hz) | {mb:7.1f} MB | drops {self.frames_dropped}"
+            f" | link {self.link.state} ({self.protocol.name}, {self.link.replies} replies)"
+        )
+
+    def _shutdown(self) -> None:
+        self._stop.set()
+        self.camera.stop()
+        if self.truth:
+            self.truth.stop()
+        self.link.stop()
+        # drain what the producers queued before they stopped
+        while True:
+            try:
+                self._write(self._queue.get_nowait())
+            except queue.Empty:
+                break
+        self._put_counters()
+        self.writer.close()

@@ -1,0 +1,216 @@
+"""``LogWriter``: MCAP output with chunks closed on a timer, file splitting, and sticky topics.
+
+- A chunk is closed (compressed, written and flushed to the OS) at least every ``flush_interval_s``,
+  so a recorder killed with SIGKILL loses at most that much, even for low-rate telemetry.
+- With ``split_size_bytes`` / ``split_duration_s`` the output is a numbered series
+  ``<stem>_000.mcap``, ``<stem>_001.mcap`` …, each a complete MCAP with its own schemas, channels,
+  metadata and the latest message of every *sticky* topic (the camera calibration).
+- Not thread-safe: one thread owns it (the recorder's writer loop).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO
+
+from mcap.writer import CompressionType, Writer
+
+from recorder.errors import UnwritableOutput
+from recorder.logformat import METADATA_NAME, PROFILE, TopicSpec
+
+log = logging.getLogger(__name__)
+
+COMPRESSIONS: Mapping[str, CompressionType] = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class WriterConfig:
+    compression: str = "zstd"
+    chunk_size: int = 1024 * 1024
+    flush_interval_s: float = 1.0
+    split_size_bytes: int | None = None
+    split_duration_s: float | None = None
+
+
+def check_writable(path: Path) -> None:
+    """Fail before anything starts if ``path`` cannot be created."""
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise UnwritableOutput(path, "is a directory")
+    if not parent.exists():
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UnwritableOutput(path, f"cannot create {parent}: {exc.strerror or exc}") from exc
+    probe = parent / f".{path.name}.probe"
+    try:
+        with open(probe, "wb") as f:
+            f.write(b"x")
+        probe.unlink()
+    except OSError as exc:
+        raise UnwritableOutput(path, exc.strerror or str(exc)) from exc
+
+
+class LogWriter:
+    """Writes messages of registered topics to one MCAP file or a split series."""
+
+    def __init__(
+        self,
+        path: Path,
+        topics: Mapping[str, TopicSpec],
+        *,
+        metadata: Mapping[str, str],
+        monotonic_ns: Callable[[], int],
+        config: WriterConfig | None = None,
+        sticky: tuple[str, ...] = (),
+    ) -> None:
+        self.config = config or WriterConfig()
+        if self.config.compression not in COMPRESSIONS:
+            raise ValueError(f"unknown compression {self.config.compression!r}; known: {', '.join(COMPRESSIONS)}")
+        self.path = Path(path)
+        self.topics = dict(topics)
+        self.metadata = dict(metadata)
+        self._mono = monotonic_ns
+        self._sticky = set(sticky)
+        self._last_sticky: dict[str, tuple[int, int, int, bytes]] = {}
+        self.paths: list[Path] = []
+        self.messages = 0
+        self.bytes_closed = 0  # bytes of files already finished
+        self._file: BinaryIO | None = None
+        self._writer: Writer | None = None
+        self._channels: dict[str, int] = {}
+        self._chunk_opened_ns: int | None = None
+        self._file_started_ns = 0
+        self._first_log_time: int | None = None
+        self._pending = 0
+        self.closed = False
+
+    @property
+    def splitting(self) -> bool:
+        return self.config.split_size_bytes is not None or self.config.split_duration_s is not None
+
+    def _next_path(self) -> Path:
+        if not self.splitting:
+            return self.path
+        return self.path.with_name(f"{self.path.stem}_{len(self.paths):03d}{self.path.suffix or '.mcap'}")
+
+    def _open(self) -> None:
+        path = self._next_path()
+        try:
+            self._file = open(path, "wb")
+        except OSError as exc:
+            raise UnwritableOutput(path, exc.strerror or str(exc)) from exc
+        self.paths.append(path)
+        w = Writer(self._file, chunk_size=self.config.chunk_size, compression=COMPRESSIONS[self.config.compression])
+        w.start(profile=PROFILE, library="rovlog")
+        self._writer = w
+        self._channels = {}
+        meta = dict(self.metadata)
+        if self.splitting:
+            meta["split_index"] = str(len(self.paths) - 1)
+        w.add_metadata(METADATA_NAME, meta)
+        self._file_started_ns = self._mono()
+        self._chunk_opened_ns = None
+        self._pending = 0
+        self._file.flush()
+        for topic, (log_time, publish_time, seq, data) in sorted(self._last_sticky.items()):
+            self._write(topic, log_time, publish_time, seq, data)
+        log.info("writing %s", path)
+
+    def _channel(self, topic: str) -> int:
+        ch = self._channels.get(topic)
+        if ch is None:
+            spec = self.topics[topic]
+            assert self._writer is not None
+            schema_id = self._writer.register_schema(spec.schema_name, spec.schema_encoding, spec.schema_bytes())
+            ch = self._writer.register_channel(topic, spec.message_encoding, schema_id)
+            self._channels[topic] = ch
+        return ch
+
+    def set_topic(self, topic: str, spec: TopicSpec) -> None:
+        """Declare (or, before its first message, redeclare) a topic's spec."""
+        if topic in self._channels:
+            raise ValueError(f"{topic} already has messages in {self.paths[-1]}")
+        self.topics[topic] = spec
+
+    def write(self, topic: str, log_time: int, publish_time: int, sequence: int, data: bytes) -> None:
+        if self.closed:
+            raise RuntimeError("LogWriter is closed")
+        if topic not in self.topics:
+            raise KeyError(f"topic {topic} is not registered")
+        if self._writer is None:
+            self._open()
+        elif self._should_split(log_time):
+            self._finish_file()
+            self._open()
+        self._write(topic, log_time, publish_time, sequence, data)
+        if topic in self._sticky:
+            self._last_sticky[topic] = (log_time, publish_time, sequence, data)
+        self.messages += 1
+        self.tick()
+
+    def _write(self, topic: str, log_time: int, publish_time: int, sequence: int, data: bytes) -> None:
+        assert self._writer is not None
+        if self._first_log_time is None:
+            self._first_log_time = log_time
+        self._writer.add_message(self._channel(topic), log_time, data, publish_time, sequence & 0xFFFFFFFF)
+        if self._chunk_opened_ns is None:
+            self._chunk_opened_ns = self._mono()
+        self._pending += len(data) + 31
+
+    def _should_split(self, log_time: int) -> bool:
+        c = self.config
+        if c.split_size_bytes is not None and self.current_file_bytes() >= c.split_size_bytes:
+            return True
+        if c.split_duration_s is not None and self._mono() - self._file_started_ns >= c.split_duration_s * 1e9:
+            return True
+        return False
+
+    def current_file_bytes(self) -> int:
+        """Bytes on disk of the current file plus what is still buffered in the open chunk (uncompressed)."""
+        if self._file is None:
+            return 0
+        return self._file.tell() + self._pending
+
+    @property
+    def bytes_written(self) -> int:
+        return self.bytes_closed + (self._file.tell() if self._file is not None else 0)
+
+    def tick(self) -> None:
+        """Close the open chunk if it has been open for ``flush_interval_s``. Call this often."""
+        if self._writer is None or self._chunk_opened_ns is None:
+            return
+        if self._mono() - self._chunk_opened_ns >= self.config.flush_interval_s * 1e9:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._writer is not None:
+            self._writer.flush()
+            self._chunk_opened_ns = None
+            self._pending = 0
+
+    def _finish_file(self) -> None:
+        if self._writer is None or self._file is None:
+            return
+        self._writer.finish()
+        self._file.flush()
+        self.bytes_closed += self._file.tell()
+        self._file.close()
+        self._writer = None
+        self._file = None
+
+    def close(self) -> None:
+        """Finish the file (summary, indexes, footer). Safe to call twice."""
+        if self.closed:
+            return
+        if self._writer is None:
+            self._open()  # an empty but valid file, so the output always exists
+        self._finish_file()
+        self.closed = True

@@ -1,0 +1,194 @@
+"""The ``rovlog`` command line. Library code logs; only this module prints.
+
+Exit codes: 0 success, 1 the job ran but something failed, 2 bad input (arguments, files).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shlex
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+
+from rovlog.version import git_commit, software_version
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+
+def _install_stop_handlers(stop: threading.Event) -> None:
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _err(message: str) -> None:
+    print(f"rovlog: {message}", file=sys.stderr)
+
+
+# -- rovlog sim ----------------------------------------------------------------------------------------
+def cmd_sim(args: argparse.Namespace) -> int:
+    from hwlink.clock import MonotonicClock
+    from hwlink.sim.server import SimConfig, Simulator
+
+    try:
+        sim = Simulator(
+            SimConfig(protocol=args.protocol, seed=args.seed, http_port=args.http_port, link_path=args.link_path),
+            MonotonicClock(),
+        )
+    except (ValueError, OSError) as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    stop = threading.Event()
+    _install_stop_handlers(stop)
+    sim.start()
+    print(sim.announce(), flush=True)
+    runner = threading.Thread(target=sim.run, kwargs={"duration_s": args.duration}, name="sim-world", daemon=True)
+    runner.start()
+    while not stop.is_set() and runner.is_alive():
+        stop.wait(0.2)
+    sim.stop()
+    runner.join(2.0)
+    return EXIT_OK
+
+
+# -- rovlog record ----------------------------------------------------------------------------------------
+def cmd_record(args: argparse.Namespace) -> int:
+    from hwlink.clock import MonotonicClock
+    from recorder.errors import RecorderError
+    from recorder.record import RecordConfig, Recorder
+
+    config = RecordConfig(
+        link=args.link,
+        camera=args.camera,
+        out=Path(args.out),
+        truth=args.truth,
+        protocol=args.protocol,
+        duration_s=args.duration,
+        image_codec=args.image_codec,
+        compression=args.compression,
+        split_size_mb=args.split_size,
+        split_duration_s=args.split_duration,
+        calibration=Path(args.calibration) if args.calibration else None,
+        link_rate_hz=args.link_rate,
+        operator=args.operator or "",
+        site=args.site or "",
+        notes=args.notes or "",
+        extra_metadata={
+            "software_version": software_version(),
+            "git_commit": git_commit(),
+            "command_line": shlex.join(["rovlog", *args.argv]),
+        },
+    )
+    tty = sys.stderr.isatty() and not args.quiet
+
+    def status(line: str) -> None:
+        print("\r" + line, end="", file=sys.stderr, flush=True)
+
+    try:
+        recorder = Recorder(config, MonotonicClock(), status=status if tty else None)
+    except (RecorderError, ValueError, KeyError) as exc:
+        _err(str(exc).strip("'\""))
+        return EXIT_BAD_INPUT
+    stop = threading.Event()
+    _install_stop_handlers(stop)
+    threading.Thread(target=lambda: (stop.wait(), recorder.stop()), daemon=True).start()
+    result = recorder.run()
+    if tty:
+        print(file=sys.stderr)
+    for p in result.problems:
+        print(f"rovlog record: {p}", file=sys.stderr)
+    files = ", ".join(str(p) for p in result.paths)
+    print(
+        f"recorded {result.duration_s:.1f} s: {result.frames} frames ({result.frames_dropped} dropped), "
+        f"{result.telemetry} telemetry replies, {result.messages} messages, {result.bytes_written / 1e6:.1f} MB -> {files}"
+    )
+    return EXIT_FAILED if result.write_errors else EXIT_OK
+
+
+# -- rovlog info -------------------------------------------------------------------------------------------
+def cmd_info(args: argparse.Namespace) -> int:
+    from recorder.errors import RecorderError
+    from recorder.info import format_info, log_info
+
+    status = EXIT_OK
+    for path in args.files:
+        try:
+            info = log_info(path)
+        except FileNotFoundError:
+            _err(f"{path}: no such file")
+            status = EXIT_BAD_INPUT
+            continue
+        except RecorderError as exc:
+            _err(str(exc))
+            status = EXIT_BAD_INPUT
+            continue
+        if args.json:
+            print(json.dumps(info.to_json(), indent=2, sort_keys=True))
+        else:
+            print(format_info(info))
+    return status
+
+
+# -- parser ------------------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rovlog", description="Record, replay and inspect fish-tracking ROV dives.")
+    p.add_argument("--version", action="version", version=f"rovlog {software_version()}")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("sim", help="run the simulated vehicle, fish and camera")
+    s.add_argument("--protocol", choices=("pro4", "pro3"), default="pro4")
+    s.add_argument("--seed", type=int, default=0, help="makes the fish's path and the scene repeatable")
+    s.add_argument("--http-port", type=int, default=0, help="port for the camera and truth streams (0: any free)")
+    s.add_argument("--link-path", help="also make this symlink to the vehicle's pty (like socat's link=)")
+    s.add_argument("--duration", type=float, help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    s.set_defaults(func=cmd_sim)
+
+    r = sub.add_parser("record", help="record a dive into MCAP")
+    r.add_argument("--link", required=True, help="serial device or pyserial URL (/dev/ttyUSB0, socket://h:p, a pty)")
+    r.add_argument("--camera", required=True, help="what cv2.VideoCapture opens: device index, file or URL")
+    r.add_argument("--out", required=True, help="output FILE.mcap")
+    r.add_argument("--truth", help="URL of the simulator's ground-truth stream")
+    r.add_argument("--protocol", choices=("pro4", "pro3"), default="pro4")
+    r.add_argument("--duration", type=float, help="seconds to record (default: until SIGINT/SIGTERM)")
+    r.add_argument("--image-codec", choices=("raw", "png", "jpeg"), default="raw")
+    r.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    r.add_argument("--split-size", type=float, metavar="MB", help="start a new file after this many MB")
+    r.add_argument("--split-duration", type=float, metavar="S", help="start a new file after this many seconds")
+    r.add_argument("--calibration", metavar="FILE", help="camera calibration (JSON or OpenCV YAML/XML)")
+    r.add_argument("--link-rate", type=float, default=20.0, metavar="HZ", help="request/reply rate (default 20)")
+    r.add_argument("--operator", help="operator name, stored in the metadata")
+    r.add_argument("--site", help="dive site, stored in the metadata")
+    r.add_argument("--notes", help="free-text notes, stored in the metadata")
+    r.add_argument("--quiet", action="store_true", help="no live status line")
+    r.set_defaults(func=cmd_record)
+
+    i = sub.add_parser("info", help="summarise a log")
+    i.add_argument("files", nargs="+", metavar="FILE")
+    i.add_argument("--json", action="store_true", help="one JSON object per file")
+    i.set_defaults(func=cmd_info)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.argv = argv
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
