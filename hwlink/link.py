@@ -108,9 +108,14 @@ class RovLink:
         self.reconnects = 0
         self.write_errors = 0
         self._consecutive_timeouts = 0
+        self._reply_timeout = self.config.reply_timeout_s or self._default_timeout(protocol.cycle_wire_time_s)
+        aux_wire = protocol.aux_cycle_wire_time_s
+        self._aux_timeout = self.config.reply_timeout_s or self._default_timeout(aux_wire or 0.0)
+
+    def _default_timeout(self, wire_s: float) -> float:
+        """Wait for a reply at most until the next cycle is due, but never less than the wire time + 5 ms."""
         period = 1.0 / self.config.rate_hz
-        wire = protocol.cycle_wire_time_s
-        self._reply_timeout = self.config.reply_timeout_s or min(max(0.9 * period, wire), wire + 0.04)
+        return max(min(0.9 * period, wire_s + 0.04), wire_s + 0.005)
 
     # -- control -------------------------------------------------------------------------------------
     def set_command(self, command: ThrusterCommand, source: str = "manual") -> None:
@@ -216,7 +221,7 @@ class RovLink:
         self._port.write(request)
         if aux is None:
             self._sink(CommandSample(self._clock.now_ns(), cycle, command, source))
-        telemetry = self._await_reply()
+        telemetry = self._await_reply(self._aux_timeout if aux is not None else self._reply_timeout)
         if telemetry is None:
             self._parser.timeout()
             self._consecutive_timeouts += 1
@@ -229,8 +234,8 @@ class RovLink:
         self.replies += 1
         self._sink(TelemetrySample(self._clock.now_ns(), cycle, telemetry, aux=aux is not None))
 
-    def _await_reply(self) -> Telemetry | None:
-        deadline = self._clock.monotonic_ns() + round(self._reply_timeout * 1e9)
+    def _await_reply(self, timeout_s: float) -> Telemetry | None:
+        deadline = self._clock.monotonic_ns() + round(timeout_s * 1e9)
         port = self._port
         while self._clock.monotonic_ns() < deadline:
             data = port.read(max(1, port.in_waiting))

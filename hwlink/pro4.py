@@ -244,7 +244,9 @@ def _examine(buf: bytes | bytearray, max_payload: int) -> Examined[Pro4Packet]:
     elif sync == SYNC_REQUEST:
         response = False
     else:
-        return Examined(Verdict.BAD, offset=0, reason=f"sync bytes {sync.hex(' ')} are neither FA AF nor FD DF")
+        return Examined(
+            Verdict.BAD, offset=0, reason=f"sync bytes {sync.hex(' ')} are neither FA AF nor FD DF"
+        )
     computed = xor_checksum(buf[0:6])
     if computed != buf[6]:
         return Examined(
@@ -789,7 +791,9 @@ class CsrSnapshot:
             or pkt.csr_address != 0x00
             or len(pkt.payload) != CSR_SNAPSHOT_LEN
         ):
-            raise _packet_error("CsrSnapshot", pkt, f"flag 0x80 response from CSR 0x00 of {CSR_SNAPSHOT_LEN} bytes")
+            raise _packet_error(
+                "CsrSnapshot", pkt, f"flag 0x80 response from CSR 0x00 of {CSR_SNAPSHOT_LEN} bytes"
+            )
         return cls(bytes(pkt.payload[1:]), pkt.payload[0])
 
     def to_telemetry(self, water_density: float = 1000.0) -> Telemetry:
@@ -818,7 +822,11 @@ class Pro4Parser(SyncFrameParser[Pro4Packet]):
     def __init__(
         self, accept: Literal["response", "request", "any"] = "response", max_payload: int = 1024
     ) -> None:
-        syncs = {"response": (SYNC_RESPONSE,), "request": (SYNC_REQUEST,), "any": (SYNC_RESPONSE, SYNC_REQUEST)}
+        syncs = {
+            "response": (SYNC_RESPONSE,),
+            "request": (SYNC_REQUEST,),
+            "any": (SYNC_RESPONSE, SYNC_REQUEST),
+        }
         if accept not in syncs:
             raise ValueError(f"accept must be 'response', 'request' or 'any', not {accept!r}")
         if not 0 <= max_payload <= MAX_EXTENDED_PAYLOAD:

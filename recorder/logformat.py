@@ -24,6 +24,7 @@ import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from mcap.exceptions import InvalidMagic
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.schema import build_file_descriptor_set
@@ -419,7 +420,7 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
             except StopIteration:
                 break
             except Exception as exc:  # the mcap library raises many types on damaged bytes; all are reported
-                if first:
+                if first and (isinstance(exc, InvalidMagic) or size < 8):
                     raise NotAnMcapFile(path, str(exc) or type(exc).__name__) from exc
                 report.truncated = True
                 report.add_problem(

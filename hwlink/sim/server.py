@@ -204,7 +204,7 @@ class Simulator:
                         self._command = command
                         self._last_command_ns = self._clock.monotonic_ns()
                 # pace the reply as the real baud rate would: the request and the reply on the wire
-                self._stop.wait(self.protocol.cycle_wire_time_s)
+                self._stop.wait(self.protocol.wire_time_s(self.protocol.command_len + len(reply)))
                 try:
                     os.write(self._master, reply)
                 except OSError as exc:

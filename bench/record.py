@@ -1,0 +1,212 @@
+"""Recorder benchmark: sustained capture, CPU share, and write throughput against a bare mcap writer.
+
+Prints figures; asserts nothing. Run with ``make bench`` or ``.venv/bin/python bench/record.py [--seconds 60]``.
+
+1. Write throughput: ``LogWriter`` versus a bare ``mcap.writer.Writer`` writing the same 640×480 BGR
+   frames and telemetry in the same process, interleaved runs, median of each (ratio target ≥ 0.9).
+2. Sustained recording: the full ``Recorder`` (link to the simulator over a real pty at 100 Hz, camera
+   frames at 30 Hz 640×480 BGR) for ``--seconds``; dropped frames (target 0) and the process's CPU use as
+   a share of one core (target ≤ 15 % with zstd).
+3. The largest 1920×1080 BGR frame rate sustained without drops.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from hwlink.camera_model import NOMINAL_PRO_CAMERA  # noqa: E402
+from hwlink.clock import MonotonicClock  # noqa: E402
+from hwlink.messages import STOP  # noqa: E402
+from recorder import logformat as lf  # noqa: E402
+from recorder.record import RecordConfig, Recorder  # noqa: E402
+from recorder.writer import LogWriter  # noqa: E402
+
+
+def scene_frames(n: int, size: tuple[int, int]) -> list[np.ndarray]:
+    """Frames from the simulator's renderer (realistic compressibility), resized to ``size`` (w, h)."""
+    from hwlink.sim.render import Renderer
+    from hwlink.sim.world import World, WorldConfig
+
+    world = World(WorldConfig(seed=11))
+    renderer = Renderer(NOMINAL_PRO_CAMERA, seed=11)
+    frames = []
+    for _ in range(n):
+        world.step(1 / 30, STOP)
+        img = renderer.render(world)
+        if (img.shape[1], img.shape[0]) != size:
+            img = cv2.resize(img, size, interpolation=cv2.INTER_LINEAR)
+        frames.append(img)
+    return frames
+
+
+def bare_write(path: Path, images: list[bytes], telemetry: list[bytes]) -> float:
+    t0 = time.perf_counter()
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start()
+        sid = w.register_schema(lf.RAW_IMAGE.schema_name, "protobuf", lf.RAW_IMAGE.schema_bytes())
+        cid = w.register_channel(lf.TOPIC_IMAGE, "protobuf", sid)
+        sid2 = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
+        cid2 = w.register_channel(lf.TOPIC_COMPASS, "json", sid2)
+        k = 0
+        for i, img in enumerate(images):
+            w.add_message(cid, i, img, i, i)
+            for _ in range(3):
+                w.add_message(cid2, i, telemetry[k % len(telemetry)], i, k)
+                k += 1
+        w.finish()
+    return time.perf_counter() - t0
+
+
+def ours_write(path: Path, images: list[bytes], telemetry: list[bytes]) -> float:
+    t0 = time.perf_counter()
+    topics = {lf.TOPIC_IMAGE: lf.RAW_IMAGE, lf.TOPIC_COMPASS: lf.COMPASS}
+    w = LogWriter(path, topics, metadata={"bench": "1"}, monotonic_ns=time.monotonic_ns)
+    k = 0
+    for i, img in enumerate(images):
+        w.write(lf.TOPIC_IMAGE, i, i, i, img)
+        for _ in range(3):
+            w.write(lf.TOPIC_COMPASS, i, i, k, telemetry[k % len(telemetry)])
+            k += 1
+    w.close()
+    return time.perf_counter() - t0
+
+
+def throughput(frames: list[np.ndarray]) -> None:
+    codec = lf.get_image_codec("raw")
+    images = [codec.encode(frames[i % len(frames)], i) for i in range(300)]
+    telemetry = [lf.COMPASS.encode({"heading_deg": float(i), "pitch_deg": 0.0, "roll_deg": 0.0}) for i in range(100)]
+    total_mb = sum(map(len, images)) / 1e6
+    with tempfile.TemporaryDirectory() as d:
+        bare, ours = [], []
+        for _ in range(5):
+            bare.append(bare_write(Path(d) / "bare.mcap", images, telemetry))
+            ours.append(ours_write(Path(d) / "ours.mcap", images, telemetry))
+    b, o = statistics.median(bare), statistics.median(ours)
+    print("== write throughput, 300 frames 640x480 BGR + 900 telemetry, zstd, median of 5 ==")
+    print(f"bare mcap Writer : {total_mb / b:8.1f} MB/s")
+    print(f"rovlog LogWriter : {total_mb / o:8.1f} MB/s")
+    print(f"ratio ours/bare  : {b / o:8.3f}   (target >= 0.9)")
+
+
+class FakeCapture:
+    """A camera delivering pre-rendered frames at a fixed rate, behind cv2.VideoCapture's interface."""
+
+    def __init__(self, frames: list[np.ndarray], fps: float) -> None:
+        self._frames = frames
+        self._period = 1.0 / fps
+        self._next = time.monotonic()
+        self._i = 0
+        self.fps = fps
+
+    def isOpened(self) -> bool:
+        return True
+
+    def read(self) -> tuple[bool, np.ndarray]:
+        self._next += self._period
+        delay = self._next - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        img = self._frames[self._i % len(self._frames)]
+        self._i += 1
+        return True, img
+
+    def get(self, prop: int) -> float:
+        if prop == cv2.CAP_PROP_FPS:
+            return self.fps
+        if prop == cv2.CAP_PROP_FRAME_WIDTH:
+            return float(self._frames[0].shape[1])
+        if prop == cv2.CAP_PROP_FRAME_HEIGHT:
+            return float(self._frames[0].shape[0])
+        return 0.0
+
+    def release(self) -> None:
+        pass
+
+
+def start_sim() -> tuple[subprocess.Popen[str], dict[str, str]]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rovlog.cli", "sim", "--seed", "5"], stdout=subprocess.PIPE, text=True, cwd=ROOT
+    )
+    assert proc.stdout is not None
+    return proc, json.loads(proc.stdout.readline())
+
+
+def sustained(frames: list[np.ndarray], fps: float, seconds: float, link: str, link_hz: float) -> dict[str, float]:
+    with tempfile.TemporaryDirectory() as d:
+        cfg = RecordConfig(
+            link=link, camera="0", out=Path(d) / "s.mcap", duration_s=seconds, link_rate_hz=link_hz,
+            image_codec="raw", compression="zstd",
+        )  # fmt: skip
+        rec = Recorder(cfg, MonotonicClock(), open_capture=lambda src: FakeCapture(frames, fps))
+        r0 = resource.getrusage(resource.RUSAGE_SELF)
+        t0 = time.monotonic()
+        result = rec.run()
+        wall = time.monotonic() - t0
+        r1 = resource.getrusage(resource.RUSAGE_SELF)
+        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        size = sum(os.path.getsize(p) for p in result.paths)
+    return {
+        "frames": result.frames,
+        "dropped": result.frames_dropped,
+        "telemetry_hz": result.telemetry / wall,
+        "cpu_share": cpu / wall,
+        "mb_per_s": size / 1e6 / wall,
+        "fps": result.frames / wall,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=60.0, help="sustained 640x480 run length")
+    ap.add_argument("--hd-seconds", type=float, default=8.0, help="length of each 1920x1080 trial")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    frames = scene_frames(30, (640, 480))
+    throughput(frames)
+
+    proc, ends = start_sim()
+    try:
+        print(f"\n== sustained: 640x480 BGR at 30 Hz + link at 100 Hz for {args.seconds:g} s (zstd, raw frames) ==")
+        s = sustained(frames, 30.0, args.seconds, ends["link"], 100.0)
+        print(
+            f"frames {s['frames']:.0f} ({s['fps']:.2f} Hz), dropped {s['dropped']:.0f} (target 0); "
+            f"telemetry {s['telemetry_hz']:.1f} Hz; written {s['mb_per_s']:.1f} MB/s"
+        )
+        print(f"recorder CPU: {100 * s['cpu_share']:.1f} % of one core (target <= 15 %)")
+
+        print(f"\n== 1920x1080 BGR: largest rate without drops ({args.hd_seconds:g} s per trial) ==")
+        hd = scene_frames(10, (1920, 1080))
+        best = 0.0
+        for fps in (5, 10, 15, 20, 25, 30, 40, 60):
+            r = sustained(hd, float(fps), args.hd_seconds, ends["link"], 20.0)
+            ok = r["dropped"] == 0 and r["fps"] >= 0.97 * fps
+            print(f"  {fps:3d} Hz: got {r['fps']:6.2f} Hz, dropped {r['dropped']:4.0f}, CPU {100 * r['cpu_share']:5.1f} %"
+                  f" {'ok' if ok else 'FAIL'}")  # fmt: skip
+            if not ok:
+                break
+            best = float(fps)
+        print(f"largest sustained 1920x1080 rate: {best:g} Hz")
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+if __name__ == "__main__":
+    main()

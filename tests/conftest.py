@@ -1,0 +1,79 @@
+"""Shared fixtures: reference-data paths, and the simulator started as a real process."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def reference_dir() -> Path:
+    env = os.environ.get("ROVLOG_REFERENCE")
+    if env:
+        return Path(env)
+    return REPO.parent / "shared" / "reference"
+
+
+@pytest.fixture(scope="session")
+def reference() -> Path:
+    path = reference_dir()
+    assert path.is_dir(), f"reference data not found at {path} (set ROVLOG_REFERENCE)"
+    return path
+
+
+class SimProcess:
+    """``rovlog sim`` running as a real process, with the endpoints it announced."""
+
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "rovlog.cli", "sim", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "RERUN_TELEMETRY_ENABLED": "false"},
+        )
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()
+        if not line:
+            err = self.proc.stderr.read() if self.proc.stderr else ""
+            raise RuntimeError(f"simulator did not start: {err}")
+        self.announce = json.loads(line)
+        self.link: str = self.announce["link"]
+        self.camera: str = self.announce["camera"]
+        self.truth: str = self.announce["truth"]
+        self.protocol: str = self.announce["protocol"]
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+
+
+@pytest.fixture
+def sim_factory() -> Iterator[type[SimProcess]]:
+    started: list[SimProcess] = []
+
+    class Factory(SimProcess):
+        def __init__(self, *args: str) -> None:
+            super().__init__(*args)
+            started.append(self)
+
+    yield Factory
+    for s in started:
+        s.stop()
+
+
+@pytest.fixture
+def sim(sim_factory: type[SimProcess]) -> SimProcess:
+    return sim_factory("--seed", "3")

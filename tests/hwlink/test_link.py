@@ -1,0 +1,160 @@
+"""RovLink against the simulator on a real pty (pyserial), and against a misbehaving peer."""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+import tty
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from hwlink.clock import MonotonicClock
+from hwlink.link import CommandSample, LinkConfig, LinkEvent, LinkMessage, RovLink, TelemetrySample
+from hwlink.messages import Telemetry, ThrusterCommand
+from hwlink.protocols import get_protocol
+from tests.conftest import SimProcess
+
+
+class Collector:
+    def __init__(self) -> None:
+        self.items: list[LinkMessage] = []
+        self.lock = threading.Lock()
+
+    def __call__(self, msg: LinkMessage) -> None:
+        with self.lock:
+            self.items.append(msg)
+
+    def of(self, kind: type) -> list:
+        with self.lock:
+            return [m for m in self.items if isinstance(m, kind)]
+
+    def wait_for(self, pred, timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred():
+                return True
+            time.sleep(0.02)
+        return False
+
+
+def _truth_lines(url: str, n: int) -> list[dict]:
+    out = []
+    with urllib.request.urlopen(url, timeout=5) as resp:
+        for raw in resp:
+            out.append(json.loads(raw))
+            if len(out) >= n:
+                break
+    return out
+
+
+@pytest.mark.parametrize("protocol", ["pro4", "pro3"])
+def test_link_polls_and_commands_the_simulator(sim_factory: type[SimProcess], protocol: str) -> None:
+    sim = sim_factory("--protocol", protocol, "--seed", "1")
+    sink = Collector()
+    link = RovLink(sim.link, get_protocol(protocol), clock=MonotonicClock(), sink=sink, config=LinkConfig(rate_hz=25))
+    link.start()
+    try:
+        assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 25)
+        link.set_command(ThrusterCommand(port=0.5, starboard=0.5, vertical=0.2), source="manual")
+        # the simulated vehicle obeys: its truth stream reports the command it is executing
+        deadline = time.monotonic() + 10
+        seen = None
+        while time.monotonic() < deadline:
+            seen = _truth_lines(sim.truth, 2)[-1]["command"]
+            if seen["port"] > 0.45:
+                break
+        assert seen is not None and seen["port"] == pytest.approx(0.5, abs=0.01)
+        assert seen["vertical"] == pytest.approx(0.2, abs=0.01)
+    finally:
+        link.stop()
+    tel = sink.of(TelemetrySample)
+    assert all(0 <= s.telemetry.heading_deg < 360 for s in tel)
+    cmds = sink.of(CommandSample)
+    assert cmds[0].source == "idle" and cmds[-1].source == "manual"
+    c = link.counters()
+    assert c["frames_ok"] >= 25 and c["checksum_errors"] == 0
+    times = [s.t_ns for s in tel]
+    assert times == sorted(times)
+    rate = (len(times) - 1) / ((times[-1] - times[0]) / 1e9)
+    assert 15 < rate < 30
+    states = [e.state for e in sink.of(LinkEvent)]
+    assert states[0] == "connected" and states[-1] == "disconnected"
+
+
+def test_watchdog_stops_thrusters_when_commands_stop(sim_factory: type[SimProcess]) -> None:
+    sim = sim_factory("--seed", "2")
+    sink = Collector()
+    link = RovLink(sim.link, get_protocol("pro4"), clock=MonotonicClock(), sink=sink)
+    link.start()
+    link.set_command(ThrusterCommand(port=0.6, starboard=0.6))
+    try:
+        assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 10)
+        assert _truth_lines(sim.truth, 1)[0]["command"]["port"] == pytest.approx(0.6, abs=0.01)
+    finally:
+        link._stop.set()  # stop the loop without the courtesy stop command: a cut tether
+        link._thread.join(3)  # type: ignore[union-attr]
+    time.sleep(1.5)
+    assert _truth_lines(sim.truth, 1)[0]["command"]["port"] == 0.0
+
+
+def test_link_survives_the_port_vanishing_and_coming_back(sim_factory: type[SimProcess], tmp_path: Path) -> None:
+    path = str(tmp_path / "rov")
+    first = sim_factory("--seed", "5", "--link-path", path)
+    sink = Collector()
+    link = RovLink(path, get_protocol("pro4"), clock=MonotonicClock(), sink=sink,
+                   config=LinkConfig(reconnect_s=0.2))  # fmt: skip
+    link.start()
+    try:
+        assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 10)
+        first.stop()
+        assert sink.wait_for(lambda: any(e.state == "disconnected" for e in sink.of(LinkEvent)))
+        before = len(sink.of(TelemetrySample))
+        sim_factory("--seed", "6", "--link-path", path)
+        assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= before + 10, timeout=15)
+    finally:
+        link.stop()
+    events = [(e.state, e.message) for e in sink.of(LinkEvent)]
+    assert any(s == "connected" and "reconnected" in m for s, m in events), events
+    assert link.reconnects >= 1
+
+
+def test_garbage_from_the_peer_is_counted_not_fatal() -> None:
+    """A 'vehicle' that answers noise, then a valid reply: the link counts and keeps going."""
+    proto = get_protocol("pro4")
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    stop = threading.Event()
+    good = proto.encode_reply(Telemetry(heading_deg=12.3))
+
+    def peer() -> None:
+        parser = proto.make_command_parser()
+        n = 0
+        while not stop.is_set():
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                return
+            for _ in parser.data_received(data):
+                n += 1
+                os.write(master, (b"\xfd\xdf\x01\x05\x00\x22\x99" + os.urandom(30)) if n % 2 else (b"\x00\xfd" + good))
+
+    t = threading.Thread(target=peer, daemon=True)
+    t.start()
+    sink = Collector()
+    link = RovLink(path, proto, clock=MonotonicClock(), sink=sink, config=LinkConfig(aux_period_s=0))
+    link.start()
+    try:
+        assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 5)
+    finally:
+        link.stop()
+        stop.set()
+        os.close(slave)
+        os.close(master)
+    c = link.counters()
+    assert c["checksum_errors"] >= 3 and c["resyncs"] >= 3 and c["timeouts"] >= 3
+    assert all(s.telemetry.heading_deg == pytest.approx(12.3) for s in sink.of(TelemetrySample))

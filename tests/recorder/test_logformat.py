@@ -1,0 +1,149 @@
+"""The log format: codecs, calibration, and the robust reader against the MCAP conformance suite."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from hwlink.camera_model import NOMINAL_PRO_CAMERA
+from recorder import logformat as lf
+from recorder.errors import IncompatibleLogVersion, LogFormatError, NotAnMcapFile
+
+
+def _frame(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = np.zeros((48, 64, 3), np.uint8)
+    cv2.rectangle(img, (5, 5), (40, 30), (10, 200, 90), -1)
+    return np.clip(img.astype(int) + rng.integers(0, 30, img.shape), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("codec", ["raw", "png", "jpeg"])
+def test_image_codecs_round_trip(codec: str) -> None:
+    frame = _frame()
+    c = lf.get_image_codec(codec)
+    data = c.encode(frame, 1_234_567_890_123, "camera")
+    back = lf.decode_image(c.spec.schema_name, data)
+    assert back.shape == frame.shape and back.dtype == np.uint8
+    if codec == "jpeg":
+        assert np.abs(back.astype(int) - frame.astype(int)).mean() < 12  # noisy 64×48 test frame, quality 90
+    else:
+        assert np.array_equal(back, frame)
+    msg = c.spec.decode(data)
+    assert (msg.timestamp.seconds, msg.timestamp.nanos) == (1234, 567_890_123)
+
+
+def test_image_codec_rejects_bad_frames() -> None:
+    with pytest.raises(LogFormatError, match="uint8"):
+        lf.get_image_codec("raw").encode(np.zeros((4, 4), np.float32), 0)
+    with pytest.raises(LogFormatError, match="unknown codec"):
+        lf.get_image_codec("webp")
+    with pytest.raises(LogFormatError, match="undecodable"):
+        lf.decode_image("foxglove.CompressedImage", lf.COMPRESSED_IMAGE.message_class(data=b"xx").SerializeToString())
+
+
+def test_calibration_round_trip() -> None:
+    cam = NOMINAL_PRO_CAMERA
+    back = lf.decode_calibration(lf.encode_calibration(cam, 5))
+    assert back == cam
+
+
+def test_json_topics_are_canonical_and_checked() -> None:
+    a = lf.COMPASS.encode({"roll_deg": 1.0, "heading_deg": 2.5, "pitch_deg": None})
+    b = lf.COMPASS.encode({"heading_deg": 2.5, "pitch_deg": None, "roll_deg": 1.0})
+    assert a == b == b'{"heading_deg":2.5,"pitch_deg":null,"roll_deg":1.0}'
+    with pytest.raises(LogFormatError, match="heading_deg"):
+        lf.COMPASS.encode({"pitch_deg": 1.0})
+    with pytest.raises(LogFormatError, match="JSON"):
+        lf.DEPTH.encode({"depth_m": float("nan")})
+    for topic in lf.JSON_TOPICS.values():
+        schema = json.loads(topic.schema_bytes())
+        assert schema["type"] == "object" and set(topic.required) <= set(schema["properties"])
+
+
+def _conformance_files(reference: Path) -> list[Path]:
+    return sorted((reference / "mcap-conformance").rglob("*.mcap"))
+
+
+def test_iter_log_matches_conformance_suite(reference: Path) -> None:
+    files = _conformance_files(reference)
+    assert len(files) > 400
+    for path in files:
+        expected = json.loads(path.with_suffix(".json").read_text())["records"]
+        channels = {}
+        want = []
+        for rec in expected:
+            f = dict(rec["fields"])
+            if rec["type"] == "Channel":
+                channels[f["id"]] = f["topic"]
+            elif rec["type"] == "Message":
+                want.append(
+                    (channels[f["channel_id"]], bytes(int(x) for x in f["data"]), int(f["log_time"]),
+                     int(f["publish_time"]), int(f["sequence"]))
+                )  # fmt: skip
+        report = lf.ReadReport(str(path))
+        got = [(m.topic, m.data, m.log_time, m.publish_time, m.sequence) for m in lf.iter_log(path, report=report)]
+        assert got == want, path.name
+        assert report.complete and not report.truncated, path.name
+
+
+def test_iter_log_reads_truncated_files(reference: Path, tmp_path: Path) -> None:
+    """Every prefix of a conformance file reads without raising, yielding a prefix of its messages."""
+    for path in _conformance_files(reference):
+        if "TenMessages" not in path.name:
+            continue
+        data = path.read_bytes()
+        full = [(m.topic, m.log_time) for m in lf.iter_log(path)]
+        for cut in range(8, len(data), max(1, len(data) // 40)):
+            p = tmp_path / "cut.mcap"
+            p.write_bytes(data[:cut])
+            report = lf.ReadReport(str(p))
+            got = [(m.topic, m.log_time) for m in lf.iter_log(p, report=report)]
+            assert got == full[: len(got)]
+            assert report.truncated or report.complete
+
+
+def test_iter_log_garbage_and_versions(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"this is not an mcap file at all")
+    with pytest.raises(NotAnMcapFile, match="bad.mcap"):
+        list(lf.iter_log(bad))
+
+    newer = tmp_path / "newer.mcap"
+    with open(newer, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata(lf.METADATA_NAME, {"log_format_version": "99"})
+        w.finish()
+    with pytest.raises(IncompatibleLogVersion, match=r"version 99 .* \(version 1\)"):
+        list(lf.iter_log(newer))
+
+
+def test_iter_log_skips_a_damaged_chunk(tmp_path: Path) -> None:
+    path = tmp_path / "d.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=200)
+        w.start()
+        sid = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
+        cid = w.register_channel(lf.TOPIC_COMPASS, "json", sid)
+        for i in range(100):
+            w.add_message(cid, i, lf.COMPASS.encode({"heading_deg": float(i)}), i, i)
+        w.finish()
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    ci = summary.chunk_indexes[3]
+    data = bytearray(path.read_bytes())
+    mid = ci.chunk_start_offset + ci.chunk_length - 20
+    data[mid : mid + 8] = b"\xff" * 8  # inside the compressed payload of chunk 3
+    path.write_bytes(bytes(data))
+    report = lf.ReadReport(str(path))
+    got = [m.log_time for m in lf.iter_log(path, report=report)]
+    assert report.skipped_chunks == 1
+    assert 0 < len(got) < 100 and got == sorted(got)
+    assert "damaged chunk" in report.problems[0]

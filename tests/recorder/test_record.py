@@ -1,0 +1,214 @@
+"""``rovlog record`` end to end: the simulator as a real process on a real pty, files read back with mcap."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from mcap.reader import NonSeekingReader, SeekingReader
+
+from recorder import logformat as lf
+from tests.conftest import SimProcess
+
+ROVLOG = [sys.executable, "-m", "rovlog.cli"]
+
+
+def record(sim: SimProcess, out: Path, *extra: str, duration: float = 3.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*ROVLOG, "record", "--link", sim.link, "--camera", sim.camera, "--truth", sim.truth,
+         "--protocol", sim.protocol, "--out", str(out), "--duration", str(duration), *extra],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+
+
+def read_all(path: Path, seeking: bool) -> list[tuple[str, int, int, bytes]]:
+    with open(path, "rb") as f:
+        reader = SeekingReader(f) if seeking else NonSeekingReader(f)
+        return sorted((ch.topic, m.log_time, m.sequence, m.data) for _, ch, m in reader.iter_messages())
+
+
+def test_record_pro4_from_simulator(sim: SimProcess, tmp_path: Path) -> None:
+    out = tmp_path / "dive.mcap"
+    r = record(sim, out, "--image-codec", "jpeg", "--site", "test lake", duration=4.0)
+    assert r.returncode == 0, r.stderr
+    assert "recorded" in r.stdout
+
+    seeking, streaming = read_all(out, True), read_all(out, False)
+    assert seeking == streaming  # both readers, message by message
+    by_topic: dict[str, list[tuple[int, int, bytes]]] = {}
+    for topic, t, seq, data in seeking:
+        by_topic.setdefault(topic, []).append((t, seq, data))
+    for topic in (lf.TOPIC_IMAGE, lf.TOPIC_CALIBRATION, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH, lf.TOPIC_THRUSTERS,
+                  lf.TOPIC_LINK_STATUS, lf.TOPIC_TRUTH):  # fmt: skip
+        assert topic in by_topic, topic
+    assert len(by_topic[lf.TOPIC_IMAGE]) >= 50  # 20 Hz for 4 s, less start-up
+    assert len(by_topic[lf.TOPIC_COMPASS]) >= 50  # 20 Hz link
+    assert len(by_topic[lf.TOPIC_TRUTH]) >= 50
+
+    msgs = {m.topic: m for m in lf.iter_log(out)}
+    img = lf.decode_image(msgs[lf.TOPIC_IMAGE].schema_name, msgs[lf.TOPIC_IMAGE].data)
+    assert img.shape == (480, 640, 3)
+    cal = lf.decode_calibration(msgs[lf.TOPIC_CALIBRATION].data)
+    assert (cal.width, cal.height, cal.fx) == (640, 480, 554.0)
+    for _, _, data in by_topic[lf.TOPIC_COMPASS]:
+        c = json.loads(data)
+        assert 0.0 <= c["heading_deg"] < 360.0 and c["pitch_deg"] is not None
+    for _, _, data in by_topic[lf.TOPIC_DEPTH]:
+        d = json.loads(data)
+        assert 0.0 <= d["depth_m"] < 10.0 and d["water_temp_c"] is not None
+    assert any(json.loads(data)["tether_voltage_v"] for _, _, data in by_topic[lf.TOPIC_DEPTH])  # full CSR reads
+    thr = [json.loads(d) for _, _, d in by_topic[lf.TOPIC_THRUSTERS]]
+    assert all(t["source"] == "idle" and t["port"] == 0.0 for t in thr)
+    truth = json.loads(by_topic[lf.TOPIC_TRUTH][0][2])
+    assert set(truth["relative"]) >= {"range_m", "bearing_deg", "z_m"} and "fish_in_view" in truth
+    # sequences strictly increase per topic
+    for topic, rows in by_topic.items():
+        seqs = [s for _, s, _ in sorted(rows)]
+        assert seqs == sorted(seqs), topic
+
+    report = lf.ReadReport(str(out))
+    list(lf.iter_log(out, report=report))
+    meta = report.metadata["rovlog"]
+    assert meta["protocol"] == "pro4" and meta["vehicle"] == "VideoRay PRO 4"
+    assert meta["calibration_nominal"] == "true" and meta["site"] == "test lake"
+    assert meta["log_format_version"] == "1" and "rovlog record" in meta["command_line"]
+
+    info = subprocess.run([*ROVLOG, "info", "--json", str(out)], capture_output=True, text=True, timeout=60)
+    assert info.returncode == 0, info.stderr
+    j = json.loads(info.stdout)
+    assert not j["truncated"] and 3.0 < j["duration_s"] < 6.0
+    assert 15 < j["topics"][lf.TOPIC_IMAGE]["rate_hz"] < 25
+    assert j["topics"][lf.TOPIC_COMPASS]["schema"] == "rovlog.Compass"
+    assert j["metadata"]["rovlog"]["protocol"] == "pro4"
+
+
+def test_record_pro3(sim_factory: type[SimProcess], tmp_path: Path) -> None:
+    sim = sim_factory("--protocol", "pro3", "--seed", "4")
+    out = tmp_path / "pro3.mcap"
+    r = record(sim, out, "--image-codec", "png", duration=2.5)
+    assert r.returncode == 0, r.stderr
+    compass = [json.loads(m.data) for m in lf.iter_log(out, topics={lf.TOPIC_COMPASS})]
+    assert len(compass) > 20 and all(c["pitch_deg"] is None for c in compass)
+    depth = [json.loads(m.data) for m in lf.iter_log(out, topics={lf.TOPIC_DEPTH})]
+    assert all(d["water_temp_c"] is None and d["depth_m"] >= 0 for d in depth)
+    img = next(m for m in lf.iter_log(out, topics={lf.TOPIC_IMAGE}))
+    assert img.schema_name == "foxglove.CompressedImage"
+
+
+def test_sigkill_loses_at_most_the_last_second(sim: SimProcess, tmp_path: Path) -> None:
+    out = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(
+        [*ROVLOG, "record", "--link", sim.link, "--camera", sim.camera, "--out", str(out), "--image-codec", "jpeg"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 200_000):
+        time.sleep(0.2)
+    time.sleep(2.0)
+    kill_ns = time.time_ns()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
+    report = lf.ReadReport(str(out))
+    msgs = list(lf.iter_log(out, report=report))
+    assert report.truncated and not report.complete
+    last = {}
+    for m in msgs:
+        last[m.topic] = max(last.get(m.topic, 0), m.log_time)
+    for topic in (lf.TOPIC_COMPASS, lf.TOPIC_IMAGE):
+        assert (kill_ns - last[topic]) / 1e9 < 1.6, topic  # chunk timer 1 s + one cycle of slack
+    info = subprocess.run([*ROVLOG, "info", str(out)], capture_output=True, text=True, timeout=60)
+    assert info.returncode == 0 and "TRUNCATED" in info.stdout
+
+
+def test_record_from_a_video_file(sim: SimProcess, tmp_path: Path) -> None:
+    video = tmp_path / "clip.avi"
+    vw = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (320, 240))
+    assert vw.isOpened()
+    for i in range(30):
+        img = np.full((240, 320, 3), 40, np.uint8)
+        cv2.circle(img, (10 * i, 120), 20, (0, 0, 255), -1)
+        vw.write(img)
+    vw.release()
+    out = tmp_path / "file.mcap"
+    r = subprocess.run(
+        [*ROVLOG, "record", "--link", sim.link, "--camera", str(video), "--out", str(out), "--duration", "2.5"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    frames = list(lf.iter_log(out, topics={lf.TOPIC_IMAGE}))
+    assert len(frames) == 30
+    assert [m.sequence for m in frames] == list(range(30))
+    pub = [m.publish_time for m in frames]
+    assert pub[0] == 0 and abs(pub[1] - 40_000_000) < 2_000_000  # the file's own timeline, 25 fps
+    img = lf.decode_image(frames[5].schema_name, frames[5].data)
+    assert img.shape == (240, 320, 3)
+    cals = [lf.decode_calibration(m.data) for m in lf.iter_log(out, topics={lf.TOPIC_CALIBRATION})]
+    assert (cals[-1].width, cals[-1].height) == (320, 240)  # nominal calibration rescaled to the frames
+    status = [json.loads(m.data) for m in lf.iter_log(out, topics={lf.TOPIC_LINK_STATUS})]
+    assert any(s["component"] == "camera" and s["state"] == "ended" for s in status)
+    assert len(list(lf.iter_log(out, topics={lf.TOPIC_COMPASS}))) > 20  # telemetry went on after the file ended
+
+
+def test_split_duration(sim: SimProcess, tmp_path: Path) -> None:
+    out = tmp_path / "split.mcap"
+    r = record(sim, out, "--split-duration", "1", "--image-codec", "jpeg", duration=3.5)
+    assert r.returncode == 0, r.stderr
+    parts = sorted(tmp_path.glob("split_*.mcap"))
+    assert len(parts) >= 3
+    seqs = []
+    for p in parts:
+        report = lf.ReadReport(str(p))
+        topics = [m.topic for m in lf.iter_log(p, report=report)]
+        assert report.complete and lf.TOPIC_CALIBRATION in topics
+        seqs += [m.sequence for m in lf.iter_log(p, topics={lf.TOPIC_COMPASS})]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+
+
+def test_bad_arguments_fail_fast_with_one_line(tmp_path: Path) -> None:
+    r = subprocess.run(
+        [*ROVLOG, "record", "--link", "/dev/null", "--camera", "0", "--out", "/proc/nope/x.mcap"],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "/proc/nope" in r.stderr
+    cal = tmp_path / "cal.json"
+    cal.write_text('{"width": 640}')
+    r = subprocess.run(
+        [*ROVLOG, "record", "--link", "/dev/null", "--camera", "0", "--out", str(tmp_path / "o.mcap"),
+         "--calibration", str(cal)],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    assert r.returncode == 2 and "cal.json" in r.stderr and "height" in r.stderr
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(os.urandom(100))
+    r = subprocess.run([*ROVLOG, "info", str(bad)], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("fmt", ["json", "yaml"])
+def test_calibration_files(tmp_path: Path, fmt: str) -> None:
+    from recorder.calibration import load_calibration
+
+    if fmt == "json":
+        p = tmp_path / "c.json"
+        p.write_text(json.dumps({"width": 640, "height": 480, "K": [500, 0, 320, 0, 501, 240, 0, 0, 1],
+                                 "D": [0.1, 0, 0, 0, 0]}))  # fmt: skip
+    else:
+        p = tmp_path / "c.yaml"
+        fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_WRITE)
+        fs.write("image_width", 640)
+        fs.write("image_height", 480)
+        fs.write("camera_matrix", np.array([[500.0, 0, 320], [0, 501, 240], [0, 0, 1]]))
+        fs.write("distortion_coefficients", np.array([[0.1, 0, 0, 0, 0]]))
+        fs.release()
+    cam = load_calibration(p)
+    assert (cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy) == (640, 480, 500, 501, 320, 240)
+    assert cam.distortion[0] == pytest.approx(0.1)

@@ -1,0 +1,124 @@
+"""LogWriter: chunks closed on a timer, split series, sticky topics, unwritable outputs."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+
+from hwlink.camera_model import NOMINAL_PRO_CAMERA
+from hwlink.clock import ManualClock
+from recorder import logformat as lf
+from recorder.errors import UnwritableOutput
+from recorder.writer import LogWriter, WriterConfig, check_writable
+
+TOPICS = {**lf.JSON_TOPICS, lf.TOPIC_CALIBRATION: lf.CALIBRATION}
+
+
+def _compass(i: int) -> bytes:
+    return lf.COMPASS.encode({"heading_deg": float(i % 360)})
+
+
+def _readable_messages(path: Path) -> int:
+    return sum(1 for _ in lf.iter_log(path))
+
+
+def test_chunks_close_on_timer_so_a_kill_loses_at_most_a_second(tmp_path: Path) -> None:
+    clock = ManualClock()
+    path = tmp_path / "t.mcap"
+    w = LogWriter(path, TOPICS, metadata={"k": "v"}, monotonic_ns=clock.monotonic_ns)
+    for i in range(10):  # 10 Hz telemetry: tiny, far below the 1 MiB chunk size
+        w.write(lf.TOPIC_COMPASS, i * 100_000_000, i * 100_000_000, i, _compass(i))
+        clock.advance(0.1)
+    w.tick()
+    # the writer was never closed: what is on disk now is what a SIGKILL would leave
+    assert _readable_messages(path) == 10
+    for i in range(10, 15):
+        w.write(lf.TOPIC_COMPASS, i * 100_000_000, i * 100_000_000, i, _compass(i))
+        clock.advance(0.1)
+    assert _readable_messages(path) == 10  # the open chunk is younger than a second
+    w.close()
+    assert _readable_messages(path) == 15
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == 15
+
+
+def test_split_by_duration_gives_complete_numbered_files_with_sticky_calibration(tmp_path: Path) -> None:
+    clock = ManualClock()
+    path = tmp_path / "dive.mcap"
+    w = LogWriter(
+        path, TOPICS, metadata={"log_format_version": "1"}, monotonic_ns=clock.monotonic_ns,
+        config=WriterConfig(split_duration_s=1.0), sticky=(lf.TOPIC_CALIBRATION,),
+    )  # fmt: skip
+    w.write(lf.TOPIC_CALIBRATION, 0, 0, 1, lf.encode_calibration(NOMINAL_PRO_CAMERA, 0))
+    for i in range(35):
+        w.write(lf.TOPIC_COMPASS, i * 100_000_000, i * 100_000_000, i, _compass(i))
+        clock.advance(0.1)
+    w.close()
+    assert [p.name for p in w.paths] == ["dive_000.mcap", "dive_001.mcap", "dive_002.mcap", "dive_003.mcap"]
+    seqs = []
+    for i, p in enumerate(w.paths):
+        report = lf.ReadReport(str(p))
+        msgs = list(lf.iter_log(p, report=report))
+        assert report.complete
+        assert report.metadata["rovlog"]["split_index"] == str(i)
+        assert msgs[0].topic == lf.TOPIC_CALIBRATION  # each file is self-contained
+        seqs += [m.sequence for m in msgs if m.topic == lf.TOPIC_COMPASS]
+        with open(p, "rb") as f:
+            assert make_reader(f).get_summary() is not None
+    assert seqs == list(range(35))  # sequence numbers continue across the split
+
+
+def test_split_by_size(tmp_path: Path) -> None:
+    clock = ManualClock()
+    w = LogWriter(
+        tmp_path / "s.mcap", TOPICS, metadata={}, monotonic_ns=clock.monotonic_ns,
+        config=WriterConfig(split_size_bytes=20_000, compression="none"),
+    )  # fmt: skip
+    for i in range(2000):
+        w.write(lf.TOPIC_COMPASS, i, i, i, _compass(i))
+    w.close()
+    assert len(w.paths) >= 3
+    total = sum(_readable_messages(p) for p in w.paths)
+    assert total == 2000
+    for p in w.paths[:-1]:
+        assert os.path.getsize(p) < 20_000 * 1.5
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_compressions_read_back(tmp_path: Path, compression: str) -> None:
+    path = tmp_path / f"{compression}.mcap"
+    w = LogWriter(path, TOPICS, metadata={}, monotonic_ns=ManualClock().monotonic_ns,
+                  config=WriterConfig(compression=compression))  # fmt: skip
+    for i in range(100):
+        w.write(lf.TOPIC_COMPASS, i, i, i, _compass(i))
+    w.close()
+    with open(path, "rb") as f:
+        records = list(StreamReader(f).records)
+    assert sum(1 for r in records if type(r).__name__ == "Message") == 100
+
+
+def test_empty_writer_still_leaves_a_valid_file(tmp_path: Path) -> None:
+    path = tmp_path / "empty.mcap"
+    LogWriter(path, TOPICS, metadata={"a": "b"}, monotonic_ns=ManualClock().monotonic_ns).close()
+    report = lf.ReadReport(str(path))
+    assert list(lf.iter_log(path, report=report)) == []
+    assert report.complete and report.metadata["rovlog"] == {"a": "b"}
+
+
+def test_unwritable_outputs_fail_before_anything_starts(tmp_path: Path) -> None:
+    with pytest.raises(UnwritableOutput, match="is a directory"):
+        check_writable(tmp_path)
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    with pytest.raises(UnwritableOutput, match="afile"):
+        check_writable(afile / "x.mcap")  # a parent that is a file (permission bits do not stop root)
+    with pytest.raises(UnwritableOutput, match="/proc"):
+        check_writable(Path("/proc/rovlog-test.mcap"))
+    check_writable(tmp_path / "new" / "dir" / "ok.mcap")
+    assert (tmp_path / "new" / "dir").is_dir()
