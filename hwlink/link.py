@@ -11,6 +11,7 @@ Time comes from an injected :class:`hwlink.clock.Clock`.
 from __future__ import annotations
 
 import logging
+import termios
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,6 +24,9 @@ from hwlink.messages import STOP, Telemetry, ThrusterCommand
 from hwlink.protocols import ProtocolSpec
 
 log = logging.getLogger(__name__)
+
+# What a port that vanished (unplugged adapter, closed pty, dropped socket) raises from pyserial's calls.
+PORT_ERRORS: tuple[type[BaseException], ...] = (serial.SerialException, OSError, termios.error)
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,6 +47,7 @@ class CommandSample:
     cycle: int
     command: ThrusterCommand
     source: str
+    seq: int = 0  # commands sent so far (cycles that carried a command), so gaps are lost commands only
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +112,7 @@ class RovLink:
         self.replies = 0
         self.reconnects = 0
         self.write_errors = 0
+        self.commands_sent = 0
         self._consecutive_timeouts = 0
         self._reply_timeout = self.config.reply_timeout_s or self._default_timeout(protocol.cycle_wire_time_s)
         aux_wire = protocol.aux_cycle_wire_time_s
@@ -153,7 +159,7 @@ class RovLink:
     def _open(self) -> bool:
         try:
             self._port = self._opener(self.url, self.protocol.baudrate)
-        except (serial.SerialException, OSError, ValueError) as exc:
+        except (*PORT_ERRORS, ValueError) as exc:
             if self.state != "disconnected":
                 self._emit_event("disconnected", f"cannot open {self.url}: {exc}")
             return False
@@ -171,7 +177,7 @@ class RovLink:
         if port is not None:
             try:
                 port.close()
-            except (serial.SerialException, OSError) as exc:
+            except PORT_ERRORS as exc:
                 log.debug("closing %s: %s", self.url, exc)
         self._emit_event("disconnected", reason)
 
@@ -186,7 +192,7 @@ class RovLink:
                     continue
                 try:
                     self._cycle(aux_every)
-                except (serial.SerialException, OSError) as exc:
+                except PORT_ERRORS as exc:
                     self._close(f"port lost: {exc}")
                     continue
                 next_ns += period_ns
@@ -202,7 +208,7 @@ class RovLink:
             try:
                 self._port.write(self.protocol.encode_command(STOP))
                 self._port.flush()
-            except (serial.SerialException, OSError) as exc:
+            except PORT_ERRORS as exc:
                 log.debug("final stop command not sent: %s", exc)
             self._close("link stopped")
         self.state = "closed"
@@ -220,7 +226,8 @@ class RovLink:
         self._port.reset_input_buffer()
         self._port.write(request)
         if aux is None:
-            self._sink(CommandSample(self._clock.now_ns(), cycle, command, source))
+            self.commands_sent += 1
+            self._sink(CommandSample(self._clock.now_ns(), cycle, command, source, self.commands_sent))
         telemetry = self._await_reply(self._aux_timeout if aux is not None else self._reply_timeout)
         if telemetry is None:
             self._parser.timeout()

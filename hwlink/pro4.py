@@ -112,7 +112,7 @@ _U16 = (0, 0xFFFF)
 _U8 = (0, 0xFF)
 
 
-def xor_checksum(data: bytes) -> int:
+def xor_checksum(data: bytes | bytearray | memoryview) -> int:
     """XOR of all bytes (0 for no bytes): the header, extended-length and total checksum of PRO 4."""
     return reduce(xor, data, 0)
 

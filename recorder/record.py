@@ -149,19 +149,22 @@ class Recorder:
 
     # -- producers (other threads) ---------------------------------------------------------------------
     def _put(self, item: Item, drop_if_full: bool = False) -> bool:
-        if drop_if_full:
-            try:
-                self._queue.put_nowait(item)
-                return True
-            except queue.Full:
+        """Queue an item for the writer. Frames are dropped when the queue is full; others wait for room
+        (during shutdown, briefly: the writer drains the queue after the producers stop)."""
+        try:
+            self._queue.put_nowait(item)
+            return True
+        except queue.Full:
+            if drop_if_full:
                 return False
-        while not self._stop.is_set():
+        while True:
             try:
                 self._queue.put(item, timeout=0.2)
                 return True
             except queue.Full:
-                continue
-        return False
+                if self._stop.is_set():
+                    log.warning("writer queue full during shutdown: %s message lost", item[0])
+                    return False
 
     def _next_seq(self, which: str) -> int:
         with self._seq_lock:
@@ -218,7 +221,7 @@ class Recorder:
                 "camera_tilt_deg": c.camera_tilt_deg,
                 "source": msg.source,
             }
-            self._put((lf.TOPIC_THRUSTERS, msg.t_ns, msg.t_ns, msg.cycle, lf.THRUSTERS.encode(cmd)))
+            self._put((lf.TOPIC_THRUSTERS, msg.t_ns, msg.t_ns, msg.seq, lf.THRUSTERS.encode(cmd)))
         elif isinstance(msg, LinkEvent):
             self._status_event(msg.t_ns, "link", msg.state, msg.message, msg.counters)
 
@@ -235,7 +238,7 @@ class Recorder:
         self._put((lf.TOPIC_TRUTH, line.t_ns, publish, seq, lf.TRUTH.encode(rec)))
 
     def _status_event(self, t_ns: int, component: str, state: str, message: str, counters: dict[str, int] | None) -> None:
-        if state in ("disconnected", "ended", "unavailable", "reconnecting", "no-reply"):
+        if not self._stop.is_set() and state in ("disconnected", "ended", "unavailable", "reconnecting", "no-reply"):
             self.problems.append(f"{component} {state}: {message}")
         body: dict[str, Any] = {"kind": "event", "component": component, "state": state, "message": message}
         if counters is not None:

@@ -96,7 +96,8 @@ def _make_handler(latest: _Latest) -> type[BaseHTTPRequestHandler]:
                 self.send_header("Content-Type", "application/x-ndjson")
             self.send_header("Cache-Control", "no-cache")
             self.end_headers()
-            seq = latest.seq - 1 if mjpeg else latest.seq
+            # a new camera client starts with the newest frame; a truth client with the next one
+            seq = max(latest.seq - 1, -1) if mjpeg else latest.seq
             try:
                 while True:
                     got = latest.wait_newer(seq)
@@ -197,7 +198,9 @@ class Simulator:
             for frame in parser.data_received(data):
                 with self._lock:
                     telemetry = sensors(self.world)
-                command, reply = self.protocol.handle_request(frame, telemetry)
+                with self._lock:
+                    last = self._command
+                command, reply = self.protocol.handle_request(frame, telemetry, last)
                 self.requests += 1
                 if command is not None:
                     with self._lock:

@@ -110,7 +110,7 @@ class FishParams:
     tail_len_range_m: tuple[float, float] = (0.06, 0.12)
     body_line_w_mean_m: float = 0.007
     body_line_w_var_cm2: float = 0.05
-    body_line_w_range_m: tuple[float, float] = (0.003, 0.012)
+    body_line_w_range_m: tuple[float, float] = (0.002, 0.013)
     length_override_m: float | None = None
     tail_len_override_m: float | None = None
     body_line_w_override_m: float | None = None
@@ -160,7 +160,7 @@ class FishGeometry:
     band_end_frac: float = 0.85
     fin_len_frac: float = 0.15
     body_depth_frac: float = 0.27
-    peduncle_half_depth_frac: float = 0.045
+    peduncle_half_depth_frac: float = 0.055
     fin_half_height_per_tail_len: float = 0.6
     tail_band_v: tuple[float, float] = (0.20, 0.38)
     # (centre v, width v, height as a fraction of tail_len) of the lighter parallel stripes

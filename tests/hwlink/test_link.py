@@ -141,7 +141,11 @@ def test_garbage_from_the_peer_is_counted_not_fatal() -> None:
                 return
             for _ in parser.data_received(data):
                 n += 1
-                os.write(master, (b"\xfd\xdf\x01\x05\x00\x22\x99" + os.urandom(30)) if n % 2 else (b"\x00\xfd" + good))
+                reply = (b"\xfd\xdf\x01\x05\x00\x22\x99" + os.urandom(30)) if n % 2 else (b"\x00\xfd" + good)
+                try:
+                    os.write(master, reply)
+                except OSError:
+                    return
 
     t = threading.Thread(target=peer, daemon=True)
     t.start()
@@ -153,6 +157,8 @@ def test_garbage_from_the_peer_is_counted_not_fatal() -> None:
     finally:
         link.stop()
         stop.set()
+        os.write(slave, b"\x00")  # wake the peer's blocking read so it sees stop
+        t.join(2)
         os.close(slave)
         os.close(master)
     c = link.counters()

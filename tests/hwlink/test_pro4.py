@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from hwlink.errors import DecodeError, EncodeError
 from hwlink.framing import ParserStats
+from hwlink.messages import Telemetry
 from hwlink.pro4 import (
     BAUDRATE,
     CSR_CONFIG_DATA,
@@ -37,7 +38,6 @@ from hwlink.pro4 import (
     full_csr_read_request,
     xor_checksum,
 )
-from hwlink.messages import Telemetry
 
 
 def _reference_dir() -> Path:
@@ -575,15 +575,26 @@ def test_primary_command_round_trip(cmd: PrimaryCommand, nid: int) -> None:
 
 @st.composite
 def full_navs(draw: st.DrawFn) -> FullNavHealth:
-    ints = draw(st.lists(i16, min_size=16, max_size=16))
+    v = draw(st.lists(i16, min_size=16, max_size=16))
     return FullNavHealth(
-        draw(u8),
-        ints[0] / 10,
-        ints[1] / 10,
-        ints[2] / 10,
-        *ints[3:15],
-        ints[15] / 100,
-        draw(u8),
+        device_type=draw(u8),
+        heading_deg=v[0] / 10,
+        pitch_deg=v[1] / 10,
+        roll_deg=v[2] / 10,
+        depth_mbar=v[3],
+        accel_yaw=v[4],
+        accel_pitch=v[5],
+        accel_roll=v[6],
+        accel_surge=v[7],
+        accel_sway=v[8],
+        accel_heave=v[9],
+        raw_mag_x=v[10],
+        raw_mag_y=v[11],
+        raw_mag_z=v[12],
+        attitude_sensor_status=v[13],
+        humidity_pct=v[14],
+        water_temp_c=v[15] / 100,
+        total_power_available=draw(u8),
     )
 
 
@@ -706,11 +717,19 @@ def test_intact_packets_survive_garbage_and_truncation(
     stream_intact: tuple[bytes, list[bytes]], cuts: list[int]
 ) -> None:
     stream, intact = stream_intact
+    # XOR-8 checksums can be forged by the stream itself. A truncated packet whose header survived is
+    # completed with the bytes that follow it, and its total checksum then matches by chance 1 time in
+    # 256; a forged header can even be exact (a 3-byte truncated manipulator packet followed by the same
+    # packet reads FA AF 42 FA AF 42 00: six bytes that XOR to zero, then a zero "checksum"), and then
+    # holds back the packets behind it until its announced length has arrived. So the stream ends with
+    # filler longer than any frame (which flushes such a header), and the rare examples in which a
+    # forged frame was accepted are left out: that is the protocol's limit, not the parser's.
+    stream += bytes(1100)
     whole, ref = _stream_parse(stream, "any")
-    # A truncated packet whose header survived is completed with the bytes that follow it; its 8-bit
-    # total checksum then matches by chance 1 time in 256 and that forged frame swallows the packet
-    # behind it. That is the protocol's limit, not the parser's: such examples are left out.
     assume(all(f.encode() in ALL_GOLDEN.values() for f in whole))
+    # a forged frame can also be an exact golden packet (a truncated copy completed by the next one):
+    # more frames than were sent is forgery; fewer would be a loss, which must never happen
+    assume(len(whole) <= len(intact))
     assert [f.encode() for f in whole] == intact
     parser = Pro4Parser("any")
     frames: list[Pro4Packet] = []
