@@ -533,7 +533,7 @@ class Renderer:
     def _snow(
         self, rot: np.ndarray, cam: np.ndarray, lights: float, t_s: float, amb: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Flat pixel indices, BGR increments and camera depths of the marine-snow splats.
+        """Flat pixel indices, BGR increments and camera distances of the marine-snow splats.
 
         Particles live in a world-aligned box centred on the camera that wraps around (so the density
         is uniform wherever the vehicle goes); each drifts, sinks and wobbles slowly and smoothly.
@@ -557,6 +557,7 @@ class Renderer:
         if not np.any(ok):
             return empty
         u, v, z, d = u[ok], v[ok], z[ok], d[ok]
+        dist = np.linalg.norm(pc[ok], axis=1)
         radius, bright = self._snow_radius[ok], self._snow_bright[ok]
         fade = np.clip(np.min(half - np.abs(d), axis=1) / 0.4, 0.0, 1.0)
         size_px = intr.fx * radius / z
@@ -570,12 +571,12 @@ class Renderer:
         w = intr.width
         idx = [v0 * w + u0, v0 * w + u0 + 1, (v0 + 1) * w + u0, (v0 + 1) * w + u0 + 1]
         vals = [amp * (1 - fu) * (1 - fv), amp * fu * (1 - fv), amp * (1 - fu) * fv, amp * fu * fv]
-        depth = [z, z, z, z]
+        depth = [dist, dist, dist, dist]
         big = size_px > 1.2
         if np.any(big):
             ub = np.rint(u[big]).astype(np.int64)
             vb = np.rint(v[big]).astype(np.int64)
-            ab, zb = 0.5 * amp[big], z[big]
+            ab, zb = 0.5 * amp[big], dist[big]
             for du, dv in ((-1, 0), (1, 0), (0, -1), (0, 1)):
                 idx.append((vb + dv) * w + ub + du)
                 vals.append(ab)
