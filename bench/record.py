@@ -35,7 +35,7 @@ from hwlink.clock import MonotonicClock  # noqa: E402
 from hwlink.messages import STOP  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
 from recorder.record import RecordConfig, Recorder  # noqa: E402
-from recorder.writer import LogWriter  # noqa: E402
+from recorder.writer import LogWriter, WriterConfig  # noqa: E402
 
 
 def scene_frames(n: int, size: tuple[int, int]) -> list[np.ndarray]:
@@ -74,10 +74,11 @@ def bare_write(path: Path, images: list[bytes], telemetry: list[bytes]) -> float
     return time.perf_counter() - t0
 
 
-def ours_write(path: Path, images: list[bytes], telemetry: list[bytes]) -> float:
+def ours_write(path: Path, images: list[bytes], telemetry: list[bytes], level: int = 1) -> float:
     t0 = time.perf_counter()
     topics = {lf.TOPIC_IMAGE: lf.RAW_IMAGE, lf.TOPIC_COMPASS: lf.COMPASS}
-    w = LogWriter(path, topics, metadata={"bench": "1"}, monotonic_ns=time.monotonic_ns)
+    w = LogWriter(path, topics, metadata={"bench": "1"}, monotonic_ns=time.monotonic_ns,
+                  config=WriterConfig(zstd_level=level))  # fmt: skip
     k = 0
     for i, img in enumerate(images):
         w.write(lf.TOPIC_IMAGE, i, i, i, img)
@@ -94,15 +95,19 @@ def throughput(frames: list[np.ndarray]) -> None:
     telemetry = [lf.COMPASS.encode({"heading_deg": float(i), "pitch_deg": 0.0, "roll_deg": 0.0}) for i in range(100)]
     total_mb = sum(map(len, images)) / 1e6
     with tempfile.TemporaryDirectory() as d:
-        bare, ours = [], []
+        bare, ours, ours3 = [], [], []
         for _ in range(5):
             bare.append(bare_write(Path(d) / "bare.mcap", images, telemetry))
             ours.append(ours_write(Path(d) / "ours.mcap", images, telemetry))
-    b, o = statistics.median(bare), statistics.median(ours)
-    print("== write throughput, 300 frames 640x480 BGR + 900 telemetry, zstd, median of 5 ==")
-    print(f"bare mcap Writer : {total_mb / b:8.1f} MB/s")
-    print(f"rovlog LogWriter : {total_mb / o:8.1f} MB/s")
-    print(f"ratio ours/bare  : {b / o:8.3f}   (target >= 0.9)")
+            ours3.append(ours_write(Path(d) / "ours3.mcap", images, telemetry, level=3))
+            sizes = {n: os.path.getsize(Path(d) / n) for n in ("bare.mcap", "ours.mcap", "ours3.mcap")}
+    b, o, o3 = statistics.median(bare), statistics.median(ours), statistics.median(ours3)
+    print("== write throughput, 300 frames 640x480 BGR + 900 telemetry, median of 5 ==")
+    print(f"bare mcap Writer (zstd 3)     : {total_mb / b:8.1f} MB/s  file {sizes['bare.mcap'] / 1e6:6.1f} MB")
+    print(f"rovlog LogWriter (zstd 1, default): {total_mb / o:8.1f} MB/s  file {sizes['ours.mcap'] / 1e6:6.1f} MB")
+    print(f"rovlog LogWriter (zstd 3)     : {total_mb / o3:8.1f} MB/s  file {sizes['ours3.mcap'] / 1e6:6.1f} MB")
+    print(f"ratio ours/bare, same level 3 : {b / o3:8.3f}   (target >= 0.9)")
+    print(f"ratio ours default/bare       : {b / o:8.3f}")
 
 
 class FakeCapture:

@@ -11,12 +11,15 @@
 from __future__ import annotations
 
 import logging
+import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
-from mcap.writer import CompressionType, Writer
+import zstandard
+from mcap.records import Chunk, ChunkIndex
+from mcap.writer import CompressionType, IndexType, Writer
 
 from recorder.errors import UnwritableOutput
 from recorder.logformat import METADATA_NAME, PROFILE, TopicSpec
@@ -30,9 +33,71 @@ COMPRESSIONS: Mapping[str, CompressionType] = {
 }
 
 
+class _LevelledWriter(Writer):
+    """mcap's ``Writer`` with a choice of zstd level for chunks.
+
+    mcap-python compresses every chunk with ``zstandard.compress`` at its default level 3, which runs at
+    about 130 MB/s on noisy camera frames here: 21 % of a core for 640×480 BGR at 30 Hz. Level 1 runs at
+    about 580 MB/s (ratio 1.5 instead of 2.2 on the same frames). The writer has no parameter for it, so
+    this subclass replaces its one private chunk-finishing method; the rest of the file layout (indexes,
+    statistics, summary) is mcap's own. ``pyproject.toml`` pins the mcap major version this matches, and
+    ``tests/recorder/test_writer.py`` reads the output back with mcap's readers.
+    """
+
+    def __init__(self, output: BinaryIO, *, zstd_level: int, **kwargs: object) -> None:
+        super().__init__(output, **kwargs)  # type: ignore[arg-type]
+        self._zstd = zstandard.ZstdCompressor(level=zstd_level)
+
+    def _Writer__finalize_chunk(self) -> None:
+        builder = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        if not builder or builder.num_messages == 0:
+            return
+        if self._Writer__compression != CompressionType.ZSTD:  # type: ignore[attr-defined]
+            Writer._Writer__finalize_chunk(self)  # type: ignore[attr-defined]
+            return
+        self._Writer__statistics.chunk_count += 1  # type: ignore[attr-defined]
+        chunk_data = builder.end()
+        compressed = self._zstd.compress(chunk_data)
+        chunk = Chunk(
+            compression="zstd",
+            data=compressed,
+            message_start_time=builder.message_start_time,
+            message_end_time=builder.message_end_time,
+            uncompressed_crc=zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0,  # type: ignore[attr-defined]
+            uncompressed_size=len(chunk_data),
+        )
+        records = self._Writer__record_builder  # type: ignore[attr-defined]
+        stream = self._Writer__stream  # type: ignore[attr-defined]
+        self._Writer__flush()  # type: ignore[attr-defined]
+        chunk_start = stream.tell()
+        chunk.write(records)
+        index = ChunkIndex(
+            message_start_time=chunk.message_start_time,
+            message_end_time=chunk.message_end_time,
+            chunk_start_offset=chunk_start,
+            chunk_length=records.count,
+            message_index_offsets={},
+            message_index_length=0,
+            compression=chunk.compression,
+            compressed_size=len(compressed),
+            uncompressed_size=chunk.uncompressed_size,
+        )
+        self._Writer__flush()  # type: ignore[attr-defined]
+        index_start = stream.tell()
+        if self._Writer__index_types & IndexType.MESSAGE:  # type: ignore[attr-defined]
+            for channel_id, message_index in builder.message_indices.items():
+                index.message_index_offsets[channel_id] = index_start + records.count
+                message_index.write(records)
+        index.message_index_length = records.count
+        self._Writer__flush()  # type: ignore[attr-defined]
+        self._Writer__chunk_indices.append(index)  # type: ignore[attr-defined]
+        builder.reset()
+
+
 @dataclass(frozen=True, slots=True)
 class WriterConfig:
     compression: str = "zstd"
+    zstd_level: int = 1
     chunk_size: int = 1024 * 1024
     flush_interval_s: float = 1.0
     split_size_bytes: int | None = None
@@ -108,7 +173,12 @@ class LogWriter:
         except OSError as exc:
             raise UnwritableOutput(path, exc.strerror or str(exc)) from exc
         self.paths.append(path)
-        w = Writer(self._file, chunk_size=self.config.chunk_size, compression=COMPRESSIONS[self.config.compression])
+        w = _LevelledWriter(
+            self._file,
+            zstd_level=self.config.zstd_level,
+            chunk_size=self.config.chunk_size,
+            compression=COMPRESSIONS[self.config.compression],
+        )
         w.start(profile=PROFILE, library="rovlog")
         self._writer = w
         self._channels = {}

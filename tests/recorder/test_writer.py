@@ -122,3 +122,24 @@ def test_unwritable_outputs_fail_before_anything_starts(tmp_path: Path) -> None:
         check_writable(Path("/proc/rovlog-test.mcap"))
     check_writable(tmp_path / "new" / "dir" / "ok.mcap")
     assert (tmp_path / "new" / "dir").is_dir()
+
+
+@pytest.mark.parametrize("level", [1, 3])
+def test_chunks_use_the_configured_zstd_level(tmp_path: Path, level: int) -> None:
+    import zstandard
+    from mcap.records import Chunk
+
+    path = tmp_path / f"z{level}.mcap"
+    w = LogWriter(path, TOPICS, metadata={}, monotonic_ns=ManualClock().monotonic_ns,
+                  config=WriterConfig(zstd_level=level))  # fmt: skip
+    for i in range(3000):
+        w.write(lf.TOPIC_COMPASS, i, i, i, _compass(i))
+    w.close()
+    with open(path, "rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert chunks and all(c.compression == "zstd" for c in chunks)
+    for c in chunks:
+        raw = zstandard.decompress(c.data, c.uncompressed_size)
+        assert c.data == zstandard.ZstdCompressor(level=level).compress(raw)
+    with open(path, "rb") as f:
+        assert sum(1 for _ in make_reader(f).iter_messages()) == 3000  # indexes written by our chunk path
