@@ -276,6 +276,8 @@ class Recorder:
             log.error("%s", msg)
             if self.write_errors == 1:
                 self.problems.append(msg)
+                # goes into the file too, should the disk recover (a full disk that was cleaned up)
+                self._put_status(log_time, {"kind": "event", "component": "writer", "state": "error", "message": msg})
 
     def run(self) -> RecordResult:
         clock = self._clock
