@@ -81,6 +81,20 @@ def test_record_pro4_from_simulator(sim: SimProcess, tmp_path: Path) -> None:
     assert meta["calibration_nominal"] == "true" and meta["site"] == "test lake"
     assert meta["log_format_version"] == "1" and "rovlog record" in meta["command_line"]
 
+    # Rerun's own importer reads the file: images as encoded images, the calibration as a pinhole
+    rerun = Path(sys.executable).with_name("rerun")
+    env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+    rrd = tmp_path / "dive.rrd"
+    conv = subprocess.run([str(rerun), "mcap", "convert", str(out), "-o", str(rrd)],
+                          capture_output=True, text=True, timeout=120, env=env)  # fmt: skip
+    assert conv.returncode == 0, conv.stderr
+    verify = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60, env=env)
+    assert verify.returncode == 0, verify.stderr
+    printed = subprocess.run([str(rerun), "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=60, env=env)
+    lines = printed.stdout.splitlines()
+    assert any("/camera/image" in ln and "EncodedImage:blob" in ln for ln in lines)
+    assert any("/camera/calibration" in ln and "Pinhole:image_from_camera" in ln for ln in lines)
+
     info = subprocess.run([*ROVLOG, "info", "--json", str(out)], capture_output=True, text=True, timeout=60)
     assert info.returncode == 0, info.stderr
     j = json.loads(info.stdout)
@@ -212,3 +226,13 @@ def test_calibration_files(tmp_path: Path, fmt: str) -> None:
     cam = load_calibration(p)
     assert (cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy) == (640, 480, 500, 501, 320, 240)
     assert cam.distortion[0] == pytest.approx(0.1)
+
+
+def test_committed_sample_log_reads_complete() -> None:
+    sample = Path(__file__).resolve().parents[2] / "logs" / "sample-pro4.mcap"
+    from recorder.info import log_info
+
+    j = log_info(sample).to_json()
+    assert j["complete"] and not j["truncated"]
+    for topic in (lf.TOPIC_IMAGE, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH, lf.TOPIC_THRUSTERS, lf.TOPIC_TRUTH):
+        assert j["topics"][topic]["count"] > 50 and j["topics"][topic]["gaps"] == 0

@@ -1,0 +1,544 @@
+"""Stage 7 — the tracker: a Kalman filter fusing the per-frame relative position over time (seed 000, §5–6).
+
+The per-frame estimator (:mod:`processing.observation`) gives the fish's range ρ, bearing ψ and down
+offset Z with a 3×3 covariance from error propagation (eq. 14). The paper fuses the two depth cues of a
+single frame with a scalar Kalman filter (eqs. 11–12); this stage fuses the frames over time.
+
+Model
+-----
+State, Cartesian camera coordinates (forward = camera z, right = camera x, down = camera y) and their
+velocities::
+
+    x = [f, r, d, v_f, v_r, v_d]ᵀ   (m, m/s)
+
+Constant velocity, driven by continuous white-noise acceleration of spectral density q (m²/s³) per axis,
+discretised over dt (seconds between consecutive message timestamps, integer nanoseconds)::
+
+    F = [[I₃, dt·I₃],          Q = q · [[dt³/3·I₃, dt²/2·I₃],
+         [0₃,    I₃]]                   [dt²/2·I₃,    dt·I₃]]
+
+Measurement: the observation converted to Cartesian, z = (ρ cos ψ, ρ sin ψ, Z), H = [I₃ 0₃], with its
+covariance propagated through the Jacobian of the conversion (see :func:`polar_to_cartesian`).
+Outputs are converted back to polar with the Jacobian of the inverse (see :func:`cartesian_to_polar`).
+
+Track life cycle (``TrackState.status`` / ``TrackOutput.status``)
+-----------------------------------------------------------------
+``none``      no track has been confirmed yet (initial state, or collecting ``init_hits`` measurements);
+``tracking``  this frame's measurement was accepted into a confirmed track;
+``coasting``  confirmed track, no accepted measurement this frame (not found, invalid, or gated):
+              predict only, the covariance grows;
+``lost``      a confirmed track was dropped (no accepted measurement for more than ``drop_after_s``);
+              the next measurement (or ``init_hits`` consistent ones) starts a new track.
+
+A measurement whose innovation has a squared Mahalanobis distance d² = yᵀS⁻¹y above ``gate_chi2``
+(χ², 3 dof) is not applied to a confirmed track: ``gated`` is set and ``n_gated`` counts it.
+
+Time: dt ≤ 0 (a repeated or backwards timestamp) is treated as 0 — no prediction; the filter's time never
+goes backwards, and such a measurement is applied at the filter's current time.
+
+:func:`step` is pure and deterministic: the state is an immutable value (its arrays are read-only copies);
+a filterpy ``KalmanFilter`` is built from it for each step and read back.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any, Literal
+
+import numpy as np
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
+
+from processing.observation import Observation
+
+__all__ = [
+    "TrackStatus",
+    "TrackerConfig",
+    "TrackState",
+    "TrackInput",
+    "TrackOutput",
+    "initial_state",
+    "step",
+    "polar_to_cartesian",
+    "cartesian_to_polar",
+]
+
+TrackStatus = Literal["tracking", "coasting", "lost", "none"]
+
+_DEG = math.pi / 180.0
+_NS_PER_S = 1_000_000_000
+# Smallest range used as a denominator when converting back to polar (m): keeps outputs finite if the
+# estimate ever passes through the camera centre.
+_RHO_EPS_M = 1e-6
+# Absolute variance floor added to the measurement covariance, whatever the configured floors.
+_VAR_EPS = 1e-12
+_H = np.hstack([np.eye(3), np.zeros((3, 3))])
+_H.setflags(write=False)
+
+
+@dataclass(frozen=True, slots=True)
+class TrackerConfig:
+    """Parameters of the tracker. Units are in the names; every value is a plain ``float`` or ``int``.
+
+    Defaults are chosen for a fish swimming at up to 0.4 m/s, 0.4–2 m from the camera, observed at 20 Hz.
+    """
+
+    accel_psd_m2ps3: float = 0.05
+    """Spectral density q of the continuous white-noise acceleration driving the constant-velocity model,
+    per Cartesian axis, m²/s³. Over a time t the velocity random-walks by √(q·t): 0.05 gives ≈0.22 m/s
+    after 1 s, enough for a fish changing course at up to 0.4 m/s (plus the ROV's own motion)."""
+
+    gate_chi2: float = 11.345
+    """Gate on the squared Mahalanobis distance of the innovation (χ², 3 degrees of freedom). A
+    measurement with d² above it is not applied and is counted as gated. 11.345 is the 99 % quantile
+    (7.815: 95 %, 16.266: 99.9 %)."""
+
+    drop_after_s: float = 2.0
+    """A confirmed track whose last accepted measurement is more than this many seconds old is dropped
+    (status ``lost``); the next measurement starts a new one."""
+
+    init_hits: int = 1
+    """Consistent measurements needed to (re)initialise a track. 1: the first measurement after a drop
+    starts a confirmed track. N > 1: the first starts a tentative filter, each further one must pass the
+    gate against it; a failure restarts the tentative filter from the failing measurement."""
+
+    init_max_gap_s: float = 0.5
+    """A tentative (not yet confirmed) filter is discarded when it has gone this many seconds without a
+    consistent measurement (only used when ``init_hits`` > 1)."""
+
+    init_velocity_sd_mps: float = 1.0
+    """Standard deviation of each initial velocity component, m/s: large against the fish's 0.4 m/s so
+    the first measurements set the velocity."""
+
+    min_range_sd_m: float = 0.005
+    """Floor added (in quadrature, to the diagonal) to a measurement's range variance, m: keeps the
+    measurement covariance positive definite whatever the estimator reports."""
+
+    min_bearing_sd_deg: float = 0.05
+    """Floor added (in quadrature) to a measurement's bearing variance, degrees."""
+
+    min_z_sd_m: float = 0.002
+    """Floor added (in quadrature) to a measurement's down-offset variance, m."""
+
+    min_range_m: float = 0.05
+    """A found observation with a range below this (or a non-finite value or covariance) is treated as
+    invalid and ignored like a not-found frame (m)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type in ("int", int):
+                if isinstance(value, bool) or not isinstance(value, int):
+                    raise ValueError(f"TrackerConfig.{f.name} must be an int, got {value!r}")
+            else:
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise ValueError(f"TrackerConfig.{f.name} must be a number, got {value!r}")
+                if not math.isfinite(value):
+                    raise ValueError(f"TrackerConfig.{f.name} must be finite, got {value!r}")
+                object.__setattr__(self, f.name, float(value))
+        positive = ("gate_chi2", "drop_after_s", "init_max_gap_s", "init_velocity_sd_mps")
+        for name in positive:
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"TrackerConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        non_negative = ("accel_psd_m2ps3", "min_range_sd_m", "min_bearing_sd_deg", "min_z_sd_m", "min_range_m")
+        for name in non_negative:
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"TrackerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.init_hits < 1:
+            raise ValueError(f"TrackerConfig.init_hits must be >= 1, got {self.init_hits!r}")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrackerConfig:
+        """Build from plain types (e.g. a TOML table); missing keys take defaults.
+
+        Raises ``ValueError`` naming the key for an unknown key or an invalid value.
+        """
+        known = {f.name for f in fields(cls)}
+        for key in data:
+            if key not in known:
+                raise ValueError(f"unknown tracker config key {key!r} (known: {', '.join(sorted(known))})")
+        return cls(**data)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain ``float``/``int`` values, the inverse of :meth:`from_dict`."""
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------------------------------------
+# Coordinate conversions
+# --------------------------------------------------------------------------------------------------------
+
+
+def polar_to_cartesian(
+    range_m: float, bearing_deg: float, z_m: float, cov: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(ρ, ψ, Z) with covariance C_p of (ρ m, ψ deg, Z m) → (f, r, d) with covariance C_c.
+
+    With ψ in radians, ψ_rad = ψ_deg·π/180::
+
+        f = ρ cos ψ,   r = ρ sin ψ,   d = Z
+
+        J = ∂(f, r, d)/∂(ρ, ψ_deg, Z) = [[cos ψ, −ρ sin ψ · π/180, 0],
+                                          [sin ψ,  ρ cos ψ · π/180, 0],
+                                          [0,      0,               1]]
+
+        C_c = J C_p Jᵀ      (first-order error propagation, as eq. 14)
+    """
+    psi = bearing_deg * _DEG
+    c, s = math.cos(psi), math.sin(psi)
+    mean = np.array([range_m * c, range_m * s, z_m], dtype=float)
+    jac = np.array(
+        [
+            [c, -range_m * s * _DEG, 0.0],
+            [s, range_m * c * _DEG, 0.0],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+    cart = jac @ np.asarray(cov, dtype=float) @ jac.T
+    return mean, 0.5 * (cart + cart.T)
+
+
+@dataclass(frozen=True, slots=True)
+class PolarEstimate:
+    """The filter's estimate in the observation's polar coordinates, with first-order uncertainties."""
+
+    range_m: float
+    bearing_deg: float
+    z_m: float
+    cov: np.ndarray
+    """3×3 covariance of (range_m, bearing_deg, z_m)."""
+    range_rate_mps: float
+    bearing_rate_dps: float
+
+
+def cartesian_to_polar(x: np.ndarray, P: np.ndarray) -> PolarEstimate:
+    """The state (f, r, d, v_f, v_r, v_d) with covariance P → polar position, its covariance, and rates.
+
+    With ρ = √(f² + r²)::
+
+        ρ = √(f² + r²),   ψ_deg = atan2(r, f) · 180/π,   Z = d
+
+        G = ∂(ρ, ψ_deg, Z)/∂(f, r, d) = [[ f/ρ,               r/ρ,               0],
+                                          [−r/ρ² · 180/π,      f/ρ² · 180/π,      0],
+                                          [ 0,                 0,                 1]]
+
+        C_p = G P_pos Gᵀ              (P_pos: the position block of P)
+
+        ρ̇ = (f v_f + r v_r)/ρ,   ψ̇_deg = (f v_r − r v_f)/ρ² · 180/π
+
+    ρ in the denominators is floored at 1 µm so the result stays finite.
+    """
+    f, r, d, vf, vr, _vd = (float(v) for v in x)
+    rho = math.hypot(f, r)
+    rho_safe = max(rho, _RHO_EPS_M)
+    g = np.array(
+        [
+            [f / rho_safe, r / rho_safe, 0.0],
+            [-r / rho_safe**2 / _DEG, f / rho_safe**2 / _DEG, 0.0],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+    cov = g @ np.asarray(P, dtype=float)[:3, :3] @ g.T
+    return PolarEstimate(
+        range_m=rho,
+        bearing_deg=math.degrees(math.atan2(r, f)),
+        z_m=d,
+        cov=0.5 * (cov + cov.T),
+        range_rate_mps=(f * vf + r * vr) / rho_safe,
+        bearing_rate_dps=(f * vr - r * vf) / rho_safe**2 / _DEG,
+    )
+
+
+# --------------------------------------------------------------------------------------------------------
+# State, inputs, outputs
+# --------------------------------------------------------------------------------------------------------
+
+
+def _frozen_array(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    out = np.array(a, dtype=float, copy=True).reshape(shape)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TrackState:
+    """The tracker's state between frames: an immutable value (compare fields, not with ``==``).
+
+    ``x`` (6,) and ``P`` (6×6) are the filter's mean and covariance over (f, r, d, v_f, v_r, v_d); they
+    are read-only copies and meaningful only while ``hits`` > 0 (a filter exists, confirmed or not).
+    """
+
+    config: TrackerConfig = field(default_factory=TrackerConfig)
+    x: np.ndarray = field(default_factory=lambda: _frozen_array(np.zeros(6), (6,)))
+    P: np.ndarray = field(default_factory=lambda: _frozen_array(np.zeros((6, 6)), (6, 6)))
+    t_ns: int | None = None
+    """Time of ``x``/``P`` (latest timestamp seen; never decreases). None before the first step."""
+    last_update_ns: int | None = None
+    """Time of the last measurement accepted by a filter (confirmed or tentative)."""
+    status: TrackStatus = "none"
+    hits: int = 0
+    """Measurements accepted by the current filter; 0: no filter."""
+    confirmed: bool = False
+    """The current filter has reached ``config.init_hits`` measurements."""
+    n_tracks: int = 0
+    """Tracks confirmed so far."""
+    n_gated: int = 0
+    """Measurements rejected by the gate so far."""
+    n_drops: int = 0
+    """Confirmed tracks dropped so far."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "x", _frozen_array(self.x, (6,)))
+        object.__setattr__(self, "P", _frozen_array(self.P, (6, 6)))
+
+
+@dataclass(frozen=True, slots=True)
+class TrackInput:
+    """One frame for the tracker: the message timestamp (integer ns), the frame's sequence number, and the
+    estimator's observation (None, or ``found`` False: no measurement this frame)."""
+
+    t_ns: int
+    frame_seq: int
+    observation: Observation | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TrackOutput:
+    """The tracker's result for one frame.
+
+    Estimates (position, uncertainties, velocities, rates) are None unless ``status`` is ``tracking`` or
+    ``coasting``; then they are finite floats at the frame's time (the filter's time if the timestamp
+    went backwards). Standard deviations propagate P to polar to first order.
+    """
+
+    status: TrackStatus
+    frame_seq: int
+    t_ns: int
+    range_m: float | None = None
+    bearing_deg: float | None = None
+    z_m: float | None = None
+    range_sd_m: float | None = None
+    bearing_sd_deg: float | None = None
+    z_sd_m: float | None = None
+    forward_m: float | None = None
+    right_m: float | None = None
+    down_m: float | None = None
+    v_forward_mps: float | None = None
+    v_right_mps: float | None = None
+    v_down_mps: float | None = None
+    range_rate_mps: float | None = None
+    bearing_rate_dps: float | None = None
+    gated: bool = False
+    """This frame's measurement was rejected by the gate (not applied)."""
+    innovation_d2: float | None = None
+    """Squared Mahalanobis distance of this frame's innovation, when a filter existed to test it."""
+    n_gated: int = 0
+    """Gated measurements so far (all tracks)."""
+    time_since_update_s: float | None = None
+    """Seconds since the last accepted measurement; None if there has been none."""
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """Plain ``str``/``int``/``float``/``bool``/None values; a non-finite float becomes None."""
+        out: dict[str, Any] = {}
+        for key, value in asdict(self).items():
+            if isinstance(value, float) and not math.isfinite(value):
+                value = None
+            out[key] = value
+        return out
+
+
+def initial_state(config: TrackerConfig | None = None) -> TrackState:
+    """The state before the first frame: no track (status ``none``), carrying ``config``."""
+    return TrackState(config=TrackerConfig() if config is None else config)
+
+
+# --------------------------------------------------------------------------------------------------------
+# The filter step
+# --------------------------------------------------------------------------------------------------------
+
+
+def _transition(dt: float) -> np.ndarray:
+    """F for the constant-velocity model over dt seconds (module docstring)."""
+    F = np.eye(6)
+    F[:3, 3:] = dt * np.eye(3)
+    return F
+
+
+def _process_noise(dt: float, q: float) -> np.ndarray:
+    """Q = q·[[dt³/3·I, dt²/2·I], [dt²/2·I, dt·I]] (filterpy's continuous white-noise model, ordered
+    [f r d v_f v_r v_d])."""
+    return np.asarray(
+        Q_continuous_white_noise(dim=2, dt=dt, spectral_density=q, block_size=3, order_by_dim=False),
+        dtype=float,
+    )
+
+
+def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray] | None:
+    """The observation as a Cartesian measurement (z (3,), R (3×3) positive definite), or None if there
+    is no usable one (not found, non-finite, range below ``min_range_m``, malformed covariance)."""
+    if obs is None or not obs.found:
+        return None
+    values = (obs.range_m, obs.bearing_deg, obs.z_m)
+    if not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
+        return None
+    if obs.range_m < cfg.min_range_m:
+        return None
+    cov = np.asarray(obs.cov, dtype=float)
+    if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
+        return None
+    # Symmetrise, clip negative eigenvalues (rounding in the estimator's propagation), add the floors.
+    cov = 0.5 * (cov + cov.T)
+    w, v = np.linalg.eigh(cov)
+    cov = (v * np.clip(w, 0.0, None)) @ v.T
+    floors = np.array([cfg.min_range_sd_m, cfg.min_bearing_sd_deg, cfg.min_z_sd_m]) ** 2
+    cov = cov + np.diag(np.maximum(floors, _VAR_EPS))
+    z, R = polar_to_cartesian(float(obs.range_m), float(obs.bearing_deg), float(obs.z_m), cov)
+    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
+        return None
+    return z, R
+
+
+def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """A new filter at the measurement: position z with covariance R, velocity 0 ± init_velocity_sd."""
+    x = np.concatenate([z, np.zeros(3)])
+    P = np.zeros((6, 6))
+    P[:3, :3] = R
+    P[3:, 3:] = np.eye(3) * cfg.init_velocity_sd_mps**2
+    return x, P
+
+
+def _kalman(x: np.ndarray, P: np.ndarray) -> KalmanFilter:
+    kf = KalmanFilter(dim_x=6, dim_z=3)
+    kf.x = np.array(x, dtype=float).reshape(6, 1)
+    kf.P = np.array(P, dtype=float)
+    kf.H = np.array(_H)
+    return kf
+
+
+def _finite(*arrays: np.ndarray) -> bool:
+    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput]:
+    """Advance the tracker by one frame. Pure: ``state`` and ``inputs`` are not modified.
+
+    1. Drop the filter if its last accepted measurement is older than ``drop_after_s`` (confirmed) or
+       ``init_max_gap_s`` (tentative).
+    2. Predict over dt = (t − t_prev)/1e9 s; dt ≤ 0 → no prediction.
+    3. With a usable measurement: gate it (d² = yᵀS⁻¹y, S = HPHᵀ + R) and update, or — with no filter —
+       start one from it. A tentative filter failing the gate restarts from the measurement.
+    """
+    cfg = state.config
+    t_in = operator.index(inputs.t_ns)
+    t_now = t_in if state.t_ns is None else max(state.t_ns, t_in)
+    dt = 0.0 if state.t_ns is None else (t_now - state.t_ns) / _NS_PER_S
+
+    x = np.array(state.x, dtype=float)
+    P = np.array(state.P, dtype=float)
+    hits, confirmed = state.hits, state.confirmed
+    last_update_ns = state.last_update_ns
+    n_tracks, n_gated, n_drops = state.n_tracks, state.n_gated, state.n_drops
+
+    # 1. Drop a stale filter (before predicting: no need to propagate over a long gap).
+    if hits > 0 and last_update_ns is not None:
+        limit_s = cfg.drop_after_s if confirmed else cfg.init_max_gap_s
+        if (t_now - last_update_ns) / _NS_PER_S > limit_s:
+            if confirmed:
+                n_drops += 1
+            hits, confirmed = 0, False
+
+    # 2. Predict.
+    if hits > 0 and dt > 0.0:
+        kf = _kalman(x, P)
+        kf.predict(F=_transition(dt), Q=_process_noise(dt, cfg.accel_psd_m2ps3))
+        x_pred, P_pred = kf.x.reshape(6), 0.5 * (kf.P + kf.P.T)
+        if _finite(x_pred, P_pred):
+            x, P = x_pred, P_pred
+        else:  # cannot happen for finite inputs short of overflow; never let NaN into the state
+            hits, confirmed = 0, False
+
+    # 3. Measurement.
+    meas = _measurement(inputs.observation, cfg)
+    accepted = gated = False
+    d2: float | None = None
+    if meas is not None:
+        z, R = meas
+        start_new = hits == 0
+        if hits > 0:
+            y = z - x[:3]
+            S = P[:3, :3] + R
+            d2 = float(y @ np.linalg.solve(S, y))
+            if math.isfinite(d2) and d2 <= cfg.gate_chi2:
+                kf = _kalman(x, P)
+                kf.update(z.reshape(3, 1), R=R)
+                x_upd, P_upd = kf.x.reshape(6), 0.5 * (kf.P + kf.P.T)
+                if _finite(x_upd, P_upd):
+                    x, P = x_upd, P_upd
+                    hits += 1
+                    accepted = True
+            elif confirmed:
+                gated = True
+                n_gated += 1
+            else:
+                start_new = True  # the tentative filter was inconsistent: restart it from here
+        if start_new:
+            x, P = _initial_filter(z, R, cfg)
+            hits, confirmed, accepted = 1, False, True
+        if accepted:
+            last_update_ns = t_now
+            if not confirmed and hits >= cfg.init_hits:
+                confirmed = True
+                n_tracks += 1
+
+    status: TrackStatus
+    if confirmed:
+        status = "tracking" if accepted else "coasting"
+    else:
+        status = "lost" if n_tracks > 0 else "none"
+
+    new_state = TrackState(
+        config=cfg,
+        x=x,
+        P=P,
+        t_ns=t_now,
+        last_update_ns=last_update_ns,
+        status=status,
+        hits=hits,
+        confirmed=confirmed,
+        n_tracks=n_tracks,
+        n_gated=n_gated,
+        n_drops=n_drops,
+    )
+    since = None if last_update_ns is None else (t_now - last_update_ns) / _NS_PER_S
+    out = TrackOutput(
+        status=status,
+        frame_seq=int(inputs.frame_seq),
+        t_ns=t_now,
+        gated=gated,
+        innovation_d2=d2,
+        n_gated=n_gated,
+        time_since_update_s=since,
+    )
+    if confirmed:
+        pol = cartesian_to_polar(x, P)
+        sd = np.sqrt(np.clip(np.diag(pol.cov), 0.0, None))
+        out = replace(
+            out,
+            range_m=pol.range_m,
+            bearing_deg=pol.bearing_deg,
+            z_m=pol.z_m,
+            range_sd_m=float(sd[0]),
+            bearing_sd_deg=float(sd[1]),
+            z_sd_m=float(sd[2]),
+            forward_m=float(x[0]),
+            right_m=float(x[1]),
+            down_m=float(x[2]),
+            v_forward_mps=float(x[3]),
+            v_right_mps=float(x[4]),
+            v_down_mps=float(x[5]),
+            range_rate_mps=pol.range_rate_mps,
+            bearing_rate_dps=pol.bearing_rate_dps,
+        )
+    return new_state, out
