@@ -380,12 +380,15 @@ def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarra
     is no usable one (not found, non-finite, range below ``min_range_m``, malformed covariance)."""
     if obs is None or not obs.found:
         return None
-    values = (obs.range_m, obs.bearing_deg, obs.z_m)
-    if not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
+    try:
+        rho, psi, down = float(obs.range_m), float(obs.bearing_deg), float(obs.z_m)
+        cov = np.array(obs.cov, dtype=float)
+    except (TypeError, ValueError):
         return None
-    if obs.range_m < cfg.min_range_m:
+    if not (math.isfinite(rho) and math.isfinite(psi) and math.isfinite(down)):
         return None
-    cov = np.asarray(obs.cov, dtype=float)
+    if rho <= 0.0 or rho < cfg.min_range_m:
+        return None
     if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
         return None
     # Symmetrise, clip negative eigenvalues (rounding in the estimator's propagation), add the floors.
@@ -394,7 +397,7 @@ def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarra
     cov = (v * np.clip(w, 0.0, None)) @ v.T
     floors = np.array([cfg.min_range_sd_m, cfg.min_bearing_sd_deg, cfg.min_z_sd_m]) ** 2
     cov = cov + np.diag(np.maximum(floors, _VAR_EPS))
-    z, R = polar_to_cartesian(float(obs.range_m), float(obs.bearing_deg), float(obs.z_m), cov)
+    z, R = polar_to_cartesian(rho, psi, down, cov)
     if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
         return None
     return z, R
@@ -449,15 +452,18 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
                 n_drops += 1
             hits, confirmed = 0, False
 
-    # 2. Predict.
-    if hits > 0 and dt > 0.0:
+    # 2. Predict (one filterpy filter per step, built from the state and read back).
+    kf: KalmanFilter | None = None
+    if hits > 0:
         kf = _kalman(x, P)
-        kf.predict(F=_transition(dt), Q=_process_noise(dt, cfg.accel_psd_m2ps3))
-        x_pred, P_pred = kf.x.reshape(6), 0.5 * (kf.P + kf.P.T)
-        if _finite(x_pred, P_pred):
-            x, P = x_pred, P_pred
-        else:  # cannot happen for finite inputs short of overflow; never let NaN into the state
-            hits, confirmed = 0, False
+        if dt > 0.0:
+            kf.predict(F=_transition(dt), Q=_process_noise(dt, cfg.accel_psd_m2ps3))
+            x_pred, P_pred = kf.x.reshape(6), 0.5 * (kf.P + kf.P.T)
+            if _finite(x_pred, P_pred):
+                x, P = x_pred, P_pred
+                kf.P = P.copy()
+            else:  # only on overflow: never let a non-finite value into the state
+                hits, confirmed, kf = 0, False, None
 
     # 3. Measurement.
     meas = _measurement(inputs.observation, cfg)
@@ -465,13 +471,16 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     d2: float | None = None
     if meas is not None:
         z, R = meas
-        start_new = hits == 0
-        if hits > 0:
+        start_new = kf is None
+        if kf is not None:
+            # Innovation y = z − Hx, S = HPHᵀ + R, d² = yᵀS⁻¹y (H selects the position).
             y = z - x[:3]
             S = P[:3, :3] + R
-            d2 = float(y @ np.linalg.solve(S, y))
+            try:
+                d2 = float(y @ np.linalg.solve(S, y))
+            except np.linalg.LinAlgError:
+                d2 = math.inf
             if math.isfinite(d2) and d2 <= cfg.gate_chi2:
-                kf = _kalman(x, P)
                 kf.update(z.reshape(3, 1), R=R)
                 x_upd, P_upd = kf.x.reshape(6), 0.5 * (kf.P + kf.P.T)
                 if _finite(x_upd, P_upd):

@@ -283,6 +283,12 @@ class Recorder:
         clock = self._clock
         t0 = clock.monotonic_ns()
         start_ns = clock.now_ns()
+        if self.camera.probe():
+            self.writer.metadata.update(
+                camera_width=str(self.camera.width),
+                camera_height=str(self.camera.height),
+                camera_fps_reported=f"{self.camera.fps:g}",
+            )
         self._write(self._calibration_item(start_ns, self.calibration.width, self.calibration.height))
         self.link.start()
         self.camera.start()

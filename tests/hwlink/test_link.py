@@ -164,3 +164,44 @@ def test_garbage_from_the_peer_is_counted_not_fatal() -> None:
     c = link.counters()
     assert c["checksum_errors"] >= 3 and c["resyncs"] >= 3 and c["timeouts"] >= 3
     assert all(s.telemetry.heading_deg == pytest.approx(12.3) for s in sink.of(TelemetrySample))
+
+
+def test_link_over_a_socket_url() -> None:
+    """pyserial's socket:// transport: a vehicle (the protocol's own vehicle side) behind a TCP port."""
+    import socket
+
+    proto = get_protocol("pro3")
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    stop = threading.Event()
+
+    def vehicle() -> None:
+        conn, _ = server.accept()
+        conn.settimeout(0.2)
+        parser = proto.make_command_parser()
+        with conn:
+            while not stop.is_set():
+                try:
+                    data = conn.recv(4096)
+                except TimeoutError:
+                    continue
+                if not data:
+                    return
+                for frame in parser.data_received(data):
+                    _, reply = proto.handle_request(frame, Telemetry(heading_deg=90.0, depth_m=1.5))
+                    conn.sendall(reply)
+
+    t = threading.Thread(target=vehicle, daemon=True)
+    t.start()
+    sink = Collector()
+    link = RovLink(f"socket://127.0.0.1:{port}", proto, clock=MonotonicClock(), sink=sink)
+    link.start()
+    try:
+        assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 10)
+    finally:
+        link.stop()
+        stop.set()
+        t.join(2)
+        server.close()
+    tel = sink.of(TelemetrySample)[-1].telemetry
+    assert tel.heading_deg == pytest.approx(90.0, abs=1.0) and tel.depth_m == pytest.approx(1.5, abs=0.1)

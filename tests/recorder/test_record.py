@@ -236,3 +236,43 @@ def test_committed_sample_log_reads_complete() -> None:
     assert j["complete"] and not j["truncated"]
     for topic in (lf.TOPIC_IMAGE, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH, lf.TOPIC_THRUSTERS, lf.TOPIC_TRUTH):
         assert j["topics"][topic]["count"] > 50 and j["topics"][topic]["gaps"] == 0
+
+
+def test_sigint_ends_with_a_complete_file(sim: SimProcess, tmp_path: Path) -> None:
+    out = tmp_path / "int.mcap"
+    proc = subprocess.Popen(
+        [*ROVLOG, "record", "--link", sim.link, "--camera", sim.camera, "--out", str(out), "--image-codec", "jpeg"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=20)
+    assert proc.returncode == 0, stderr
+    report = lf.ReadReport(str(out))
+    n = sum(1 for _ in lf.iter_log(out, report=report))
+    assert report.complete and n > 50
+    meta = report.metadata["rovlog"]
+    assert (meta["camera_width"], meta["camera_height"]) == ("640", "480")
+
+
+def test_vehicle_lost_mid_dive_is_logged_and_recording_goes_on(sim_factory: type[SimProcess], tmp_path: Path) -> None:
+    sim = sim_factory("--seed", "8")
+    out = tmp_path / "lost.mcap"
+    proc = subprocess.Popen(
+        [*ROVLOG, "record", "--link", sim.link, "--camera", sim.camera, "--out", str(out), "--duration", "5"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    time.sleep(2.0)
+    sim.stop()  # the tether is cut: the pty and the camera stream both go away
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 0, stderr
+    assert "link disconnected" in stderr and "camera" in stderr
+    report = lf.ReadReport(str(out))
+    msgs = list(lf.iter_log(out, report=report))
+    assert report.complete
+    events = [json.loads(m.data) for m in msgs if m.topic == lf.TOPIC_LINK_STATUS]
+    assert any(e["component"] == "link" and e["state"] == "disconnected" for e in events)
+    assert any(e["component"] == "camera" and e["state"] in ("reconnecting", "unavailable") for e in events)
+    counters = [e for e in events if e["kind"] == "counters"]
+    assert counters[-1]["counters"]["camera_frames"] > 20
+    assert max(m.log_time for m in msgs if m.topic == lf.TOPIC_LINK_STATUS) > min(m.log_time for m in msgs) + 4e9
