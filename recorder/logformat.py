@@ -30,6 +30,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from hwlink.camera_model import CameraIntrinsics
+from hwlink.messages import Telemetry, ThrusterCommand
 from recorder.errors import IncompatibleLogVersion, LogFormatError, NotAnMcapFile
 
 log = logging.getLogger(__name__)
@@ -181,6 +182,41 @@ TRUTH = JsonTopic(
     },
     ("frame_seq", "render_time_ns", "fish_in_view", "relative"),
 )
+
+
+def encode_compass(t: Telemetry) -> bytes | None:
+    """``/rov/compass`` from a vehicle reply; None when the reply carries no heading."""
+    if t.heading_deg is None:
+        return None
+    return COMPASS.encode({"heading_deg": t.heading_deg, "pitch_deg": t.pitch_deg, "roll_deg": t.roll_deg})
+
+
+def encode_depth(t: Telemetry) -> bytes | None:
+    """``/rov/depth`` from a vehicle reply; None when the reply carries no depth."""
+    if t.depth_m is None:
+        return None
+    return DEPTH.encode(
+        {
+            "depth_m": t.depth_m,
+            "pressure_mbar": t.pressure_mbar,
+            "water_temp_c": t.water_temp_c,
+            "tether_voltage_v": t.tether_voltage_v,
+        }
+    )
+
+
+def encode_thrusters(c: ThrusterCommand, source: str) -> bytes:
+    """``/rov/thrusters``: the command as written to the link, and who asked for it."""
+    return THRUSTERS.encode(
+        {
+            "port": c.port,
+            "starboard": c.starboard,
+            "vertical": c.vertical,
+            "lights": c.lights,
+            "camera_tilt_deg": c.camera_tilt_deg,
+            "source": source,
+        }
+    )
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -198,30 +198,14 @@ class Recorder:
 
     def _on_link(self, msg: LinkMessage) -> None:
         if isinstance(msg, TelemetrySample):
-            t = msg.telemetry
             self.telemetry += 1
-            if t.heading_deg is not None:
-                compass = {"heading_deg": t.heading_deg, "pitch_deg": t.pitch_deg, "roll_deg": t.roll_deg}
-                self._put((lf.TOPIC_COMPASS, msg.t_ns, msg.t_ns, msg.cycle, lf.COMPASS.encode(compass)))
-            if t.depth_m is not None:
-                depth = {
-                    "depth_m": t.depth_m,
-                    "pressure_mbar": t.pressure_mbar,
-                    "water_temp_c": t.water_temp_c,
-                    "tether_voltage_v": t.tether_voltage_v,
-                }
-                self._put((lf.TOPIC_DEPTH, msg.t_ns, msg.t_ns, msg.cycle, lf.DEPTH.encode(depth)))
+            for topic, data in ((lf.TOPIC_COMPASS, lf.encode_compass(msg.telemetry)),
+                                (lf.TOPIC_DEPTH, lf.encode_depth(msg.telemetry))):  # fmt: skip
+                if data is not None:
+                    self._put((topic, msg.t_ns, msg.t_ns, msg.cycle, data))
         elif isinstance(msg, CommandSample):
-            c = msg.command
-            cmd = {
-                "port": c.port,
-                "starboard": c.starboard,
-                "vertical": c.vertical,
-                "lights": c.lights,
-                "camera_tilt_deg": c.camera_tilt_deg,
-                "source": msg.source,
-            }
-            self._put((lf.TOPIC_THRUSTERS, msg.t_ns, msg.t_ns, msg.seq, lf.THRUSTERS.encode(cmd)))
+            data = lf.encode_thrusters(msg.command, msg.source)
+            self._put((lf.TOPIC_THRUSTERS, msg.t_ns, msg.t_ns, msg.seq, data))
         elif isinstance(msg, LinkEvent):
             self._status_event(msg.t_ns, "link", msg.state, msg.message, msg.counters)
 
