@@ -1,0 +1,267 @@
+"""The visual-servo controller seed 000 proposes (§3, §7) and never builds.
+
+From the tracked range ρ, bearing ψ and height Z of the fish, and the vehicle's compass and depth gauge,
+compute port, starboard and vertical thruster commands (u_l, u_r, u_z in the paper) that hold the fish
+centred in the image at a desired range.
+
+- Yaw from bearing: the heading set-point is the compass heading plus the bearing, so the compass is the
+  inner reference and the derivative acts on the measured heading (no derivative kick when ψ jumps).
+- Surge from the range error ρ − ρ*.
+- Heave from Z: the depth set-point is the gauge depth plus Z; the derivative acts on the measured depth.
+- One PID per axis with anti-windup (conditional integration plus an integral clamp) and derivative on
+  measurement, low-pass filtered.
+- Differential-drive mixing, port = surge + yaw, starboard = surge − yaw (port forward and starboard back
+  turns the vehicle to starboard, heading increasing), giving yaw priority when the sum saturates.
+- Slew-rate limits on every thruster; never more than ``max_thrust``.
+- Target lost: the last command decays to zero within ``lost_decay_s``; then an optional bounded search
+  (a slow turn towards where the fish was last seen, for at most ``search_duration_s``), then stop.
+- Manual override always wins; ``stop`` stops everything.
+
+Same shape as the estimator and tracker: ``step(state, inputs) -> (state, outputs)``, pure.
+Units: commands −1…1 (positive port/starboard push forward, positive vertical pushes *down*).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any, Literal
+
+Mode = Literal["tracking", "coasting", "searching", "stopped", "manual"]
+
+
+@dataclass(frozen=True, slots=True)
+class PidGains:
+    """One axis. ``kp`` per unit of error, ``ki`` per unit·s, ``kd`` per unit/s; ``i_limit`` bounds the
+    integral's contribution (anti-windup); ``d_filter_s`` is the derivative's low-pass time constant."""
+
+    kp: float
+    ki: float = 0.0
+    kd: float = 0.0
+    i_limit: float = 0.3
+    d_filter_s: float = 0.1
+    out_limit: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerConfig:
+    """Every gain and limit of the controller. Errors: degrees (yaw), metres (surge, heave)."""
+
+    desired_range_m: float = 1.0
+    yaw: PidGains = field(default_factory=lambda: PidGains(kp=0.025, ki=0.004, kd=0.004, i_limit=0.15, out_limit=0.8))
+    surge: PidGains = field(default_factory=lambda: PidGains(kp=0.9, ki=0.08, kd=0.0, i_limit=0.2, out_limit=0.8))
+    heave: PidGains = field(default_factory=lambda: PidGains(kp=1.5, ki=0.2, kd=0.4, i_limit=0.3, out_limit=0.8))
+    max_thrust: float = 1.0  # no thruster command ever exceeds this magnitude
+    slew_per_s: float = 3.0  # largest change of any thruster command per second
+    range_deadband_m: float = 0.03
+    lost_decay_s: float = 1.0  # after the target is lost, the last command reaches zero within this time
+    search: bool = True
+    search_yaw: float = 0.25  # yaw command while searching (towards the side the fish was last seen)
+    search_duration_s: float = 20.0
+    max_dt_s: float = 0.5  # longer gaps between steps do not integrate (a stalled loop is not error)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> ControllerConfig:
+        known = {f.name for f in fields(ControllerConfig)}
+        for key in d:
+            if key not in known:
+                raise ValueError(f"controller: unknown key {key!r} (known: {', '.join(sorted(known))})")
+        kwargs: dict[str, Any] = {}
+        for key, value in d.items():
+            if key in ("yaw", "surge", "heave"):
+                gk = {f.name for f in fields(PidGains)}
+                for k in value:
+                    if k not in gk:
+                        raise ValueError(f"controller.{key}: unknown key {k!r} (known: {', '.join(sorted(gk))})")
+                kwargs[key] = PidGains(**{k: float(v) for k, v in value.items()})
+            elif key == "search":
+                kwargs[key] = bool(value)
+            else:
+                kwargs[key] = float(value)
+        return ControllerConfig(**kwargs)
+
+
+@dataclass(frozen=True, slots=True)
+class Target:
+    """What the tracker says about the fish this step (camera-frame conventions of ``/sim/truth``)."""
+
+    status: str  # "tracking", "coasting", "lost" or "none"
+    range_m: float = math.nan
+    bearing_deg: float = math.nan
+    z_m: float = math.nan
+
+
+@dataclass(frozen=True, slots=True)
+class ManualCommand:
+    port: float = 0.0
+    starboard: float = 0.0
+    vertical: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class ControlInput:
+    t_ns: int
+    frame_seq: int
+    target: Target | None
+    heading_deg: float | None = None  # latest compass heading
+    depth_m: float | None = None  # latest depth gauge reading
+    manual: ManualCommand | None = None  # an operator's command: always wins
+    stop: bool = False  # the operator's stop key: all thrusters to zero
+
+
+@dataclass(frozen=True, slots=True)
+class PidState:
+    integral: float = 0.0
+    last_measurement: float | None = None
+    d_filtered: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerState:
+    t_ns: int | None = None
+    yaw: PidState = PidState()
+    surge: PidState = PidState()
+    heave: PidState = PidState()
+    port: float = 0.0
+    starboard: float = 0.0
+    vertical: float = 0.0
+    mode: Mode = "stopped"
+    lost_since_ns: int | None = None
+    lost_port: float = 0.0  # the command held when the target was lost, decaying
+    lost_starboard: float = 0.0
+    lost_vertical: float = 0.0
+    last_bearing_deg: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class ControlOutput:
+    frame_seq: int
+    port: float
+    starboard: float
+    vertical: float
+    mode: Mode
+    yaw_cmd: float = 0.0
+    surge_cmd: float = 0.0
+    heave_cmd: float = 0.0
+
+    def to_json_dict(self) -> dict[str, Any]:
+        return {
+            "frame_seq": self.frame_seq,
+            "port": self.port,
+            "starboard": self.starboard,
+            "vertical": self.vertical,
+            "mode": self.mode,
+            "yaw_cmd": self.yaw_cmd,
+            "surge_cmd": self.surge_cmd,
+            "heave_cmd": self.heave_cmd,
+        }
+
+
+def initial_state() -> ControllerState:
+    return ControllerState()
+
+
+def _clip(x: float, limit: float) -> float:
+    return -limit if x < -limit else limit if x > limit else x
+
+
+def wrap_deg(a: float) -> float:
+    """Angle to (−180, 180]."""
+    a = math.fmod(a + 180.0, 360.0)
+    if a <= 0.0:
+        a += 360.0
+    return a - 180.0
+
+
+def pid_step(
+    g: PidGains, s: PidState, error: float, measurement: float, dt: float, wrap: bool = False
+) -> tuple[PidState, float]:
+    """u = kp·e + ki·∫e dt − kd·dm/dt (derivative on measurement, first-order filtered), anti-windup."""
+    d_raw = 0.0
+    if s.last_measurement is not None and dt > 0:
+        dm = measurement - s.last_measurement
+        d_raw = (wrap_deg(dm) if wrap else dm) / dt
+    alpha = dt / (g.d_filter_s + dt) if dt > 0 else 0.0
+    d_f = s.d_filtered + alpha * (d_raw - s.d_filtered)
+    p_term = g.kp * error
+    d_term = -g.kd * d_f
+    integral = s.integral
+    i_term = g.ki * integral
+    u_unsat = p_term + i_term + d_term
+    # conditional integration: do not integrate further into saturation
+    if dt > 0 and g.ki > 0 and not (abs(u_unsat) >= g.out_limit and u_unsat * error > 0):
+        integral = integral + error * dt
+        integral = _clip(integral, g.i_limit / g.ki)
+    u = _clip(p_term + g.ki * integral + d_term, g.out_limit)
+    return PidState(integral, measurement, d_f), u
+
+
+def mix(surge: float, yaw: float, vertical: float, max_thrust: float) -> tuple[float, float, float]:
+    """port = surge + yaw, starboard = surge − yaw; when saturating, surge gives way to yaw."""
+    yaw = _clip(yaw, max_thrust)
+    room = max_thrust - abs(yaw)
+    surge = _clip(surge, room)
+    return surge + yaw, surge - yaw, _clip(vertical, max_thrust)
+
+
+def _slew(prev: float, target: float, max_step: float) -> float:
+    return prev + _clip(target - prev, max_step)
+
+
+def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig) -> tuple[ControllerState, ControlOutput]:
+    """One control step. Pure: the same state, inputs and config always give the same result."""
+    c = config
+    dt = 0.0 if state.t_ns is None else max(0.0, (inputs.t_ns - state.t_ns) / 1e9)
+    integrate_dt = dt if dt <= c.max_dt_s else 0.0
+    max_step = c.slew_per_s * dt if state.t_ns is not None else c.max_thrust
+
+    def finish(s: ControllerState, port: float, stbd: float, vert: float, mode: Mode, yaw: float = 0.0,
+               surge: float = 0.0, heave: float = 0.0, slew: bool = True) -> tuple[ControllerState, ControlOutput]:  # fmt: skip
+        if slew:
+            port, stbd, vert = (_slew(s.port, port, max_step), _slew(s.starboard, stbd, max_step),
+                                _slew(s.vertical, vert, max_step))  # fmt: skip
+        port, stbd, vert = _clip(port, c.max_thrust), _clip(stbd, c.max_thrust), _clip(vert, c.max_thrust)
+        ns = replace(s, t_ns=inputs.t_ns, port=port, starboard=stbd, vertical=vert, mode=mode)
+        return ns, ControlOutput(inputs.frame_seq, port, stbd, vert, mode, yaw, surge, heave)
+
+    if inputs.stop:  # the operator's stop: immediate, no slew, controller reset
+        return finish(replace(initial_state(), lost_since_ns=None), 0.0, 0.0, 0.0, "stopped", slew=False)
+    if inputs.manual is not None:
+        m = inputs.manual
+        fresh = replace(state, yaw=PidState(), surge=PidState(), heave=PidState(), lost_since_ns=None)
+        return finish(fresh, m.port, m.starboard, m.vertical, "manual", slew=False)
+
+    t = inputs.target
+    visible = t is not None and t.status in ("tracking", "coasting") and math.isfinite(t.bearing_deg)
+    if visible and inputs.heading_deg is not None and inputs.depth_m is not None:
+        assert t is not None
+        # yaw: heading set-point = heading + ψ, error = ψ; derivative on the compass heading
+        ys, yaw = pid_step(c.yaw, state.yaw, t.bearing_deg, inputs.heading_deg, integrate_dt, wrap=True)
+        # surge: range error, with a small dead band; no derivative on a noisy monocular range
+        err_r = t.range_m - c.desired_range_m
+        err_r = 0.0 if abs(err_r) < c.range_deadband_m else err_r
+        ss, surge = pid_step(c.surge, state.surge, err_r, t.range_m, integrate_dt)
+        # heave: depth set-point = depth + Z, error = Z; derivative on the depth gauge
+        hs, heave = pid_step(c.heave, state.heave, t.z_m, inputs.depth_m, integrate_dt)
+        port, stbd, vert = mix(surge, yaw, heave, c.max_thrust)
+        mode: Mode = "tracking" if t.status == "tracking" else "coasting"
+        s = replace(state, yaw=ys, surge=ss, heave=hs, lost_since_ns=None, last_bearing_deg=t.bearing_deg)
+        return finish(s, port, stbd, vert, mode, yaw, surge, heave)
+
+    # target lost (or no telemetry to servo against): decay, then search, then stop
+    s = state
+    if s.lost_since_ns is None:
+        s = replace(s, lost_since_ns=inputs.t_ns, lost_port=s.port, lost_starboard=s.starboard,
+                    lost_vertical=s.vertical, yaw=PidState(), surge=PidState(), heave=PidState())  # fmt: skip
+    assert s.lost_since_ns is not None
+    lost_s = (inputs.t_ns - s.lost_since_ns) / 1e9
+    if lost_s < c.lost_decay_s:
+        k = 1.0 - lost_s / c.lost_decay_s  # linear decay: zero at lost_decay_s exactly
+        return finish(s, k * s.lost_port, k * s.lost_starboard, k * s.lost_vertical, "coasting", slew=False)
+    if c.search and lost_s < c.lost_decay_s + c.search_duration_s:
+        turn = math.copysign(min(c.search_yaw, c.max_thrust), s.last_bearing_deg or 1.0)
+        return finish(s, turn, -turn, 0.0, "searching")
+    return finish(s, 0.0, 0.0, 0.0, "stopped", slew=False)

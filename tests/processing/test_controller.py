@@ -1,0 +1,169 @@
+"""The visual-servo controller: step responses, saturation, loss handling, overrides, closed loop."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from processing import controller as C
+
+CFG = C.ControllerConfig()
+DT = 50_000_000  # 20 Hz
+
+
+def run(targets: list[C.Target | None], cfg: C.ControllerConfig = CFG, heading: float = 90.0, depth: float = 2.0,
+        **kw: object) -> list[C.ControlOutput]:  # fmt: skip
+    s = C.initial_state()
+    outs = []
+    for k, t in enumerate(targets):
+        s, o = C.step(s, C.ControlInput(t_ns=k * DT, frame_seq=k, target=t, heading_deg=heading, depth_m=depth, **kw), cfg)  # type: ignore[arg-type]
+        outs.append(o)
+    return outs
+
+
+def tracking(r: float = 1.0, b: float = 0.0, z: float = 0.0) -> C.Target:
+    return C.Target("tracking", r, b, z)
+
+
+def test_fish_to_the_right_turns_right_and_far_fish_surges() -> None:
+    o = run([tracking(b=10.0)] * 20)[-1]
+    assert o.mode == "tracking" and o.port > o.starboard and o.yaw_cmd > 0
+    o = run([tracking(r=1.5)] * 20)[-1]
+    assert o.port > 0 and o.starboard > 0 and o.port == pytest.approx(o.starboard)
+    o = run([tracking(r=0.6)] * 20)[-1]
+    assert o.port < 0 and o.starboard < 0  # too close: back off
+    o = run([tracking(z=0.2)] * 20)[-1]
+    assert o.vertical > 0  # fish below: push down
+
+
+def test_at_the_set_point_nothing_moves() -> None:
+    o = run([tracking()] * 40)[-1]
+    assert (o.port, o.starboard, o.vertical) == (0.0, 0.0, 0.0)
+
+
+def test_mixing_gives_yaw_priority_when_saturating() -> None:
+    port, stbd, vert = C.mix(surge=0.9, yaw=0.5, vertical=2.0, max_thrust=1.0)
+    assert port - stbd == pytest.approx(1.0)  # the full yaw difference survives
+    assert max(abs(port), abs(stbd)) <= 1.0 and vert == 1.0
+    assert (port + stbd) / 2 == pytest.approx(0.5)  # surge gave way
+
+
+def test_slew_rate_is_limited() -> None:
+    outs = run([tracking(r=3.0, b=30.0)] * 10)
+    max_step = CFG.slew_per_s * DT / 1e9
+    for a, b in zip(outs[1:], outs[2:], strict=False):
+        assert abs(b.port - a.port) <= max_step + 1e-12 and abs(b.starboard - a.starboard) <= max_step + 1e-12
+
+
+def test_anti_windup_bounds_the_integral() -> None:
+    outs = run([tracking(b=80.0)] * 400)  # 20 s of a large, saturating error
+    s = C.initial_state()
+    for k in range(400):
+        s, _ = C.step(s, C.ControlInput(k * DT, k, tracking(b=80.0), 90.0, 2.0), CFG)
+    assert abs(CFG.yaw.ki * s.yaw.integral) <= CFG.yaw.i_limit + 1e-12
+    assert outs[-1].yaw_cmd == pytest.approx(CFG.yaw.out_limit)
+    # and when the error flips, the command follows quickly instead of unwinding a huge integral
+    for k in range(400, 420):
+        s, o = C.step(s, C.ControlInput(k * DT, k, tracking(b=-20.0), 90.0, 2.0), CFG)
+    assert o.yaw_cmd < 0
+
+
+def test_derivative_acts_on_measurement_not_on_a_bearing_jump() -> None:
+    g = C.PidGains(kp=0.0, ki=0.0, kd=1.0, d_filter_s=0.0, out_limit=100.0)
+    s = C.PidState()
+    s, u0 = C.pid_step(g, s, error=0.0, measurement=10.0, dt=0.05)
+    s, u1 = C.pid_step(g, s, error=30.0, measurement=10.0, dt=0.05)  # set-point jump, vehicle still
+    assert u1 == 0.0
+    s, u2 = C.pid_step(g, s, error=30.0, measurement=11.0, dt=0.05)  # the vehicle turns: damping
+    assert u2 < 0
+    # the compass wraps: 359 → 1 is +2°, not −358°
+    s = C.PidState(last_measurement=359.0)
+    _, u = C.pid_step(g, s, error=0.0, measurement=1.0, dt=0.1, wrap=True)
+    assert u == pytest.approx(-20.0)
+
+
+def test_lost_target_decays_then_searches_then_stops() -> None:
+    cfg = C.ControllerConfig(lost_decay_s=1.0, search=True, search_duration_s=2.0)
+    outs = run([tracking(r=1.6, b=8.0)] * 40 + [C.Target("lost")] * 100, cfg)
+    held = outs[39]
+    assert held.port > 0
+    decay = outs[40:60]  # the first second after the loss
+    assert all(o.mode == "coasting" for o in decay)
+    assert all(abs(b.port) <= abs(a.port) + 1e-12 for a, b in zip(decay, decay[1:], strict=False))
+    assert outs[60].mode == "searching"  # exactly at lost_decay_s the hold is over
+    search = [o for o in outs if o.mode == "searching"]
+    assert all(abs(o.port) <= cfg.search_yaw + 1e-12 and abs(o.starboard) <= cfg.search_yaw + 1e-12 for o in search)
+    assert all(o.port == pytest.approx(-o.starboard) for o in search[5:])  # once the slew has settled
+    assert search[-1].port > 0  # turning towards the side the fish was last seen (right)
+    assert outs[-1].mode == "stopped" and (outs[-1].port, outs[-1].starboard, outs[-1].vertical) == (0, 0, 0)
+    off = C.ControllerConfig(lost_decay_s=0.5, search=False)
+    outs = run([tracking(r=1.6)] * 20 + [None] * 20, off)
+    assert outs[-1].mode == "stopped" and outs[-1].port == 0.0
+    assert all(o.mode != "searching" for o in outs)
+
+
+def test_manual_override_wins_and_stop_stops() -> None:
+    outs = run([tracking(b=20.0)] * 5, manual=C.ManualCommand(0.3, 0.3, -0.2))
+    assert all(o.mode == "manual" and (o.port, o.starboard, o.vertical) == (0.3, 0.3, -0.2) for o in outs)
+    outs = run([tracking(r=2.0, b=20.0)] * 5, stop=True)
+    assert all(o.mode == "stopped" and (o.port, o.starboard, o.vertical) == (0.0, 0.0, 0.0) for o in outs)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.one_of(
+            st.none(),
+            st.builds(
+                C.Target,
+                st.sampled_from(["tracking", "coasting", "lost", "none"]),
+                st.floats(0.05, 20), st.floats(-179, 179), st.floats(-5, 5),
+            ),
+        ),
+        max_size=60,
+    ),
+    st.floats(0.1, 1.0),
+)
+def test_thrust_never_exceeds_the_limit(targets: list[C.Target | None], max_thrust: float) -> None:
+    cfg = C.ControllerConfig(max_thrust=max_thrust)
+    for o in run(targets, cfg):
+        assert max(abs(o.port), abs(o.starboard), abs(o.vertical)) <= max_thrust + 1e-12
+        assert all(math.isfinite(v) for v in (o.port, o.starboard, o.vertical))
+
+
+def test_pure_and_deterministic() -> None:
+    targets = [tracking(r=1.0 + 0.01 * k, b=math.sin(k / 5) * 10, z=0.05) for k in range(50)]
+    assert run(targets) == run(targets)
+
+
+def test_config_round_trip_and_unknown_keys() -> None:
+    d = CFG.to_dict()
+    assert C.ControllerConfig.from_dict(d) == CFG
+    with pytest.raises(ValueError, match="'yaw_gain'"):
+        C.ControllerConfig.from_dict({"yaw_gain": 1.0})
+    with pytest.raises(ValueError, match=r"controller\.yaw: unknown key 'kq'"):
+        C.ControllerConfig.from_dict({"yaw": {"kq": 1.0}})
+
+
+def test_closed_loop_on_the_simulated_vehicle_with_perfect_tracking() -> None:
+    """The gains hold a swimming fish centred on the simulator's dynamics (truth as the tracker)."""
+    from hwlink.messages import ThrusterCommand
+    from hwlink.sim.world import World, WorldConfig, relative_truth
+
+    w = World(WorldConfig(seed=1))
+    s = C.initial_state()
+    bearings, ranges = [], []
+    for k in range(20 * 40):
+        tr = relative_truth(w).to_json_dict()
+        rel = tr["relative"]
+        target = C.Target("tracking", rel["range_m"], rel["bearing_deg"], rel["z_m"]) if tr["fish_in_view"] else None
+        s, o = C.step(s, C.ControlInput(k * DT, k, target, w.vehicle.heading_deg, w.vehicle.depth_m), CFG)
+        w.step(0.05, ThrusterCommand(o.port, o.starboard, o.vertical))
+        assert tr["fish_in_view"]
+        bearings.append(abs(rel["bearing_deg"]))
+        ranges.append(abs(rel["range_m"] - CFG.desired_range_m))
+    assert sum(b <= 5 for b in bearings) / len(bearings) >= 0.9
+    assert sum(r <= 0.15 for r in ranges) / len(ranges) >= 0.8

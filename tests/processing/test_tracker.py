@@ -1,0 +1,598 @@
+"""Stage 7 — the tracker (processing.tracker): Kalman filter over the per-frame relative position."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from processing.observation import Observation
+from processing.tracker import (
+    TrackerConfig,
+    TrackInput,
+    TrackOutput,
+    TrackState,
+    cartesian_to_polar,
+    initial_state,
+    polar_to_cartesian,
+    step,
+)
+
+FRAME_NS = 50_000_000  # 20 Hz
+ESTIMATE_FIELDS = (
+    "range_m",
+    "bearing_deg",
+    "z_m",
+    "range_sd_m",
+    "bearing_sd_deg",
+    "z_sd_m",
+    "forward_m",
+    "right_m",
+    "down_m",
+    "v_forward_mps",
+    "v_right_mps",
+    "v_down_mps",
+    "range_rate_mps",
+    "bearing_rate_dps",
+)
+
+
+# -- helpers ------------------------------------------------------------------------------------------------
+
+
+def to_polar(pos: np.ndarray) -> np.ndarray:
+    f, r, d = pos
+    return np.array([math.hypot(f, r), math.degrees(math.atan2(r, f)), d])
+
+
+def meas_cov(range_m: float) -> np.ndarray:
+    """Measurement covariance of (range, bearing, z): 8 % range, 1.5°, 2 cm — the paper's order of size."""
+    return np.diag([(0.08 * range_m) ** 2, 1.5**2, 0.02**2])
+
+
+def noisy_obs(pos: np.ndarray, rng: np.random.Generator) -> Observation:
+    true = to_polar(pos)
+    cov = meas_cov(true[0])
+    m = true + rng.standard_normal(3) * np.sqrt(np.diag(cov))
+    return Observation(found=True, range_m=float(m[0]), bearing_deg=float(m[1]), z_m=float(m[2]), cov=cov)
+
+
+def exact_obs(range_m: float, bearing_deg: float, z_m: float, cov: np.ndarray | None = None) -> Observation:
+    return Observation(
+        found=True, range_m=range_m, bearing_deg=bearing_deg, z_m=z_m,
+        cov=meas_cov(range_m) if cov is None else cov,
+    )
+
+
+def run(
+    inputs: list[TrackInput], state: TrackState | None = None
+) -> tuple[list[TrackState], list[TrackOutput]]:
+    s = initial_state() if state is None else state
+    states, outs = [], []
+    for inp in inputs:
+        s, out = step(s, inp)
+        states.append(s)
+        outs.append(out)
+    return states, outs
+
+
+def cv_truth(t_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity target: 1.6 m ahead, 0.4 m left, 0.15 m below, swimming at ≈0.13 m/s."""
+    p0 = np.array([1.6, -0.4, 0.15])
+    v = np.array([-0.1, 0.08, -0.01])
+    return p0 + v * t_s, v
+
+
+def steady_track(n: int = 40, config: TrackerConfig | None = None) -> tuple[TrackState, TrackOutput]:
+    """A track on a fish sitting still at (1 m, 5°, 0.1 m), noise-free measurements, n frames."""
+    s = initial_state(config)
+    out = None
+    for k in range(n):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, exact_obs(1.0, 5.0, 0.1)))
+    assert out is not None and out.status == "tracking"
+    return s, out
+
+
+# -- config -------------------------------------------------------------------------------------------------
+
+
+def test_config_round_trip_plain_types() -> None:
+    cfg = TrackerConfig()
+    d = cfg.to_dict()
+    assert all(type(v) in (int, float) for v in d.values())
+    assert TrackerConfig.from_dict(d) == cfg
+    custom = TrackerConfig.from_dict({"gate_chi2": 16, "init_hits": 3})
+    assert custom.gate_chi2 == 16.0 and type(custom.gate_chi2) is float and custom.init_hits == 3
+    assert TrackerConfig.from_dict(custom.to_dict()) == custom
+    assert TrackerConfig.from_dict({}) == cfg
+
+
+def test_config_rejects_unknown_key_naming_it() -> None:
+    with pytest.raises(ValueError, match="gate_chi"):
+        TrackerConfig.from_dict({"gate_chi": 9.0})
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"gate_chi2": 0.0},
+        {"drop_after_s": -1.0},
+        {"accel_psd_m2ps3": -0.1},
+        {"init_hits": 0},
+        {"init_hits": 2.0},
+        {"init_velocity_sd_mps": math.nan},
+        {"drop_after_s": True},
+        {"min_range_sd_m": "0.01"},
+    ],
+)
+def test_config_rejects_invalid_values(bad: dict[str, object]) -> None:
+    (key,) = bad
+    with pytest.raises(ValueError, match=key):
+        TrackerConfig.from_dict(bad)
+
+
+# -- conversions --------------------------------------------------------------------------------------------
+
+
+def numerical_jacobian(fn: Callable[[np.ndarray], np.ndarray], p: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    cols = []
+    for i in range(len(p)):
+        dp = np.zeros(len(p))
+        dp[i] = h
+        cols.append((fn(p + dp) - fn(p - dp)) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
+def test_polar_to_cartesian_is_the_jacobian_propagation() -> None:
+    p = np.array([1.3, -25.0, 0.2])
+
+    def fwd(q: np.ndarray) -> np.ndarray:
+        return polar_to_cartesian(q[0], q[1], q[2], np.eye(3))[0]
+
+    mean, cov = polar_to_cartesian(p[0], p[1], p[2], np.diag([0.01, 4.0, 1e-3]))
+    psi = math.radians(p[1])
+    np.testing.assert_allclose(mean, [1.3 * math.cos(psi), 1.3 * math.sin(psi), 0.2])
+    j = numerical_jacobian(fwd, p)
+    np.testing.assert_allclose(cov, j @ np.diag([0.01, 4.0, 1e-3]) @ j.T, rtol=1e-6, atol=1e-12)
+    # Back to polar: the mean round-trips and the covariance too (G = J⁻¹).
+    x = np.concatenate([mean, [0.1, -0.2, 0.0]])
+    P = np.zeros((6, 6))
+    P[:3, :3] = cov
+    pol = cartesian_to_polar(x, P)
+    np.testing.assert_allclose([pol.range_m, pol.bearing_deg, pol.z_m], p, rtol=1e-12)
+    np.testing.assert_allclose(pol.cov, np.diag([0.01, 4.0, 1e-3]), rtol=1e-9, atol=1e-12)
+
+
+def test_polar_rates_match_finite_differences() -> None:
+    x = np.array([0.9, 0.3, -0.1, -0.15, 0.25, 0.05])
+    pol = cartesian_to_polar(x, np.eye(6))
+    h = 1e-6
+    ahead = to_polar(x[:3] + h * x[3:])
+    behind = to_polar(x[:3] - h * x[3:])
+    rates = (ahead - behind) / (2 * h)
+    assert pol.range_rate_mps == pytest.approx(rates[0], rel=1e-6)
+    assert pol.bearing_rate_dps == pytest.approx(rates[1], rel=1e-6)
+
+
+# -- the filter on a constant-velocity target ---------------------------------------------------------------
+
+
+def constant_velocity_run(
+    config: TrackerConfig, seed: int, n: int = 240
+) -> dict[str, np.ndarray]:
+    """12 s of a constant-velocity target at 20 Hz with seeded Gaussian polar noise; after a 3 s burn-in:
+    raw and filtered polar errors, filtered sds, velocity errors and reported velocity sds, range-rate
+    errors."""
+    rng = np.random.default_rng(seed)
+    rec: dict[str, list[np.ndarray]] = {k: [] for k in ("raw", "filt", "sd", "vel", "vel_sd", "rate")}
+    s = initial_state(config)
+    for k in range(n):
+        t = k * FRAME_NS / 1e9
+        pos, v = cv_truth(t)
+        obs = noisy_obs(pos, rng)
+        s, out = step(s, TrackInput(k * FRAME_NS, k, obs))
+        assert out.status in ("tracking", "coasting")
+        if t < 3.0:
+            continue
+        true = to_polar(pos)
+        rec["raw"].append(np.array([obs.range_m, obs.bearing_deg, obs.z_m]) - true)
+        rec["filt"].append(np.array([out.range_m, out.bearing_deg, out.z_m]) - true)
+        rec["sd"].append(np.array([out.range_sd_m, out.bearing_sd_deg, out.z_sd_m]))
+        rec["vel"].append(np.array([out.v_forward_mps, out.v_right_mps, out.v_down_mps]) - v)
+        rec["vel_sd"].append(np.sqrt(np.diag(s.P)[3:]))
+        f, r = pos[:2]
+        rec["rate"].append(np.array([out.range_rate_mps - (f * v[0] + r * v[1]) / math.hypot(f, r)]))
+    return {k: np.array(v) for k, v in rec.items()}
+
+
+def rms(a: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(a), axis=0))
+
+
+def test_constant_velocity_target_filter_beats_raw_measurements() -> None:
+    r = constant_velocity_run(TrackerConfig(), seed=20240601)
+    # Every polar component is filtered to well under the raw measurement error.
+    assert np.all(rms(r["filt"]) < 0.6 * rms(r["raw"])), (rms(r["filt"]), rms(r["raw"]))
+    # The reported standard deviations are honest (q > 0 on a truly constant velocity makes them a
+    # little conservative).
+    z = np.abs(r["filt"]) / r["sd"]
+    assert 0.6 <= np.mean(z <= 1.0) <= 0.95, np.mean(z <= 1.0)
+    assert 0.9 <= np.mean(z <= 2.0) <= 1.0, np.mean(z <= 2.0)
+
+
+def test_constant_velocity_target_velocity_converges() -> None:
+    # Default tuning (manoeuvring fish): unbiased, and the error matches the filter's own velocity σ
+    # (≈0.1 m/s with 8 % range noise; far below the initial 1 m/s).
+    r = constant_velocity_run(TrackerConfig(), seed=5)
+    assert np.all(np.abs(np.mean(r["vel"], axis=0)) < 0.03), np.mean(r["vel"], axis=0)
+    assert np.all(rms(r["vel"]) < 1.3 * np.mean(r["vel_sd"], axis=0)), (rms(r["vel"]), np.mean(r["vel_sd"], axis=0))
+    assert np.all(rms(r["vel"]) < 0.12)
+    # With little process noise (the target really is constant velocity) the velocity converges tightly.
+    r = constant_velocity_run(TrackerConfig(accel_psd_m2ps3=1e-4), seed=5)
+    assert np.all(rms(r["vel"][-60:]) < 0.02), rms(r["vel"][-60:])
+    assert rms(r["rate"][-60:])[0] < 0.02
+    assert np.all(r["vel_sd"][-1] < r["vel_sd"][0])
+
+
+def test_nees_consistent_on_matched_model() -> None:
+    """Truth driven by the filter's own model (white-noise acceleration of the configured spectral
+    density): the position NEES averages 3 (3 dof) and the polar normalised errors are ≈ Gaussian."""
+    cfg = TrackerConfig()
+    rng = np.random.default_rng(7)
+    dt = FRAME_NS / 1e9
+    q = cfg.accel_psd_m2ps3
+    qb = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+    chol = np.linalg.cholesky(qb)
+    nees_pos, nees_full, norm_err = [], [], []
+    for _run in range(20):
+        x = np.array([1.2, 0.1, 0.05, -0.1, 0.05, 0.0])
+        s = initial_state(cfg)
+        for k in range(120):
+            if k:
+                x[:3] += dt * x[3:]
+                for axis in range(3):
+                    w = chol @ rng.standard_normal(2)
+                    x[axis] += w[0]
+                    x[axis + 3] += w[1]
+            s, out = step(s, TrackInput(k * FRAME_NS, k, noisy_obs(x[:3], rng)))
+            if k < 40:  # burn-in from the deliberately vague initial velocity
+                continue
+            e = s.x - x
+            nees_pos.append(float(e[:3] @ np.linalg.solve(s.P[:3, :3], e[:3])))
+            nees_full.append(float(e @ np.linalg.solve(s.P, e)))
+            true = to_polar(x[:3])
+            est = np.array([out.range_m, out.bearing_deg, out.z_m])
+            norm_err.append((est - true) / np.array([out.range_sd_m, out.bearing_sd_deg, out.z_sd_m]))
+    assert 2.4 <= np.mean(nees_pos) <= 3.6, np.mean(nees_pos)
+    assert 4.8 <= np.mean(nees_full) <= 7.2, np.mean(nees_full)
+    a = np.abs(np.array(norm_err))
+    assert 0.60 <= np.mean(a <= 1.0) <= 0.76, np.mean(a <= 1.0)
+    assert 0.91 <= np.mean(a <= 2.0) <= 0.985, np.mean(a <= 2.0)
+
+
+def test_first_frame_initialises_with_large_velocity_variance() -> None:
+    s, out = step(initial_state(), TrackInput(123, 0, exact_obs(1.0, 0.0, 0.1)))
+    assert out.status == "tracking" and s.n_tracks == 1
+    assert out.range_m == pytest.approx(1.0) and out.bearing_deg == pytest.approx(0.0)
+    assert out.v_forward_mps == 0.0 and out.time_since_update_s == 0.0
+    np.testing.assert_allclose(np.diag(s.P)[3:], TrackerConfig().init_velocity_sd_mps**2)
+    assert out.range_sd_m == pytest.approx(0.08, rel=1e-2)
+
+
+# -- gating -------------------------------------------------------------------------------------------------
+
+
+def test_gating_rejects_an_outlier_and_keeps_the_track() -> None:
+    s, before = steady_track()
+    k = 40
+    s, out = step(s, TrackInput(k * FRAME_NS, k, exact_obs(1.9, 5.0, 0.1)))
+    assert out.gated and out.status == "coasting" and out.n_gated == 1 and s.n_gated == 1
+    assert out.innovation_d2 is not None and out.innovation_d2 > TrackerConfig().gate_chi2
+    assert out.range_m == pytest.approx(before.range_m, abs=1e-3)  # not applied
+    assert out.time_since_update_s == pytest.approx(0.05)
+    s, out = step(s, TrackInput((k + 1) * FRAME_NS, k + 1, exact_obs(1.0, 5.0, 0.1)))
+    assert out.status == "tracking" and not out.gated and out.n_gated == 1
+    assert s.n_tracks == 1 and s.n_drops == 0
+    assert out.innovation_d2 is not None and out.innovation_d2 < 1.0
+
+
+def test_gate_threshold_is_configurable() -> None:
+    s, _ = steady_track(config=TrackerConfig(gate_chi2=1e6))
+    _, out = step(s, TrackInput(40 * FRAME_NS, 40, exact_obs(1.9, 5.0, 0.1)))
+    assert not out.gated and out.status == "tracking"
+
+
+def test_persistent_outliers_end_in_a_drop_and_a_new_track_there() -> None:
+    cfg = TrackerConfig(drop_after_s=0.5)
+    s, _ = steady_track(config=cfg)
+    statuses = []
+    for k in range(40, 60):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, exact_obs(1.9, 5.0, 0.1)))
+        statuses.append(out.status)
+    # 10 gated frames (0.5 s), then the track is dropped and restarts on the new position.
+    assert statuses[:10] == ["coasting"] * 10 and statuses[10:] == ["tracking"] * 10
+    assert s.n_gated == 10 and s.n_drops == 1 and s.n_tracks == 2
+    assert out.range_m == pytest.approx(1.9, abs=1e-3)
+
+
+# -- coasting -----------------------------------------------------------------------------------------------
+
+
+def test_coasting_predicts_forward_with_growing_variance() -> None:
+    s = initial_state()
+    for k in range(60):
+        pos, _ = cv_truth(k * FRAME_NS / 1e9)
+        s, out = step(s, TrackInput(k * FRAME_NS, k, exact_obs(*to_polar(pos))))
+    last_x = np.array(s.x)
+    sds = [out.range_sd_m]
+    for j, k in enumerate(range(60, 90)):
+        obs = Observation.not_found("gabor", "no texture") if j % 2 else None
+        s, out = step(s, TrackInput(k * FRAME_NS, k, obs))
+        assert out.status == "coasting" and not out.gated
+        assert out.time_since_update_s == pytest.approx((j + 1) * 0.05)
+        sds.append(out.range_sd_m)
+        # Constant-velocity prediction: position advanced by velocity × elapsed time.
+        tau = (j + 1) * 0.05
+        np.testing.assert_allclose(s.x[:3], last_x[:3] + tau * last_x[3:], atol=1e-12)
+        np.testing.assert_allclose(s.x[3:], last_x[3:], atol=1e-12)
+    assert all(b > a for a, b in zip(sds, sds[1:], strict=False))
+    assert out.v_forward_mps == pytest.approx(-0.1, abs=0.02)
+
+
+def test_invalid_found_observations_are_ignored() -> None:
+    s, _ = steady_track()
+    bad = [
+        exact_obs(1.0, 5.0, 0.1, cov=np.full((3, 3), np.nan)),
+        Observation(found=True, range_m=math.nan, bearing_deg=5.0, z_m=0.1, cov=meas_cov(1.0)),
+        exact_obs(0.0, 5.0, 0.1),
+        exact_obs(1.0, 5.0, 0.1, cov=np.zeros((2, 2))),
+    ]
+    for j, obs in enumerate(bad):
+        s, out = step(s, TrackInput((40 + j) * FRAME_NS, 40 + j, obs))
+        assert out.status == "coasting" and not out.gated and out.innovation_d2 is None
+
+
+def test_degenerate_covariance_is_regularised() -> None:
+    s, _ = steady_track()
+    not_psd = np.array([[0.01, 0.5, 0.0], [0.5, 0.01, 0.0], [0.0, 0.0, 0.0]])
+    for k, cov in enumerate([np.zeros((3, 3)), not_psd], start=40):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, exact_obs(1.0, 5.0, 0.1, cov=cov)))
+        assert out.status == "tracking"
+        assert all(math.isfinite(getattr(out, f)) for f in ESTIMATE_FIELDS)
+        assert np.all(np.linalg.eigvalsh(s.P) > 0)
+
+
+# -- drop and re-initialisation -----------------------------------------------------------------------------
+
+
+def test_track_dropped_after_configured_time_and_reinitialised() -> None:
+    cfg = TrackerConfig(drop_after_s=0.5)
+    s, _ = steady_track(config=cfg)  # last update at frame 39
+    outs = []
+    for k in range(40, 52):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, None))
+        outs.append(out)
+    # Exactly 0.5 s without an update is still coasting; more is lost.
+    assert [o.status for o in outs[:10]] == ["coasting"] * 10
+    assert [o.status for o in outs[10:]] == ["lost"] * 2
+    lost = outs[-1]
+    assert all(getattr(lost, f) is None for f in ESTIMATE_FIELDS)
+    assert lost.time_since_update_s == pytest.approx(0.6)
+    assert s.n_drops == 1 and s.hits == 0
+    json.dumps(lost.to_json_dict(), allow_nan=False)
+    # A new measurement — anywhere — starts a fresh track with a vague velocity.
+    s, out = step(s, TrackInput(52 * FRAME_NS, 52, exact_obs(0.6, -30.0, -0.2)))
+    assert out.status == "tracking" and not out.gated
+    assert out.range_m == pytest.approx(0.6) and out.bearing_deg == pytest.approx(-30.0)
+    assert out.v_forward_mps == 0.0 and out.time_since_update_s == 0.0
+    assert s.n_tracks == 2 and s.hits == 1
+    np.testing.assert_allclose(np.diag(s.P)[3:], cfg.init_velocity_sd_mps**2)
+
+
+def test_initialisation_from_n_consistent_measurements() -> None:
+    cfg = TrackerConfig(init_hits=3, init_max_gap_s=0.2)
+    s = initial_state(cfg)
+    seq = [
+        (exact_obs(1.0, 5.0, 0.1), "none"),
+        (exact_obs(1.0, 5.0, 0.1), "none"),
+        (exact_obs(2.0, -40.0, 0.5), "none"),  # inconsistent: restarts the tentative filter here
+        (exact_obs(2.0, -40.0, 0.5), "none"),
+        (exact_obs(2.0, -40.0, 0.5), "tracking"),
+    ]
+    for k, (obs, want) in enumerate(seq):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, obs))
+        assert out.status == want, k
+        assert not out.gated
+        if want == "none":
+            assert out.range_m is None
+    assert out.range_m == pytest.approx(2.0) and s.n_tracks == 1 and s.n_gated == 0
+    # After a drop the status stays "lost" while the new track collects its measurements, and a
+    # tentative filter left alone longer than init_max_gap_s is discarded.
+    k = 5 + int(cfg.drop_after_s / 0.05) + 1
+    s, out = step(s, TrackInput(k * FRAME_NS, k, None))
+    assert out.status == "lost"
+    s, out = step(s, TrackInput((k + 1) * FRAME_NS, k + 1, exact_obs(1.0, 0.0, 0.0)))
+    assert out.status == "lost" and s.hits == 1
+    s, out = step(s, TrackInput((k + 6) * FRAME_NS, k + 6, exact_obs(1.0, 0.0, 0.0)))
+    assert out.status == "lost" and s.hits == 1  # the first was 0.25 s ago: discarded, restarted
+    for j in (7, 8):
+        s, out = step(s, TrackInput((k + j) * FRAME_NS, k + j, exact_obs(1.0, 0.0, 0.0)))
+    assert out.status == "tracking" and s.n_tracks == 2 and s.n_drops == 1
+
+
+# -- determinism, purity, time ------------------------------------------------------------------------------
+
+
+def make_sequence(seed: int, n: int = 120) -> list[TrackInput]:
+    rng = np.random.default_rng(seed)
+    inputs, t = [], 0
+    for k in range(n):
+        t += int(rng.integers(20, 120)) * 1_000_000
+        pos, _ = cv_truth(t / 1e9)
+        u = rng.random()
+        if u < 0.15:
+            obs = None
+        elif u < 0.2:
+            obs = exact_obs(3.0, 40.0, 1.0)  # outlier
+        else:
+            obs = noisy_obs(pos, rng)
+        inputs.append(TrackInput(t, k, obs))
+    return inputs
+
+
+def test_deterministic_and_pure() -> None:
+    inputs = make_sequence(3)
+    covs = [None if i.observation is None else i.observation.cov.copy() for i in inputs]
+    states_a, outs_a = run(inputs)
+    states_b, outs_b = run(inputs)
+    assert outs_a == outs_b
+    assert [o.to_json_dict() for o in outs_a] == [o.to_json_dict() for o in outs_b]
+    for a, b in zip(states_a, states_b, strict=True):
+        assert a.x.tobytes() == b.x.tobytes() and a.P.tobytes() == b.P.tobytes()
+        assert (a.t_ns, a.status, a.hits, a.n_gated) == (b.t_ns, b.status, b.hits, b.n_gated)
+    assert any(o.gated for o in outs_a) and any(o.status == "coasting" for o in outs_a)
+    # Inputs never mutated.
+    for inp, cov in zip(inputs, covs, strict=True):
+        if cov is not None:
+            assert inp.observation is not None and inp.observation.cov.tobytes() == cov.tobytes()
+    # Stepping the same state twice gives the same result and leaves the state as it was.
+    s = states_a[50]
+    x0, p0 = s.x.tobytes(), s.P.tobytes()
+    r1 = step(s, inputs[51])
+    r2 = step(s, inputs[51])
+    assert r1[1] == r2[1] and r1[0].x.tobytes() == r2[0].x.tobytes()
+    assert s.x.tobytes() == x0 and s.P.tobytes() == p0
+    assert not s.x.flags.writeable and not s.P.flags.writeable
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.status = "none"  # type: ignore[misc]
+
+
+def test_state_copies_caller_arrays() -> None:
+    x = np.arange(6.0)
+    s = TrackState(x=x, P=np.eye(6))
+    x[0] = 99.0
+    assert s.x[0] == 0.0
+
+
+def test_irregular_timestamps_track_the_target() -> None:
+    rng = np.random.default_rng(11)
+    t = 0
+    s = initial_state()
+    errs = []
+    for k in range(200):
+        t += int(rng.integers(10, 200)) * 1_000_000 + int(rng.integers(0, 1000))  # 5–100 Hz, ns jitter
+        pos, v = cv_truth(t / 1e9)
+        s, out = step(s, TrackInput(t, k, noisy_obs(pos, rng)))
+        assert out.status == "tracking"
+        if k > 80:
+            errs.append(np.array([out.v_forward_mps, out.v_right_mps, out.v_down_mps]) - v)
+    assert np.all(np.abs(np.mean(errs, axis=0)) < 0.03), np.mean(errs, axis=0)
+    assert np.all(rms(np.array(errs)) < 0.12), rms(np.array(errs))
+
+
+def test_zero_and_backwards_dt_do_not_predict() -> None:
+    s, _ = steady_track()
+    t_last = s.t_ns
+    assert t_last is not None
+    # Same timestamp, no measurement: nothing changes.
+    s1, out = step(s, TrackInput(t_last, 40, None))
+    assert s1.x.tobytes() == s.x.tobytes() and s1.P.tobytes() == s.P.tobytes()
+    assert out.status == "coasting" and out.time_since_update_s == 0.0
+    # Backwards: no prediction, filter time does not go back.
+    s2, out = step(s, TrackInput(t_last - 10 * FRAME_NS, 41, None))
+    assert s2.x.tobytes() == s.x.tobytes() and s2.t_ns == t_last and out.t_ns == t_last
+    # Backwards with a measurement: applied at the current time, finite.
+    s3, out = step(s, TrackInput(t_last - 3 * FRAME_NS, 42, exact_obs(1.01, 5.0, 0.1)))
+    assert out.status == "tracking" and s3.t_ns == t_last
+    assert all(math.isfinite(getattr(out, f)) for f in ESTIMATE_FIELDS)
+    # Repeated measurements at one instant shrink the variance, never NaN.
+    for _ in range(5):
+        s3, out = step(s3, TrackInput(t_last, 43, exact_obs(1.0, 5.0, 0.1)))
+    assert out.status == "tracking" and np.all(np.isfinite(s3.P))
+
+
+def test_json_dict_plain_and_nan_free() -> None:
+    _, out = step(initial_state(), TrackInput(0, 0, None))
+    d = out.to_json_dict()
+    assert d["status"] == "none" and d["range_m"] is None and d["time_since_update_s"] is None
+    s, out = steady_track()
+    d = out.to_json_dict()
+    assert set(d) == {f.name for f in dataclasses.fields(TrackOutput)}
+    assert all(v is None or type(v) in (str, int, float, bool) for v in d.values())
+    assert json.loads(json.dumps(d, allow_nan=False)) == d
+    # A NaN sneaking into an output becomes None in JSON.
+    assert dataclasses.replace(out, range_m=math.nan).to_json_dict()["range_m"] is None
+
+
+# -- property: random sequences -----------------------------------------------------------------------------
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+observation_st = st.one_of(
+    st.none(),
+    st.builds(lambda: Observation.not_found("rows", "none")),
+    st.builds(
+        lambda r, b, z, sd, rho: Observation(
+            found=True,
+            range_m=r,
+            bearing_deg=b,
+            z_m=z,
+            cov=np.array(
+                [
+                    [sd[0] ** 2, rho * sd[0] * sd[1], 0.0],
+                    [rho * sd[0] * sd[1], sd[1] ** 2, 0.0],
+                    [0.0, 0.0, sd[2] ** 2],
+                ]
+            ),
+        ),
+        st.floats(0.05, 20.0),
+        st.floats(-179.0, 179.0),
+        st.floats(-5.0, 5.0),
+        st.tuples(st.floats(0.0, 3.0), st.floats(0.0, 30.0), st.floats(0.0, 1.0)),
+        st.floats(-1.0, 1.0),
+    ),
+    st.builds(
+        lambda r, b, z: Observation(found=True, range_m=r, bearing_deg=b, z_m=z, cov=np.eye(3)),
+        st.one_of(finite, st.just(math.nan)),
+        st.one_of(finite, st.just(math.inf)),
+        finite,
+    ),
+)
+frames_st = st.lists(
+    st.tuples(st.integers(-200_000_000, 3_000_000_000), observation_st), min_size=1, max_size=40
+)
+config_st = st.builds(
+    TrackerConfig,
+    init_hits=st.integers(1, 3),
+    drop_after_s=st.floats(0.05, 5.0),
+    gate_chi2=st.floats(0.5, 50.0),
+    accel_psd_m2ps3=st.floats(0.0, 10.0),
+)
+
+
+@settings(max_examples=120, deadline=None)
+@given(config=config_st, frames=frames_st, t0=st.integers(-(10**12), 10**12))
+def test_random_sequences_never_nan_never_raise(
+    config: TrackerConfig, frames: list[tuple[int, Observation | None]], t0: int
+) -> None:
+    s = initial_state(config)
+    t = t0
+    for k, (dt_ns, obs) in enumerate(frames):
+        t += dt_ns
+        s, out = step(s, TrackInput(t, k, obs))
+        assert out.status in ("tracking", "coasting", "lost", "none")
+        assert out.frame_seq == k
+        values = [getattr(out, f) for f in ESTIMATE_FIELDS]
+        if out.status in ("tracking", "coasting"):
+            assert all(isinstance(v, float) and math.isfinite(v) for v in values), out
+            assert out.range_sd_m is not None and out.range_sd_m > 0.0
+        else:
+            assert all(v is None for v in values)
+        assert np.all(np.isfinite(s.x)) and np.all(np.isfinite(s.P))
+        assert out.time_since_update_s is None or out.time_since_update_s >= 0.0
+        json.dumps(out.to_json_dict(), allow_nan=False)
