@@ -48,6 +48,7 @@ class CommandSample:
     command: ThrusterCommand
     source: str
     seq: int = 0  # commands sent so far (cycles that carried a command), so gaps are lost commands only
+    tag: int | None = None  # the caller's tag for this command (the live loop: the camera frame it answers)
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +104,9 @@ class RovLink:
         self._lock = threading.Lock()
         self._command: ThrusterCommand = STOP
         self._source = "idle"
+        self._tag: int | None = None
         self._stop = threading.Event()
+        self._wake = threading.Event()
         self._thread: threading.Thread | None = None
         self._port: Any = None
         self._parser = protocol.make_reply_parser()
@@ -124,10 +127,17 @@ class RovLink:
         return max(min(0.9 * period, wire_s + 0.04), wire_s + 0.005)
 
     # -- control -------------------------------------------------------------------------------------
-    def set_command(self, command: ThrusterCommand, source: str = "manual") -> None:
+    def set_command(
+        self, command: ThrusterCommand, source: str = "manual", *, tag: int | None = None, send_now: bool = False
+    ) -> None:
+        """The command for the next cycles. ``send_now`` starts a cycle at once instead of at the next tick
+        (the live loop: a fresh command goes out within one wire time, not up to a period later)."""
         with self._lock:
             self._command = command.clamped()
             self._source = source
+            self._tag = tag
+        if send_now:
+            self._wake.set()
 
     def start(self) -> None:
         if self._thread is not None:
@@ -139,6 +149,7 @@ class RovLink:
     def stop(self, timeout: float = 2.0) -> None:
         """Stop the loop; the last thing sent is a stop command when the port is open."""
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
@@ -183,15 +194,21 @@ class RovLink:
 
     def _run(self) -> None:
         period_ns = round(1e9 / self.config.rate_hz)
-        aux_every = round(self.config.aux_period_s * self.config.rate_hz) if self.config.aux_period_s > 0 else 0
+        aux_period_ns = round(self.config.aux_period_s * 1e9) if self.config.aux_period_s > 0 else 0
         next_ns = self._clock.monotonic_ns()
+        last_aux_ns = next_ns
+        woken = False
         try:
             while not self._stop.is_set():
                 if self._port is None and not self._open():
                     self._stop.wait(self.config.reconnect_s)
                     continue
+                now = self._clock.monotonic_ns()
+                aux_due = bool(aux_period_ns) and not woken and now - last_aux_ns >= aux_period_ns
+                if aux_due:
+                    last_aux_ns = now
                 try:
-                    self._cycle(aux_every)
+                    self._cycle(aux_due)
                 except PORT_ERRORS as exc:
                     self._close(f"port lost: {exc}")
                     continue
@@ -199,7 +216,10 @@ class RovLink:
                 now = self._clock.monotonic_ns()
                 if next_ns < now:  # late: do not try to catch up in a burst
                     next_ns = now
-                self._stop.wait((next_ns - now) / 1e9)
+                woken = self._wake.wait((next_ns - now) / 1e9)
+                if woken:  # a fresh command: a command cycle now, and the period restarts from here
+                    self._wake.clear()
+                    next_ns = self._clock.monotonic_ns()
         finally:
             self._shutdown()
 
@@ -213,21 +233,22 @@ class RovLink:
             self._close("link stopped")
         self.state = "closed"
 
-    def _cycle(self, aux_every: int) -> None:
+    def _cycle(self, aux_due: bool) -> None:
         self.cycles += 1
         cycle = self.cycles
-        aux = self.protocol.encode_aux_request() if aux_every and cycle % aux_every == 0 else None
+        aux = self.protocol.encode_aux_request() if aux_due else None
         if aux is not None:
             request = aux
         else:
             with self._lock:
-                command, source = self._command, self._source
+                command, source, tag = self._command, self._source, self._tag
+                self._tag = None  # a tag marks the first sending of a command only
             request = self.protocol.encode_command(command)
         self._port.reset_input_buffer()
         self._port.write(request)
         if aux is None:
             self.commands_sent += 1
-            self._sink(CommandSample(self._clock.now_ns(), cycle, command, source, self.commands_sent))
+            self._sink(CommandSample(self._clock.now_ns(), cycle, command, source, self.commands_sent, tag))
         telemetry = self._await_reply(self._aux_timeout if aux is not None else self._reply_timeout)
         if telemetry is None:
             self._parser.timeout()

@@ -142,7 +142,13 @@ class TrackerConfig:
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"TrackerConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        non_negative = ("accel_psd_m2ps3", "min_range_sd_m", "min_bearing_sd_deg", "min_z_sd_m", "min_range_m")
+        non_negative = (
+            "accel_psd_m2ps3",
+            "min_range_sd_m",
+            "min_bearing_sd_deg",
+            "min_z_sd_m",
+            "min_range_m",
+        )
         for name in non_negative:
             if getattr(self, name) < 0.0:
                 raise ValueError(f"TrackerConfig.{name} must be >= 0, got {getattr(self, name)!r}")

@@ -205,3 +205,25 @@ def test_link_over_a_socket_url() -> None:
         server.close()
     tel = sink.of(TelemetrySample)[-1].telemetry
     assert tel.heading_deg == pytest.approx(90.0, abs=1.0) and tel.depth_m == pytest.approx(1.5, abs=0.1)
+
+
+def test_send_now_writes_a_fresh_command_within_a_wire_time(sim: SimProcess) -> None:
+    sink = Collector()
+    clock = MonotonicClock()
+    link = RovLink(sim.link, get_protocol("pro4"), clock=clock, sink=sink, config=LinkConfig(rate_hz=4))
+    link.start()
+    try:
+        assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 2)
+        delays = []
+        for tag in range(5):
+            time.sleep(0.07)  # somewhere inside the 250 ms period
+            t0 = clock.now_ns()
+            link.set_command(ThrusterCommand(port=0.1 * tag), source="controller", tag=tag, send_now=True)
+            assert sink.wait_for(lambda tag=tag: any(c.tag == tag for c in sink.of(CommandSample)), timeout=2)
+            sent = next(c for c in sink.of(CommandSample) if c.tag == tag)
+            delays.append((sent.t_ns - t0) / 1e6)
+    finally:
+        link.stop()
+    assert max(delays) < 60, delays  # not up to a 250 ms period later
+    tagged = [c for c in sink.of(CommandSample) if c.tag is not None]
+    assert [c.tag for c in tagged] == list(range(5))  # each tag marks only the first sending
