@@ -403,7 +403,8 @@ def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarra
     cov = (v * np.clip(w, 0.0, None)) @ v.T
     floors = np.array([cfg.min_range_sd_m, cfg.min_bearing_sd_deg, cfg.min_z_sd_m]) ** 2
     cov = cov + np.diag(np.maximum(floors, _VAR_EPS))
-    z, R = polar_to_cartesian(rho, psi, down, cov)
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd magnitudes: rejected just below
+        z, R = polar_to_cartesian(rho, psi, down, cov)
     if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
         return None
     return z, R

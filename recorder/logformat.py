@@ -48,6 +48,10 @@ TOPIC_DEPTH = "/rov/depth"
 TOPIC_THRUSTERS = "/rov/thrusters"
 TOPIC_LINK_STATUS = "/link/status"
 TOPIC_TRUTH = "/sim/truth"
+TOPIC_OBSERVATION = "/track/observation"
+TOPIC_TRACK = "/track/state"
+TOPIC_CONTROL = "/control/command"
+LIVE_OUTPUT_TOPICS = (TOPIC_OBSERVATION, TOPIC_TRACK, TOPIC_CONTROL)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -142,6 +146,8 @@ THRUSTERS = JsonTopic(
         "lights": _num("Main lights, 0..1", nullable=False),
         "camera_tilt_deg": _num("Camera tilt command, degrees"),
         "source": {"type": "string", "description": "Who commanded it: idle, manual, controller, stop"},
+        "frame_seq": {"type": ["integer", "null"], "description": "Live loop: the camera frame this answers"},
+        "latency_ms": _num("Live loop: from the frame's receipt to this command on the wire, ms"),
     },
     ("port", "starboard", "vertical", "lights", "source"),
 )
@@ -205,18 +211,99 @@ def encode_depth(t: Telemetry) -> bytes | None:
     )
 
 
-def encode_thrusters(c: ThrusterCommand, source: str) -> bytes:
-    """``/rov/thrusters``: the command as written to the link, and who asked for it."""
-    return THRUSTERS.encode(
-        {
-            "port": c.port,
-            "starboard": c.starboard,
-            "vertical": c.vertical,
-            "lights": c.lights,
-            "camera_tilt_deg": c.camera_tilt_deg,
-            "source": source,
-        }
-    )
+def encode_thrusters(
+    c: ThrusterCommand, source: str, frame_seq: int | None = None, latency_ms: float | None = None
+) -> bytes:
+    """``/rov/thrusters``: the command as written to the link, who asked for it, and (live loop) the
+    frame it answers and the latency from that frame's receipt."""
+    msg: dict[str, object] = {
+        "port": c.port,
+        "starboard": c.starboard,
+        "vertical": c.vertical,
+        "lights": c.lights,
+        "camera_tilt_deg": c.camera_tilt_deg,
+        "source": source,
+    }
+    if frame_seq is not None:
+        msg["frame_seq"] = frame_seq
+        msg["latency_ms"] = latency_ms
+    return THRUSTERS.encode(msg)
+
+
+_FRAME_SEQ = {"type": "integer", "description": "Sequence number of the /camera/image frame this came from"}
+
+OBSERVATION = JsonTopic(
+    TOPIC_OBSERVATION,
+    "rovlog.TrackObservation",
+    "The single-frame estimator's result (seed 000, sections 4-5)",
+    {
+        "frame_seq": _FRAME_SEQ,
+        "found": {"type": "boolean", "description": "A fish was found in this frame"},
+        "skipped": {"type": "boolean", "description": "The live loop was late and did not process this frame"},
+        "stage": {"type": "string", "description": "When not found: the stage that rejected the frame"},
+        "reason": {"type": "string", "description": "When not found: why"},
+        "range_m": _num("sqrt(forward^2 + right^2), metres"),
+        "bearing_deg": _num("atan2(right, forward), degrees, positive right of centre"),
+        "z_m": _num("Down offset from the optical axis, metres, positive below"),
+        "range_sd_m": _num("Propagated standard deviation of range_m"),
+        "bearing_sd_deg": _num("Propagated standard deviation of bearing_deg"),
+        "z_sd_m": _num("Propagated standard deviation of z_m"),
+        "cov": {"type": ["array", "null"], "description": "3x3 covariance of (range_m, bearing_deg, z_m), row-major"},
+        "l_tail_px": _num("Length of the fitted tail line, pixels"),
+        "l_body_px": _num("Width of the body line, pixels"),
+        "d_tail_m": _num("Distance from the tail feature (eq. 10), metres"),
+        "d_body_m": _num("Distance from the body line (eq. 10), metres"),
+        "d_fused_m": _num("Variance-weighted fusion D_k (eqs. 11-12), metres"),
+        "tail_line": {"type": ["array", "null"], "description": "[u0, v0, u1, v1] pixels"},
+        "body_line": {"type": ["array", "null"], "description": "[u0, v0, u1, v1] pixels"},
+        "row_interval": {"type": ["array", "null"], "description": "[first, last] image rows kept by segmentation"},
+        "col_interval": {"type": ["array", "null"], "description": "[first, last] image columns kept"},
+    },
+    ("frame_seq", "found"),
+)
+
+TRACK = JsonTopic(
+    TOPIC_TRACK,
+    "rovlog.TrackState",
+    "The Kalman tracker's filtered relative position of the fish",
+    {
+        "frame_seq": _FRAME_SEQ,
+        "status": {"type": "string", "description": "tracking, coasting, lost or none"},
+        "range_m": _num("Filtered range, metres"),
+        "bearing_deg": _num("Filtered bearing, degrees"),
+        "z_m": _num("Filtered down offset, metres"),
+        "range_sd_m": _num("Standard deviation of range_m"),
+        "bearing_sd_deg": _num("Standard deviation of bearing_deg"),
+        "z_sd_m": _num("Standard deviation of z_m"),
+        "v_forward_mps": _num("Velocity along the optical axis, m/s"),
+        "v_right_mps": _num("Velocity to the right, m/s"),
+        "v_down_mps": _num("Velocity downwards, m/s"),
+        "range_rate_mps": _num("d(range)/dt, m/s"),
+        "bearing_rate_dps": _num("d(bearing)/dt, degrees/s"),
+    },
+    ("frame_seq", "status"),
+)
+
+CONTROL = JsonTopic(
+    TOPIC_CONTROL,
+    "rovlog.ControlCommand",
+    "The visual-servo controller's thruster command for one frame",
+    {
+        "frame_seq": _FRAME_SEQ,
+        "port": _num("-1..1, positive pushes forward", nullable=False),
+        "starboard": _num("-1..1, positive pushes forward", nullable=False),
+        "vertical": _num("-1..1, positive pushes down", nullable=False),
+        "mode": {"type": "string", "description": "tracking, coasting, searching, stopped or manual"},
+        "yaw_cmd": _num("Yaw PID output before mixing"),
+        "surge_cmd": _num("Surge PID output before mixing"),
+        "heave_cmd": _num("Heave PID output before mixing"),
+        "inputs": {"type": "object", "description": "Telemetry the controller used: heading_deg, depth_m, "
+                   "compass_seq, depth_seq, manual, stop"},
+    },
+    ("frame_seq", "port", "starboard", "vertical", "mode"),
+)
+
+JSON_OUTPUT_TOPICS: Mapping[str, JsonTopic] = {t.topic: t for t in (OBSERVATION, TRACK, CONTROL)}
 
 
 # ---------------------------------------------------------------------------------------------------
