@@ -187,14 +187,22 @@ class Recorder:
         return (lf.TOPIC_CALIBRATION, t_ns, t_ns, seq, lf.encode_calibration(cal, t_ns))
 
     def _on_frame(self, frame: Frame) -> None:
+        self._log_frame(frame)
+
+    def _log_frame(self, frame: Frame) -> bytes | None:
+        """Encode and queue one camera frame; returns the bytes logged, or None if it was dropped (counted)."""
         h, w = frame.image.shape[:2]
         if (w, h) != self._cal_size:
             self._put(self._calibration_item(frame.t_ns, w, h))
         data = self.codec.encode(frame.image, frame.t_ns, self.calibration.frame_id)
         if self._put((lf.TOPIC_IMAGE, frame.t_ns, frame.publish_ns, frame.seq, data), drop_if_full=True):
             self.frames += 1
-        else:
-            self.frames_dropped += 1
+            return data
+        self.frames_dropped += 1
+        return None
+
+    def _thruster_bytes(self, msg: CommandSample) -> bytes:
+        return lf.encode_thrusters(msg.command, msg.source)
 
     def _on_link(self, msg: LinkMessage) -> None:
         if isinstance(msg, TelemetrySample):
@@ -204,8 +212,7 @@ class Recorder:
                 if data is not None:
                     self._put((topic, msg.t_ns, msg.t_ns, msg.cycle, data))
         elif isinstance(msg, CommandSample):
-            data = lf.encode_thrusters(msg.command, msg.source)
-            self._put((lf.TOPIC_THRUSTERS, msg.t_ns, msg.t_ns, msg.seq, data))
+            self._put((lf.TOPIC_THRUSTERS, msg.t_ns, msg.t_ns, msg.seq, self._thruster_bytes(msg)))
         elif isinstance(msg, LinkEvent):
             self._status_event(msg.t_ns, "link", msg.state, msg.message, msg.counters)
 

@@ -144,6 +144,7 @@ class LogWriter:
         self.metadata = dict(metadata)
         self._mono = monotonic_ns
         self._sticky = set(sticky)
+        self._attachments: list[tuple[str, str, bytes]] = []
         self._last_sticky: dict[str, tuple[int, int, int, bytes]] = {}
         self.paths: list[Path] = []
         self.messages = 0
@@ -186,6 +187,8 @@ class LogWriter:
         if self.splitting:
             meta["split_index"] = str(len(self.paths) - 1)
         w.add_metadata(METADATA_NAME, meta)
+        for name, media_type, data in self._attachments:
+            w.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=data)
         self._file_started_ns = self._mono()
         self._chunk_opened_ns = None
         self._pending = 0
@@ -203,6 +206,12 @@ class LogWriter:
             ch = self._writer.register_channel(topic, spec.message_encoding, schema_id)
             self._channels[topic] = ch
         return ch
+
+    def add_attachment_on_open(self, name: str, media_type: str, data: bytes) -> None:
+        """An attachment written at the start of every file (each file of a split series is self-contained)."""
+        if self._writer is not None:
+            raise RuntimeError("attachments must be declared before the first message")
+        self._attachments.append((name, media_type, data))
 
     def set_topic(self, topic: str, spec: TopicSpec) -> None:
         """Declare (or, before its first message, redeclare) a topic's spec."""

@@ -1,0 +1,249 @@
+"""``rovlog run``: the live closed loop — capture → estimator → tracker → controller → thrusters — recorded.
+
+Everything ``rovlog record`` records, plus ``/track/observation``, ``/track/state`` and ``/control/command``
+per camera frame. What the loop logs is enough to replay it exactly:
+
+- the frame bytes it processed are the ``/camera/image`` message (decoded from what was logged);
+- the configuration is a metadata record (``rovlog.config``: canonical JSON and its SHA-256) and an
+  attachment ``config.json``;
+- every output carries the ``frame_seq`` of its frame and has that frame's ``log_time``;
+- the telemetry the controller used and the operator's override are logged in ``/control/command``
+  (``inputs``), and a frame the loop skipped because it was late is logged as ``skipped`` — a fact, not
+  something replay has to guess.
+
+Latency from a frame's receipt to its command on the wire is logged per frame on ``/rov/thrusters``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hwlink.clock import Clock
+from hwlink.link import CommandSample, LinkMessage, TelemetrySample
+from hwlink.messages import ThrusterCommand
+from processing import pipeline
+from processing.config import RovlogConfig
+from processing.controller import ManualCommand
+from processing.estimator import CameraModel
+from recorder import logformat as lf
+from recorder.record import RecordConfig, Recorder
+from recorder.sources import Frame
+
+log = logging.getLogger(__name__)
+
+TELEMETRY_STALE_S = 1.0  # older compass/depth readings are not servoed against
+
+
+def config_json(config: RovlogConfig) -> bytes:
+    """The canonical serialisation stored in the log and hashed."""
+    return lf.canonical_json(config.to_dict())
+
+
+def config_hash(config: RovlogConfig) -> str:
+    return hashlib.sha256(config_json(config)).hexdigest()
+
+
+def camera_model(cal: Any) -> CameraModel:
+    return CameraModel(width=cal.width, height=cal.height, fx=cal.fx, fy=cal.fy, cx=cal.cx, cy=cal.cy)
+
+
+@dataclass
+class Operator:
+    """What the operator at the topside asks for; the CLI's key handler writes it, the loop reads it."""
+
+    stop: bool = False
+    manual: ManualCommand | None = None
+    quit: bool = False
+
+
+def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
+    """``/track/observation`` body. ``obs`` None: the frame was skipped."""
+    if obs is None:
+        return {"frame_seq": frame_seq, "found": False, "skipped": True, "stage": "", "reason": "live loop late"}
+
+    def f(x: float) -> float | None:
+        return float(x) if np.isfinite(x) else None
+
+    def line(ln: Any) -> list[float] | None:
+        return None if ln is None else [float(ln.u0), float(ln.v0), float(ln.u1), float(ln.v1)]
+
+    cov = np.asarray(obs.cov, dtype=float).ravel()
+    return {
+        "frame_seq": frame_seq,
+        "found": bool(obs.found),
+        "skipped": False,
+        "stage": obs.stage,
+        "reason": obs.reason,
+        "range_m": f(obs.range_m),
+        "bearing_deg": f(obs.bearing_deg),
+        "z_m": f(obs.z_m),
+        "range_sd_m": f(obs.range_sd_m) if obs.found else None,
+        "bearing_sd_deg": f(obs.bearing_sd_deg) if obs.found else None,
+        "z_sd_m": f(obs.z_sd_m) if obs.found else None,
+        "cov": [f(x) for x in cov] if obs.found else None,
+        "l_tail_px": f(obs.l_tail_px),
+        "l_body_px": f(obs.l_body_px),
+        "d_tail_m": f(obs.d_tail_m),
+        "d_body_m": f(obs.d_body_m),
+        "d_fused_m": f(obs.d_fused_m),
+        "tail_line": line(obs.tail_line),
+        "body_line": line(obs.body_line),
+        "row_interval": list(obs.row_interval) if obs.row_interval is not None else None,
+        "col_interval": list(obs.col_interval) if obs.col_interval is not None else None,
+    }
+
+
+def output_messages(
+    frame_seq: int, out: pipeline.FrameOutput, inputs: dict[str, Any]
+) -> list[tuple[str, bytes]]:
+    """The three output topics of one frame, encoded — the same function for live running and replay."""
+    control = out.control.to_json_dict()
+    control["inputs"] = inputs
+    return [
+        (lf.TOPIC_OBSERVATION, lf.OBSERVATION.encode(observation_json(frame_seq, out.observation))),
+        (lf.TOPIC_TRACK, lf.TRACK.encode(out.track.to_json_dict())),
+        (lf.TOPIC_CONTROL, lf.CONTROL.encode(control)),
+    ]
+
+
+class LiveRunner(Recorder):
+    """A :class:`Recorder` whose frames also go through the pipeline, whose commands drive the link."""
+
+    def __init__(
+        self,
+        config: RecordConfig,
+        clock: Clock,
+        rovlog_config: RovlogConfig,
+        *,
+        status: Callable[[str], None] | None = None,
+        open_capture: Callable[[int | str], Any] | None = None,
+        operator: Operator | None = None,
+    ) -> None:
+        self.rovlog_config = rovlog_config
+        self.operator = operator or Operator()
+        super().__init__(config, clock, status=status, open_capture=open_capture)
+        for spec in lf.JSON_OUTPUT_TOPICS.values():
+            self.writer.set_topic(spec.topic, spec)
+        cfg_json = config_json(rovlog_config)
+        self.writer.metadata.update(mode="run", config_sha256=config_hash(rovlog_config))
+        self._config_json = cfg_json
+        self._camera = camera_model(self.calibration)
+        self._state = pipeline.initial_state(rovlog_config)
+        self._pending: list[tuple[Frame, bytes | None]] = []
+        self._mail_cond = threading.Condition()
+        self._frame_times: OrderedDict[int, int] = OrderedDict()
+        self._telemetry_lock = threading.Lock()
+        self._compass: tuple[int, int, float] | None = None  # (t_ns, seq, heading_deg)
+        self._depth: tuple[int, int, float] | None = None
+        self._worker: threading.Thread | None = None
+        self.processed = 0
+        self.skipped = 0
+        self.latencies_ms: list[float] = []  # written by the link thread only
+        self.modes: dict[str, int] = {}
+
+    # -- inputs ------------------------------------------------------------------------------------------
+    def _on_frame(self, frame: Frame) -> None:
+        data = self._log_frame(frame)  # logged first: the loop processes exactly what was logged
+        # (a frame the writer had to drop is not in the log, so the loop must not act on it either)
+        with self._mail_cond:
+            self._pending.append((frame, data))
+            self._mail_cond.notify()
+
+    def _on_link(self, msg: LinkMessage) -> None:
+        super()._on_link(msg)
+        if isinstance(msg, TelemetrySample):
+            t = msg.telemetry
+            with self._telemetry_lock:
+                if t.heading_deg is not None:
+                    self._compass = (msg.t_ns, msg.cycle, t.heading_deg)
+                if t.depth_m is not None:
+                    self._depth = (msg.t_ns, msg.cycle, t.depth_m)
+
+    def _thruster_bytes(self, msg: CommandSample) -> bytes:
+        frame_ns = self._frame_times.get(msg.tag) if msg.tag is not None else None
+        if frame_ns is None:
+            return lf.encode_thrusters(msg.command, msg.source)
+        latency = (msg.t_ns - frame_ns) / 1e6
+        self.latencies_ms.append(latency)
+        return lf.encode_thrusters(msg.command, msg.source, msg.tag, latency)
+
+    # -- the loop ----------------------------------------------------------------------------------------
+    def _work(self) -> None:
+        """The one thread that steps the pipeline. Frames that queued up while it was busy are stepped
+        as skipped (in order), and only the newest is processed: the loop never falls further behind."""
+        while not self._stop.is_set():
+            with self._mail_cond:
+                self._mail_cond.wait_for(lambda: bool(self._pending) or self._stop.is_set(), timeout=0.2)
+                batch, self._pending = self._pending, []
+            for frame, _ in batch[:-1]:
+                self._process(frame, None)
+            if batch:
+                frame, data = batch[-1]
+                self._process(frame, data)
+
+    def _inputs_for(self, t_ns: int) -> tuple[dict[str, Any], float | None, float | None, bool, ManualCommand | None]:
+        with self._telemetry_lock:
+            compass, depth = self._compass, self._depth
+        stale = round(TELEMETRY_STALE_S * 1e9)
+        heading = compass[2] if compass is not None and t_ns - compass[0] <= stale else None
+        depth_m = depth[2] if depth is not None and t_ns - depth[0] <= stale else None
+        stop, manual = self.operator.stop, self.operator.manual  # one snapshot for the step and its log
+        inputs = {
+            "heading_deg": heading,
+            "depth_m": depth_m,
+            "compass_seq": compass[1] if heading is not None and compass else None,
+            "depth_seq": depth[1] if depth_m is not None and depth else None,
+            "manual": None if manual is None else [manual.port, manual.starboard, manual.vertical],
+            "stop": stop,
+        }
+        return inputs, heading, depth_m, stop, manual
+
+    def _process(self, frame: Frame, data: bytes | None) -> None:
+        """One step of the fold. Skipped frames (``data`` None) step the tracker and controller without an image."""
+        skipped = data is None
+        inputs, heading, depth_m, stop, manual = self._inputs_for(frame.t_ns)
+        image = None if data is None else lf.decode_image(self.codec.spec.schema_name, data)
+        step_in = pipeline.FrameInput(
+            t_ns=frame.t_ns, frame_seq=frame.seq, image=image, heading_deg=heading, depth_m=depth_m,
+            manual=manual, stop=stop,
+        )  # fmt: skip
+        self._state, out = pipeline.step(self._state, step_in, self.rovlog_config, self._camera)
+        self._frame_times[frame.seq] = frame.t_ns
+        while len(self._frame_times) > 256:
+            self._frame_times.popitem(last=False)
+        if skipped:
+            self.skipped += 1
+        else:
+            self.processed += 1
+            c = out.control
+            self.modes[c.mode] = self.modes.get(c.mode, 0) + 1
+            source = "manual" if c.mode == "manual" else "stop" if stop else "controller"
+            self.link.set_command(
+                ThrusterCommand(port=c.port, starboard=c.starboard, vertical=c.vertical),
+                source=source, tag=frame.seq, send_now=True,
+            )  # fmt: skip
+        for topic, body in output_messages(frame.seq, out, inputs):
+            self._put((topic, frame.t_ns, frame.t_ns, frame.seq, body))
+
+    def run(self) -> Any:
+        self.writer.add_attachment_on_open("config.json", "application/json", self._config_json)
+        self._worker = threading.Thread(target=self._work, name="live-loop", daemon=True)
+        self._worker.start()
+        try:
+            return super().run()
+        finally:
+            if self._worker is not None:
+                self._worker.join(2.0)
+
+    def status_line(self, elapsed_s: float) -> str:
+        tracked = self.modes.get("tracking", 0)
+        share = tracked / self.processed if self.processed else 0.0
+        return super().status_line(elapsed_s) + f" | tracking {100 * share:3.0f} % | skipped {self.skipped}"
