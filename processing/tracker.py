@@ -53,7 +53,7 @@ from filterpy.kalman import KalmanFilter
 
 from processing.observation import Observation
 
-__all__ = [
+__all__ = (
     "TrackStatus",
     "TrackerConfig",
     "TrackState",
@@ -63,7 +63,8 @@ __all__ = [
     "step",
     "polar_to_cartesian",
     "cartesian_to_polar",
-]
+    "PolarEstimate",
+)
 
 TrackStatus = Literal["tracking", "coasting", "lost", "none"]
 
@@ -126,6 +127,10 @@ class TrackerConfig:
     """A found observation with a range below this (or a non-finite value or covariance) is treated as
     invalid and ignored like a not-found frame (m)."""
 
+    max_range_m: float = 50.0
+    """A found observation with a range, or a down offset, larger than this is treated as invalid (m):
+    far beyond underwater visibility; keeps the polar ↔ Cartesian conversions well conditioned."""
+
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
@@ -152,6 +157,10 @@ class TrackerConfig:
         for name in non_negative:
             if getattr(self, name) < 0.0:
                 raise ValueError(f"TrackerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.max_range_m <= self.min_range_m:
+            raise ValueError(
+                f"TrackerConfig.max_range_m ({self.max_range_m!r}) must be > min_range_m ({self.min_range_m!r})"
+            )
         if self.init_hits < 1:
             raise ValueError(f"TrackerConfig.init_hits must be >= 1, got {self.init_hits!r}")
 
@@ -383,7 +392,8 @@ def _process_noise(dt: float, q: float) -> np.ndarray:
 
 def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray] | None:
     """The observation as a Cartesian measurement (z (3,), R (3×3) positive definite), or None if there
-    is no usable one (not found, non-finite, range below ``min_range_m``, malformed covariance)."""
+    is no usable one (not found, non-finite, range outside [min_range_m, max_range_m], |Z| above
+    max_range_m, malformed covariance)."""
     if obs is None or not obs.found:
         return None
     try:
@@ -393,7 +403,7 @@ def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarra
         return None
     if not (math.isfinite(rho) and math.isfinite(psi) and math.isfinite(down)):
         return None
-    if rho <= 0.0 or rho < cfg.min_range_m:
+    if rho <= 0.0 or rho < cfg.min_range_m or rho > cfg.max_range_m or abs(down) > cfg.max_range_m:
         return None
     if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
         return None
@@ -484,7 +494,8 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
             y = z - x[:3]
             S = P[:3, :3] + R
             try:
-                d2 = float(y @ np.linalg.solve(S, y))
+                with np.errstate(over="ignore", invalid="ignore"):
+                    d2 = float(y @ np.linalg.solve(S, y))
             except np.linalg.LinAlgError:
                 d2 = math.inf
             if math.isfinite(d2) and d2 <= cfg.gate_chi2:

@@ -132,6 +132,7 @@ def test_config_rejects_unknown_key_naming_it() -> None:
         {"init_velocity_sd_mps": math.nan},
         {"drop_after_s": True},
         {"min_range_sd_m": "0.01"},
+        {"max_range_m": 0.01},
     ],
 )
 def test_config_rejects_invalid_values(bad: dict[str, object]) -> None:
@@ -357,6 +358,8 @@ def test_invalid_found_observations_are_ignored() -> None:
         exact_obs(1.0, 5.0, 0.1, cov=np.full((3, 3), np.nan)),
         Observation(found=True, range_m=math.nan, bearing_deg=5.0, z_m=0.1, cov=meas_cov(1.0)),
         exact_obs(0.0, 5.0, 0.1),
+        exact_obs(1e13, 5.0, 0.1, cov=np.eye(3)),
+        exact_obs(1.0, 5.0, 1e154, cov=np.eye(3)),
         exact_obs(1.0, 5.0, 0.1, cov=np.zeros((2, 2))),
     ]
     for j, obs in enumerate(bad):

@@ -1,0 +1,74 @@
+"""One frame through estimator → tracker → controller: the fold that live running and replay share.
+
+``step(state, inputs, config) -> (state, outputs)``: pure. ``inputs`` carries everything the step may
+depend on — the decoded frame, its timestamp and sequence number, the compass and depth readings the
+controller servos against, an operator's override — so that replaying the logged inputs reproduces the
+logged outputs exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from processing import controller, tracker
+from processing.config import RovlogConfig
+from processing.estimator import CameraModel, estimate
+from processing.observation import Observation
+
+
+@dataclass(frozen=True, slots=True)
+class FrameInput:
+    t_ns: int  # the frame's receive time (its log_time)
+    frame_seq: int
+    image: np.ndarray | None  # H×W×3 uint8 BGR; None: the live loop skipped this frame (it was late)
+    heading_deg: float | None = None
+    depth_m: float | None = None
+    manual: controller.ManualCommand | None = None
+    stop: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class PipelineState:
+    track: tracker.TrackState
+    control: controller.ControllerState
+
+
+@dataclass(frozen=True, slots=True)
+class FrameOutput:
+    observation: Observation | None  # None for a skipped frame
+    track: tracker.TrackOutput
+    control: controller.ControlOutput
+
+
+def initial_state(config: RovlogConfig) -> PipelineState:
+    return PipelineState(tracker.initial_state(config.tracker), controller.initial_state())
+
+
+def _nan(x: float | None) -> float:
+    return math.nan if x is None else float(x)
+
+
+def target_of(track: tracker.TrackOutput) -> controller.Target:
+    """The tracker's output as the controller's target (the tracker says None where it has no estimate)."""
+    return controller.Target(track.status, _nan(track.range_m), _nan(track.bearing_deg), _nan(track.z_m))
+
+
+def step(
+    state: PipelineState, inputs: FrameInput, config: RovlogConfig, camera: CameraModel
+) -> tuple[PipelineState, FrameOutput]:
+    obs = estimate(inputs.image, camera, config.estimator) if inputs.image is not None else None
+    track_state, track_out = tracker.step(state.track, tracker.TrackInput(inputs.t_ns, inputs.frame_seq, obs))
+    control_in = controller.ControlInput(
+        t_ns=inputs.t_ns,
+        frame_seq=inputs.frame_seq,
+        target=target_of(track_out),
+        heading_deg=inputs.heading_deg,
+        depth_m=inputs.depth_m,
+        manual=inputs.manual,
+        stop=inputs.stop,
+    )
+    control_state, control_out = controller.step(state.control, control_in, config.controller)
+    return PipelineState(track_state, control_state), FrameOutput(obs, track_out, control_out)
