@@ -115,6 +115,73 @@ def cmd_record(args: argparse.Namespace) -> int:
     return EXIT_FAILED if result.write_errors else EXIT_OK
 
 
+# -- rovlog run ---------------------------------------------------------------------------------------------
+def cmd_run(args: argparse.Namespace) -> int:
+    from hwlink.clock import MonotonicClock
+    from processing.config import RovlogConfig, load_config
+    from recorder.errors import RecorderError
+    from recorder.live import LiveRunner, Operator
+    from recorder.record import RecordConfig
+
+    try:
+        rcfg = load_config(Path(args.config)) if args.config else RovlogConfig()
+    except (OSError, ValueError) as exc:
+        _err(f"{args.config}: {exc}")
+        return EXIT_BAD_INPUT
+    config = RecordConfig(
+        link=args.link, camera=args.camera, out=Path(args.out), truth=args.truth, protocol=args.protocol,
+        duration_s=args.duration, image_codec=args.image_codec, compression=args.compression,
+        calibration=Path(args.calibration) if args.calibration else None, link_rate_hz=args.link_rate,
+        operator=args.operator or "", site=args.site or "", notes=args.notes or "",
+        extra_metadata={
+            "software_version": software_version(),
+            "git_commit": git_commit(),
+            "command_line": shlex.join(["rovlog", *args.argv]),
+            "config_source": args.config or "defaults",
+        },
+    )  # fmt: skip
+    tty = sys.stderr.isatty() and not args.quiet
+    operator = Operator()
+
+    def status(line: str) -> None:
+        flags = " | STOPPED" if operator.stop else " | MANUAL" if operator.manual else ""
+        print("\r" + line + flags + "   ", end="", file=sys.stderr, flush=True)
+
+    try:
+        runner = LiveRunner(config, MonotonicClock(), rcfg, status=status if tty else None, operator=operator)
+    except (RecorderError, ValueError, KeyError) as exc:
+        _err(str(exc).strip("'\""))
+        return EXIT_BAD_INPUT
+    stop = threading.Event()
+    _install_stop_handlers(stop)
+    keys = None
+    if sys.stdin.isatty() and not args.no_keys:
+        from rovlog.keys import HELP, KeyReader
+
+        print(HELP, file=sys.stderr)
+        keys = KeyReader(operator, lambda: stop.set() if operator.quit else None)
+    threading.Thread(target=lambda: (stop.wait(), runner.stop()), daemon=True).start()
+    try:
+        result = runner.run()
+    finally:
+        if keys is not None:
+            keys.close()
+    if tty:
+        print(file=sys.stderr)
+    for p in result.problems:
+        print(f"rovlog run: {p}", file=sys.stderr)
+    lat = sorted(runner.latencies_ms)
+    p50 = lat[len(lat) // 2] if lat else float("nan")
+    p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else float("nan")
+    modes = ", ".join(f"{k} {v}" for k, v in sorted(runner.modes.items()))
+    print(
+        f"ran {result.duration_s:.1f} s: {runner.processed} frames processed, {runner.skipped} skipped ({modes}); "
+        f"frame-to-command latency p50 {p50:.1f} ms, p99 {p99:.1f} ms; "
+        f"{result.bytes_written / 1e6:.1f} MB -> {', '.join(str(p) for p in result.paths)}"
+    )
+    return EXIT_FAILED if result.write_errors else EXIT_OK
+
+
 # -- rovlog info -------------------------------------------------------------------------------------------
 def cmd_info(args: argparse.Namespace) -> int:
     from recorder.errors import RecorderError
@@ -172,6 +239,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--notes", help="free-text notes, stored in the metadata")
     r.add_argument("--quiet", action="store_true", help="no live status line")
     r.set_defaults(func=cmd_record)
+
+    u = sub.add_parser("run", help="follow the fish: the live closed loop, recorded")
+    u.add_argument("--link", required=True, help="serial device or pyserial URL")
+    u.add_argument("--camera", required=True, help="what cv2.VideoCapture opens: device index, file or URL")
+    u.add_argument("--out", required=True, help="output FILE.mcap")
+    u.add_argument("--truth", help="URL of the simulator's ground-truth stream")
+    u.add_argument("--config", metavar="FILE", help="TOML with [estimator], [tracker] and [controller] tables")
+    u.add_argument("--protocol", choices=("pro4", "pro3"), default="pro4")
+    u.add_argument("--duration", type=float, help="seconds to run (default: until q, SIGINT or SIGTERM)")
+    u.add_argument("--image-codec", choices=("raw", "png", "jpeg"), default="jpeg")
+    u.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    u.add_argument("--calibration", metavar="FILE", help="camera calibration (JSON or OpenCV YAML/XML)")
+    u.add_argument("--link-rate", type=float, default=20.0, metavar="HZ", help="idle request/reply rate")
+    u.add_argument("--operator", help="operator name, stored in the metadata")
+    u.add_argument("--site", help="dive site, stored in the metadata")
+    u.add_argument("--notes", help="free-text notes, stored in the metadata")
+    u.add_argument("--quiet", action="store_true", help="no live status line")
+    u.add_argument("--no-keys", action="store_true", help="do not read operator keys from the terminal")
+    u.set_defaults(func=cmd_run)
 
     i = sub.add_parser("info", help="summarise a log")
     i.add_argument("files", nargs="+", metavar="FILE")
