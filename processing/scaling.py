@@ -1,0 +1,134 @@
+"""Stage 1 — image scaling (seed 000, §4.1): greyscale in [0, 1], linear intensity stretch, equalisation.
+
+The paper's three steps, each available on its own (reference semantics) and fused into one 256-entry
+look-up table (the fast path the estimator uses):
+
+1. ``g = G / 255`` — the 8-bit greyscale frame as intensities in [0, 1] (:func:`to_grey_u8` makes ``G``);
+2. linear stretch ``s = clip((g − g_lo) / (g_hi − g_lo), 0, 1)``, with ``g_lo``/``g_hi`` the
+   ``stretch_low_pct``/``stretch_high_pct`` percentiles of ``g`` (:func:`stretch`);
+3. histogram equalisation of ``s`` quantised to 256 levels: ``e = CDF(q(s))``, with the cumulative
+   histogram normalised to [0, 1]; optionally contrast-limited (bins clipped at ``clip_limit`` × the mean
+   count, the excess spread evenly, :func:`equalize`).
+
+Equalisation is invariant to a monotonic stretch up to quantisation (it only reads the order of the grey
+levels and their counts), so steps 2 and 3 compose into a single table indexed by the original 8-bit
+level: :func:`scaling_lut` builds it from the 256-bin histogram of ``G`` and :func:`apply_lut` applies it
+with one ``cv2.LUT``. ``apply_lut(G, scaling_lut(hist(G)))`` equals ``equalize(stretch(G))`` exactly.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from processing.config import ScalingConfig
+
+__all__ = [
+    "to_grey_u8",
+    "grey_histogram",
+    "stretch_bounds",
+    "stretch_table",
+    "equalize_table",
+    "scaling_lut",
+    "apply_lut",
+    "stretch",
+    "equalize",
+    "scale_image",
+]
+
+_LEVELS = np.arange(256, dtype=np.float64)
+
+
+def to_grey_u8(image: np.ndarray) -> np.ndarray:
+    """Greyscale ``G``: H×W uint8. Input: H×W×3 uint8 BGR (``cv2.COLOR_BGR2GRAY`` weights) or H×W uint8
+    (returned as is). The caller validates dtype and shape (see :func:`processing.estimator.check_image`)."""
+    if image.ndim == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    return image
+
+
+def grey_histogram(grey: np.ndarray) -> np.ndarray:
+    """256-bin histogram of an H×W uint8 image: float64 counts, shape (256,)."""
+    return cv2.calcHist([grey], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+
+
+def stretch_bounds(hist: np.ndarray, cfg: ScalingConfig) -> tuple[int, int]:
+    """The 8-bit levels ``(lo, hi)``, ``lo < hi``, at the stretch percentiles of a (256,) histogram."""
+    cum = np.cumsum(hist)
+    n = cum[-1]
+    if n <= 0:
+        return 0, 255
+    lo = int(np.searchsorted(cum, n * cfg.stretch_low_pct / 100.0, side="right"))
+    hi = int(np.searchsorted(cum, n * cfg.stretch_high_pct / 100.0, side="left"))
+    lo = min(lo, 254)
+    hi = min(max(hi, lo + 1), 255)
+    return lo, hi
+
+
+def stretch_table(lo: int, hi: int) -> np.ndarray:
+    """Step 2 as a table: the stretched level ``q(s)`` (int64, 0…255) of each original level, shape (256,).
+
+    ``s = clip((G − lo)/(hi − lo), 0, 1)``, quantised as ``round(255·s)``.
+    """
+    s = np.clip((_LEVELS - lo) / float(hi - lo), 0.0, 1.0)
+    return np.rint(255.0 * s).astype(np.int64)
+
+
+def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
+    """Step 3 as a table: ``CDF`` (float64 in [0, 1], shape (256,)) of a (256,) histogram of levels.
+
+    ``clip_limit`` > 0: bins above ``clip_limit``·mean are clipped and the excess is spread evenly over all
+    256 bins (contrast-limited equalisation); 0: plain equalisation. The CDF is shifted so the lowest
+    occupied level maps to 0 and scaled so the highest maps to 1.
+    """
+    h = hist.astype(np.float64)
+    n = float(h.sum())
+    if n <= 0:
+        return _LEVELS / 255.0
+    if clip_limit > 0:
+        lim = clip_limit * n / 256.0
+        excess = float(np.maximum(h - lim, 0.0).sum())
+        h = np.minimum(h, lim) + excess / 256.0
+    cdf = np.cumsum(h)
+    occupied = np.flatnonzero(hist > 0)
+    c0 = cdf[occupied[0]] if occupied.size else 0.0
+    span = cdf[-1] - c0
+    if span <= 0:  # a single occupied level: nothing to equalise
+        return np.where(_LEVELS >= occupied[0], 0.5, 0.0) if occupied.size else _LEVELS / 255.0
+    return np.clip((cdf - c0) / span, 0.0, 1.0)
+
+
+def scaling_lut(hist: np.ndarray, cfg: ScalingConfig) -> np.ndarray:
+    """Steps 1–3 fused: float32 (256,) table from original 8-bit level to the scaled intensity in [0, 1]."""
+    lo, hi = stretch_bounds(hist, cfg)
+    q = stretch_table(lo, hi)
+    if not cfg.equalize:
+        return (q / 255.0).astype(np.float32)
+    h_s = np.bincount(q, weights=hist, minlength=256)  # histogram of the stretched image
+    cdf = equalize_table(h_s, cfg.clip_limit)
+    return cdf[q].astype(np.float32)
+
+
+def apply_lut(grey: np.ndarray, lut: np.ndarray) -> np.ndarray:
+    """H×W uint8 → H×W float32 through a (256,) float32 table (one ``cv2.LUT``)."""
+    return cv2.LUT(grey, lut.reshape(1, 256))
+
+
+def stretch(grey: np.ndarray, cfg: ScalingConfig) -> np.ndarray:
+    """Steps 1–2 (reference): H×W uint8 → H×W float32, the linear stretch ``s`` in [0, 1] quantised to
+    1/255 (so that :func:`equalize` sees exactly 256 levels)."""
+    lo, hi = stretch_bounds(grey_histogram(grey), cfg)
+    return (stretch_table(lo, hi)[grey] / 255.0).astype(np.float32)
+
+
+def equalize(stretched: np.ndarray, cfg: ScalingConfig) -> np.ndarray:
+    """Step 3 (reference): H×W float32 in [0, 1] (multiples of 1/255) → H×W float32 equalised in [0, 1]."""
+    q = np.rint(stretched.astype(np.float64) * 255.0).astype(np.int64)
+    hist = np.bincount(q.ravel(), minlength=256).astype(np.float64)
+    cdf = equalize_table(hist, cfg.clip_limit) if cfg.equalize else _LEVELS / 255.0
+    return cdf[q].astype(np.float32)
+
+
+def scale_image(grey: np.ndarray, cfg: ScalingConfig) -> np.ndarray:
+    """Stage 1 (fast path): H×W uint8 grey → H×W float32 scaled intensity in [0, 1]."""
+    return apply_lut(grey, scaling_lut(grey_histogram(grey), cfg))
