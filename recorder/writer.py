@@ -213,6 +213,14 @@ class LogWriter:
             raise RuntimeError("attachments must be declared before the first message")
         self._attachments.append((name, media_type, data))
 
+    def metadata_at_end(self, name: str, data: Mapping[str, str]) -> None:
+        """A metadata record written now, into the current file (facts known only at the end)."""
+        if self._writer is None:
+            self._open()
+        assert self._writer is not None
+        self.flush()
+        self._writer.add_metadata(name, dict(data))
+
     def set_topic(self, topic: str, spec: TopicSpec) -> None:
         """Declare (or, before its first message, redeclare) a topic's spec."""
         if topic in self._channels:

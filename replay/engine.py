@@ -1,0 +1,235 @@
+"""Deterministic replay: a log's frames and telemetry through estimator → tracker → controller, in lockstep
+on log time, never on the wall clock.
+
+Messages are taken in one total, stable order — (log_time, topic, sequence) — from a streaming read with
+a bounded reordering window, so memory is bounded by the window, not by the log. For each camera frame the
+step's inputs are exactly what the live loop used when the log was made by ``rovlog run`` (the telemetry
+and operator state logged in ``/control/command.inputs``, and ``skipped`` frames); for a log made by
+``rovlog record`` they are the latest compass and depth readings at or before the frame's log time.
+The outputs are written with the frame's log time under the live topic names and schemas, so the same
+inputs and configuration give byte-identical output files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import json
+import logging
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from processing import pipeline
+from processing.config import RovlogConfig, canonical_json, config_from_dict, config_hash
+from processing.controller import ManualCommand
+from recorder import logformat as lf
+from recorder.live import camera_model, output_messages
+from recorder.writer import LogWriter, WriterConfig
+from rovlog.version import software_version
+
+log = logging.getLogger(__name__)
+
+REORDER_WINDOW_NS = 2_000_000_000
+TELEMETRY_STALE_NS = 1_000_000_000
+INPUT_TOPICS = {
+    lf.TOPIC_IMAGE, lf.TOPIC_CALIBRATION, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH,
+    lf.TOPIC_OBSERVATION, lf.TOPIC_CONTROL, lf.TOPIC_TRACK, lf.TOPIC_THRUSTERS,
+}  # fmt: skip
+
+
+def ordered(messages: Iterable[lf.LogMessage], window_ns: int = REORDER_WINDOW_NS) -> Iterator[lf.LogMessage]:
+    """Messages in (log_time, topic, sequence) order, holding at most ``window_ns`` of log time."""
+    heap: list[tuple[int, str, int, int, lf.LogMessage]] = []
+    n = 0
+    newest = None
+    for m in messages:
+        n += 1
+        heapq.heappush(heap, (m.log_time, m.topic, m.sequence, n, m))
+        newest = m.log_time if newest is None else max(newest, m.log_time)
+        while heap and heap[0][0] < newest - window_ns:
+            yield heapq.heappop(heap)[4]
+    while heap:
+        yield heapq.heappop(heap)[4]
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@dataclass
+class ReplayResult:
+    inputs: list[Path]
+    out: Path
+    frames: int = 0
+    skipped_frames: int = 0
+    outputs: int = 0
+    config_sha256: str = ""
+    counterfactual_from_ns: int | None = None  # first frame whose replayed command differs from the logged one
+    logged: dict[tuple[str, int], bytes] = field(default_factory=dict)  # the log's live outputs (for --check)
+    replayed: dict[tuple[str, int], bytes] = field(default_factory=dict)
+    frame_times: dict[int, int] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+    had_live_outputs: bool = False
+
+
+def log_config(paths: list[Path]) -> RovlogConfig | None:
+    """The configuration a ``rovlog run`` log was made with (its ``config.json`` attachment), if any."""
+    from mcap.reader import make_reader
+
+    for p in paths[:1]:
+        try:
+            with open(p, "rb") as f:
+                for att in make_reader(f).iter_attachments():
+                    if att.name == "config.json":
+                        return config_from_dict(json.loads(att.data))
+        except Exception as exc:  # a truncated file has no attachment index: read it in file order below
+            log.debug("%s: attachments not readable through the index: %s", p, exc)
+    return None
+
+
+def _frame_inputs(
+    frame: lf.LogMessage,
+    control_inputs: dict[str, Any] | None,
+    compass: tuple[int, float] | None,
+    depth: tuple[int, float] | None,
+) -> tuple[float | None, float | None, ManualCommand | None, bool, dict[str, Any]]:
+    if control_inputs is not None:
+        ci = control_inputs
+        manual = ManualCommand(*ci["manual"]) if ci.get("manual") else None
+        return ci.get("heading_deg"), ci.get("depth_m"), manual, bool(ci.get("stop")), ci
+    heading = compass[1] if compass is not None and frame.log_time - compass[0] <= TELEMETRY_STALE_NS else None
+    depth_m = depth[1] if depth is not None and frame.log_time - depth[0] <= TELEMETRY_STALE_NS else None
+    inputs = {"heading_deg": heading, "depth_m": depth_m, "compass_seq": None, "depth_seq": None,
+              "manual": None, "stop": False}  # fmt: skip
+    return heading, depth_m, None, False, inputs
+
+
+def replay(
+    paths: list[Path],
+    out: Path,
+    *,
+    config: RovlogConfig | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    with_inputs: bool = False,
+    keep_outputs: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> ReplayResult:
+    """Replay one log (or one split series, in order) into ``out``."""
+    paths = [Path(p) for p in paths]
+    cfg = config or log_config(paths) or RovlogConfig()
+    res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg))
+    meta = {
+        "log_format_version": str(lf.LOG_FORMAT_VERSION),
+        "mode": "replay",
+        "software_version": software_version(),
+        "config_sha256": res.config_sha256,
+        "inputs": json.dumps([{"file": p.name, "sha256": file_sha256(p)} for p in paths], sort_keys=True),
+    }
+    topics: dict[str, lf.TopicSpec] = dict(lf.JSON_OUTPUT_TOPICS)
+    # deterministic output: chunks close by size only, never on a timer (there is no wall clock here)
+    writer = LogWriter(out, topics, metadata=meta, monotonic_ns=lambda: 0,
+                       config=WriterConfig(flush_interval_s=float("inf")))  # fmt: skip
+    writer.add_attachment_on_open("config.json", "application/json", canonical_json(cfg).encode())
+
+    reports = [lf.ReadReport(str(p)) for p in paths]
+
+    def all_messages() -> Iterator[lf.LogMessage]:
+        for p, rep in zip(paths, reports, strict=True):
+            yield from lf.iter_log(p, topics=None if with_inputs else INPUT_TOPICS, report=rep)
+
+    state = pipeline.initial_state(cfg)
+    camera = None
+    compass: tuple[int, float] | None = None
+    depth: tuple[int, float] | None = None
+    pending: lf.LogMessage | None = None
+    group_inputs: dict[int, dict[str, Any]] = {}
+    group_skipped: set[int] = set()
+    t_first: int | None = None
+    logged_cmd: dict[int, tuple[float, float, float]] = {}
+    total = 0
+
+    def process(frame: lf.LogMessage) -> None:
+        nonlocal state, camera
+        assert camera is not None
+        seq = frame.sequence
+        heading, depth_m, manual, stop, inputs = _frame_inputs(frame, group_inputs.pop(seq, None), compass, depth)
+        skipped = seq in group_skipped
+        group_skipped.discard(seq)
+        image = None if skipped else lf.decode_image(frame.schema_name, frame.data)
+        step_in = pipeline.FrameInput(frame.log_time, seq, image, heading, depth_m, manual, stop)
+        state, outp = pipeline.step(state, step_in, cfg, camera)
+        res.frames += 1
+        res.skipped_frames += int(skipped)
+        res.frame_times[seq] = frame.log_time
+        for topic, data in output_messages(seq, outp, inputs):
+            writer.write(topic, frame.log_time, frame.log_time, seq, data)
+            res.outputs += 1
+            if keep_outputs:
+                res.replayed[(topic, seq)] = data
+        c = outp.control
+        if res.counterfactual_from_ns is None and seq in logged_cmd and logged_cmd[seq] != (c.port, c.starboard, c.vertical):
+            res.counterfactual_from_ns = frame.log_time
+
+    for m in ordered(all_messages()):
+        total += 1
+        if t_first is None:
+            t_first = m.log_time
+        rel_s = (m.log_time - t_first) / 1e9
+        if pending is not None and m.log_time > pending.log_time:
+            process(pending)
+            pending = None
+        if end_s is not None and rel_s > end_s:
+            break
+        if m.topic in lf.LIVE_OUTPUT_TOPICS:
+            res.had_live_outputs = True
+            body = json.loads(m.data)
+            if keep_outputs:
+                res.logged[(m.topic, m.sequence)] = m.data
+            if m.topic == lf.TOPIC_CONTROL:
+                group_inputs[m.sequence] = body.get("inputs") or {}
+                logged_cmd[m.sequence] = (body["port"], body["starboard"], body["vertical"])
+            elif m.topic == lf.TOPIC_OBSERVATION and body.get("skipped"):
+                group_skipped.add(m.sequence)
+        elif m.topic == lf.TOPIC_CALIBRATION:
+            camera = camera_model(lf.decode_calibration(m.data))
+        elif m.topic == lf.TOPIC_COMPASS:
+            compass = (m.log_time, json.loads(m.data)["heading_deg"])
+        elif m.topic == lf.TOPIC_DEPTH:
+            depth = (m.log_time, json.loads(m.data)["depth_m"])
+        elif m.topic == lf.TOPIC_IMAGE and (start_s is None or rel_s >= start_s):
+            if camera is None:
+                res.problems.append(f"frame {m.sequence} at {m.log_time} before any /camera/calibration: skipped")
+                continue
+            pending = m
+        if with_inputs and m.topic not in lf.LIVE_OUTPUT_TOPICS:
+            _copy_input(writer, m)
+        if progress is not None and total % 200 == 0:
+            progress(res.frames, total)
+    if pending is not None:
+        process(pending)
+    for rep in reports:
+        res.problems.extend(rep.problems)
+    if res.counterfactual_from_ns is not None:
+        writer.metadata_at_end("rovlog.replay", {"counterfactual_from_ns": str(res.counterfactual_from_ns)})
+    writer.close()
+    return res
+
+
+def _copy_input(writer: LogWriter, m: lf.LogMessage) -> None:
+    if m.topic not in writer.topics:
+        spec: lf.TopicSpec | None = lf.JSON_TOPICS.get(m.topic)
+        if spec is None and m.topic == lf.TOPIC_IMAGE:
+            spec = lf.RAW_IMAGE if m.schema_name == lf.RAW_IMAGE.schema_name else lf.COMPRESSED_IMAGE
+        if spec is None and m.topic == lf.TOPIC_CALIBRATION:
+            spec = lf.CALIBRATION
+        if spec is None:
+            return
+        writer.set_topic(m.topic, spec)
+    writer.write(m.topic, m.log_time, m.publish_time, m.sequence, m.data)
