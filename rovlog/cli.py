@@ -182,6 +182,92 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_FAILED if result.write_errors else EXIT_OK
 
 
+# -- rovlog replay ------------------------------------------------------------------------------------------
+def cmd_replay(args: argparse.Namespace) -> int:
+    from processing.config import load_config
+    from recorder.errors import RecorderError
+    from replay.jobs import ReplayJob, group_inputs, run_jobs
+
+    for p in args.logs:
+        if not Path(p).is_file():
+            _err(f"{p}: no such file")
+            return EXIT_BAD_INPUT
+    try:
+        config = load_config(Path(args.config)) if args.config else None
+    except (OSError, ValueError) as exc:
+        _err(f"{args.config}: {exc}")
+        return EXIT_BAD_INPUT
+    groups = group_inputs([Path(p) for p in args.logs])
+    out = Path(args.out)
+    if len(groups) > 1:
+        out.mkdir(parents=True, exist_ok=True)
+        jobs = [ReplayJob(g, out / g[0].name.replace(".mcap", ".replay.mcap")) for g in groups]
+    else:
+        jobs = [ReplayJob(groups[0], out)]
+    show = sys.stderr.isatty() and not args.quiet
+    try:
+        summaries = run_jobs(
+            jobs, config=config, start_s=args.start, end_s=args.end, with_inputs=args.with_inputs,
+            check=args.check, workers=args.jobs, engine=args.engine, progress=show,
+        )  # fmt: skip
+    except (RecorderError, ValueError) as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    status = EXIT_OK
+    for s in summaries:
+        for problem in s["problems"]:
+            print(f"rovlog replay: {problem}", file=sys.stderr)
+        line = (f"replayed {', '.join(s['inputs'])}: {s['frames']} frames ({s['skipped_frames']} skipped live) "
+                f"-> {s['out']}")  # fmt: skip
+        if s.get("counterfactual_from_ns") is not None:
+            line += f"; replayed commands differ from the logged ones from log time {s['counterfactual_from_ns']} ns on"
+        print(line)
+        if args.check:
+            if not s["had_live_outputs"]:
+                print(f"check: {s['inputs'][0]} has no live outputs to check against (recorded, not run)")
+            elif s["divergence"] is None:
+                print(f"check: identical to the logged live outputs ({s['outputs']} messages)")
+            else:
+                print(f"check FAILED: {s['divergence']}")
+                status = EXIT_FAILED
+    return status
+
+
+# -- rovlog compare -----------------------------------------------------------------------------------------
+def cmd_compare(args: argparse.Namespace) -> int:
+    from recorder.errors import RecorderError
+    from replay.compare import compare, format_comparison, write_report
+
+    tol: dict[str, float] = {}
+    for item in args.tolerance or []:
+        key, sep, value = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            tol[key] = float(value)
+        except ValueError:
+            _err(f"--tolerance {item!r}: expected FIELD=ABS, e.g. range_m=0.01")
+            return EXIT_BAD_INPUT
+    a, b = Path(args.a), Path(args.b)
+    for p in (a, b):
+        if not p.is_file():
+            _err(f"{p}: no such file")
+            return EXIT_BAD_INPUT
+    truth_from = [a, b, *(Path(x) for x in args.truth_from or [])] if args.truth else None
+    try:
+        c = compare(a, b, tol, truth_from)
+    except RecorderError as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    if args.truth and c.truth is None:
+        _err("--truth: neither log has /sim/truth (give the recorded log with --truth-from)")
+        return EXIT_BAD_INPUT
+    if args.report:
+        write_report(c, a, b, Path(args.report))
+    print(json.dumps(c.to_json(), indent=2, sort_keys=True) if args.json else format_comparison(c))
+    return EXIT_OK if c.within_tolerance else EXIT_FAILED
+
+
 # -- rovlog info -------------------------------------------------------------------------------------------
 def cmd_info(args: argparse.Namespace) -> int:
     from recorder.errors import RecorderError
@@ -258,6 +344,29 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--quiet", action="store_true", help="no live status line")
     u.add_argument("--no-keys", action="store_true", help="do not read operator keys from the terminal")
     u.set_defaults(func=cmd_run)
+
+    p_r = sub.add_parser("replay", help="replay logs through the estimator, tracker and controller")
+    p_r.add_argument("logs", nargs="+", metavar="LOG", help="logs, or the files of one split series")
+    p_r.add_argument("--out", required=True, help="OUT.mcap (one log) or a directory (several logs)")
+    p_r.add_argument("--config", metavar="FILE", help="TOML config (default: the one the log was made with)")
+    p_r.add_argument("--check", action="store_true", help="fail unless the live outputs are reproduced exactly")
+    p_r.add_argument("--start", type=float, metavar="S", help="start this many seconds into the log")
+    p_r.add_argument("--end", type=float, metavar="S", help="stop this many seconds into the log")
+    p_r.add_argument("--jobs", type=int, default=1, metavar="N", help="worker processes for several logs")
+    p_r.add_argument("--engine", choices=("local", "ray"), default="local")
+    p_r.add_argument("--with-inputs", action="store_true", help="copy the inputs into the output too")
+    p_r.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_r.set_defaults(func=cmd_replay)
+
+    p_c = sub.add_parser("compare", help="compare two runs' outputs frame by frame")
+    p_c.add_argument("a", metavar="A.mcap")
+    p_c.add_argument("b", metavar="B.mcap")
+    p_c.add_argument("--truth", action="store_true", help="accuracy of each run against /sim/truth")
+    p_c.add_argument("--truth-from", action="append", metavar="LOG", help="a log holding /sim/truth")
+    p_c.add_argument("--tolerance", action="append", metavar="FIELD=ABS", help="allowed |difference| (default exact)")
+    p_c.add_argument("--report", metavar="DIR", help="write report.md and PNG plots here")
+    p_c.add_argument("--json", action="store_true", help="print JSON")
+    p_c.set_defaults(func=cmd_compare)
 
     i = sub.add_parser("info", help="summarise a log")
     i.add_argument("files", nargs="+", metavar="FILE")

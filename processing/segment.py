@@ -1,0 +1,396 @@
+"""Stages 3–4 — threshold and projection curve segmentation (seed 000, §4.2.1, eqs. 7–8).
+
+All arrays here are at the Gabor stage's pyramid level ℓ (pixel (x, y) = column x, row y); intervals
+are inclusive ``(first, last)`` index pairs at that level.
+
+Stage 3, :func:`threshold`: ``B = [R > τ]`` — H×W uint8 0/1 from the H×W float32 response R.
+
+Stage 4, rows (:func:`segment_rows`). The vertical histogram ``H_v(y) = Σ_x B(x, y)`` (row sums) of a
+broadside fish is a narrow spike — the horizontal body line — standing on a low plateau — the vertical
+tail band, which is centred on the body line and adds about its width to every row it spans —, itself on
+the smooth background curve (snow, weeds). The paper's steps, as implemented:
+
+* the peak (eq. 8): ``y_max`` = a row where H_v, summed over 3 rows, stands out from the mean of its
+  flanks by at least ``spike_min_frac`` of the shortest expected body line (the strongest few such
+  spikes are candidates, tried in turn);
+* the tail interval (eq. 7): the rows around the spike whose count above the background (the median of
+  H_v) exceeds A = ``a_frac`` × the tail band's width at ``range_max_m`` — at least as tall as the
+  shortest expected tail, at most as tall as the tallest;
+* the slope test: on both flanks of the spike, over δ rows, the least-squares slope of H_v has magnitude
+  below ``m_min`` (a flat tail plateau, not a ramp of clutter);
+* rows outside the tail interval are removed.
+
+Stage 4, columns (:func:`segment_columns`). The horizontal histogram ``H_h(x) = Σ_{y ∈ interval} B(x, y)``
+(column sums over the tail interval) shows the tail as a spike (its height is the tail's in rows) and the
+body line as a plateau of constant small amplitude (its thickness) beside it. The body plateau is the
+longest run of columns occupied in the spike's core rows; the tail spike is searched at both of its ends
+(a fish swims left or right), the end with the stronger spike is the tail, and columns outside
+plateau ∪ spike are removed. Rejections: no plateau, no spike, a comparable spike at both ends (two
+tails), a tail height inconsistent with the plateau's length, a fish touching the image border.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from processing.config import CameraModel, EstimatorConfig, SegmentConfig
+
+__all__ = [
+    "SegmentPrior",
+    "RowSegment",
+    "ColumnSegment",
+    "Rejection",
+    "segment_prior",
+    "threshold",
+    "vertical_histogram",
+    "horizontal_histogram",
+    "spike_candidates",
+    "segment_rows",
+    "segment_columns",
+    "segment",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentPrior:
+    """Expected feature sizes in pixels at pyramid level ℓ, from the fish model and the range span."""
+
+    tail_width_min_px: float
+    """Tail band width (horizontal) at ``range_max_m``."""
+    tail_half_min_px: float
+    """Half the shortest expected tail height (smallest tail at ``range_max_m``)."""
+    tail_half_max_px: float
+    """Half the tallest expected tail height (largest tail at ``range_min_m``)."""
+    body_len_min_px: float
+    """Shortest expected body line (0.8 × ``body_line_len_m`` at ``range_max_m``)."""
+    body_thick_max_px: float
+    """Thickest expected body line (1.6 × ``body_width_m`` at ``range_min_m``)."""
+    tail_per_body: float
+    """Nominal tail height over body line length."""
+
+
+def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> SegmentPrior:
+    """The :class:`SegmentPrior` for a camera and pyramid level."""
+    fish = config.fish
+    px = camera.fy / float(1 << level)
+    sd_t = math.sqrt(fish.tail_len_var_cm2) / 100.0
+    return SegmentPrior(
+        tail_width_min_px=px * fish.tail_band_width_m / fish.range_max_m,
+        tail_half_min_px=0.5 * px * max(fish.tail_len_m - 3.0 * sd_t, 0.5 * fish.tail_len_m) / fish.range_max_m,
+        tail_half_max_px=0.5 * px * (fish.tail_len_m + 3.0 * sd_t) / fish.range_min_m + 2.0,
+        body_len_min_px=0.8 * px * fish.body_line_len_m / fish.range_max_m,
+        body_thick_max_px=1.6 * px * fish.body_width_m / fish.range_min_m,
+        tail_per_body=fish.tail_len_m / fish.body_line_len_m,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Rejection:
+    """Why a frame has no fish: the stage (one of ``processing.observation.STAGES``) and a reason."""
+
+    stage: str
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class RowSegment:
+    """The result of the row projection, at level ℓ."""
+
+    y_max: int
+    """The body-line spike's peak row (eq. 8)."""
+    core: tuple[int, int]
+    """Rows of the spike itself (the body line)."""
+    interval: tuple[int, int]
+    """The tail interval (eq. 7); rows outside it are removed."""
+    prominence: float
+    """Spike height above its flanks (3-row sum), pixels."""
+
+
+@dataclass(frozen=True, slots=True)
+class ColumnSegment:
+    """The result of the column projection, at level ℓ."""
+
+    plateau: tuple[int, int]
+    """Columns of the body plateau (tail spike excluded)."""
+    tail: tuple[int, int]
+    """Columns of the tail spike."""
+    tail_rows: tuple[int, int]
+    """Rows occupied in the tail columns (the tail's extent)."""
+    tail_on_right: bool
+    """True when the tail spike is at the plateau's right end (the fish faces left)."""
+    interval: tuple[int, int]
+    """Columns kept: plateau ∪ tail spike; columns outside are removed."""
+    tail_mass: float
+    """Σ H_h over the tail spike's columns."""
+    other_mass: float
+    """The same at the plateau's other end (0 if there is no spike there)."""
+
+
+# --------------------------------------------------------------------------------------------------
+# Stage 3 and the projections
+# --------------------------------------------------------------------------------------------------
+
+
+def threshold(response: np.ndarray, tau: float) -> np.ndarray:
+    """Stage 3: H×W uint8 0/1 mask ``response > tau`` from an H×W float32 response."""
+    return np.greater(response, np.float32(tau)).view(np.uint8)
+
+
+def vertical_histogram(mask: np.ndarray) -> np.ndarray:
+    """``H_v(y)``: row sums of an H×W 0/1 mask, float64 (H,)."""
+    return mask.sum(axis=1, dtype=np.int64).astype(np.float64)
+
+
+def horizontal_histogram(mask: np.ndarray, rows: tuple[int, int]) -> np.ndarray:
+    """``H_h(x)``: column sums of the mask over rows ``rows`` (inclusive), float64 (W,)."""
+    return mask[rows[0] : rows[1] + 1].sum(axis=0, dtype=np.int64).astype(np.float64)
+
+
+def _window_mean(cum: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Mean of the underlying array over [lo, hi) given its cumulative sum with a leading 0."""
+    n = cum.size - 1
+    lo = np.clip(lo, 0, n)
+    hi = np.clip(hi, 0, n)
+    cnt = np.maximum(hi - lo, 1)
+    return (cum[hi] - cum[lo]) / cnt
+
+
+def _core_half(prior: SegmentPrior) -> int:
+    return max(1, math.ceil(prior.body_thick_max_px / 2.0)) + 1
+
+
+def spike_candidates(h_v: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> list[tuple[int, float]]:
+    """Body-line spikes of H_v: ``(row, prominence)``, strongest first, at most ``max_candidates``.
+
+    Prominence = 3-row sum minus 3 × the mean of the two flanks (rows r_c+1 … r_c+6 either side, r_c the
+    thickest body line's half-height), kept if ≥ ``spike_min_frac`` × the shortest body line.
+    """
+    n = h_v.size
+    if n < 3:
+        return []
+    s3 = h_v.copy()
+    s3[1:] += h_v[:-1]
+    s3[:-1] += h_v[1:]
+    rc = _core_half(prior)
+    wf = 6
+    cum = np.concatenate(([0.0], np.cumsum(h_v)))
+    y = np.arange(n)
+    left = _window_mean(cum, y - rc - wf, y - rc)
+    right = _window_mean(cum, y + rc + 1, y + rc + 1 + wf)
+    prom = s3 - 1.5 * (left + right)
+    need = cfg.spike_min_frac * prior.body_len_min_px
+    order = np.argsort(-prom, kind="stable")
+    out: list[tuple[int, float]] = []
+    taken = np.zeros(n, dtype=bool)
+    for yi in order:
+        p = float(prom[yi])
+        if p < need or len(out) >= cfg.max_candidates:
+            break
+        if taken[yi]:
+            continue
+        out.append((int(yi), p))
+        taken[max(0, yi - 2 * rc) : yi + 2 * rc + 1] = True
+    return out
+
+
+def _ls_slope(values: np.ndarray) -> float:
+    m = values.size
+    if m < 2:
+        return 0.0
+    x = np.arange(m, dtype=np.float64) - (m - 1) / 2.0
+    return float((x * (values - values.mean())).sum() / (x * x).sum())
+
+
+# --------------------------------------------------------------------------------------------------
+# Rows
+# --------------------------------------------------------------------------------------------------
+
+
+def segment_rows(
+    h_v: np.ndarray, y_peak: int, prominence: float, prior: SegmentPrior, cfg: SegmentConfig
+) -> RowSegment | Rejection:
+    """Tail interval (eq. 7), peak (eq. 8) and slope test around the candidate spike at ``y_peak``."""
+    n = h_v.size
+    lo, hi = max(0, y_peak - 1), min(n, y_peak + 2)
+    y_max = lo + int(np.argmax(h_v[lo:hi]))  # eq. 8
+    peak = h_v[y_max]
+    rc = _core_half(prior)
+    a = y_max
+    while a - 1 >= 0 and y_max - (a - 1) <= rc and h_v[a - 1] >= 0.5 * peak:
+        a -= 1
+    b = y_max
+    while b + 1 < n and (b + 1) - y_max <= rc and h_v[b + 1] >= 0.5 * peak:
+        b += 1
+    # eq. 7: rows around the spike whose count above the background exceeds A
+    bg = float(np.median(h_v))
+    big_a = cfg.a_frac * prior.tail_width_min_px
+    above = (h_v - bg) > big_a
+    half_min = math.ceil(prior.tail_half_min_px)
+    half_max = math.ceil(prior.tail_half_max_px)
+    y0 = a
+    gap = 0
+    while y0 - 1 >= 0 and y_max - (y0 - 1) <= half_max:
+        if above[y0 - 1]:
+            gap = 0
+        elif gap < 2:
+            gap += 1
+        else:
+            break
+        y0 -= 1
+    y0 += gap
+    y1 = b
+    gap = 0
+    while y1 + 1 < n and (y1 + 1) - y_max <= half_max:
+        if above[y1 + 1]:
+            gap = 0
+        elif gap < 2:
+            gap += 1
+        else:
+            break
+        y1 += 1
+    y1 -= gap
+    y0 = max(0, min(y0, y_max - half_min))
+    y1 = min(n - 1, max(y1, y_max + half_min))
+    # slope test over δ rows on both flanks of the spike
+    half = 0.5 * (y1 - y0)
+    delta = max(3, round(cfg.delta_frac * half))
+    left = h_v[max(0, a - delta) : a]
+    right = h_v[b + 1 : b + 1 + delta]
+    s_left, s_right = _ls_slope(left), _ls_slope(right)
+    if abs(s_left) >= cfg.m_min or abs(s_right) >= cfg.m_min:
+        return Rejection(
+            "rows",
+            f"no flat tail plateau beside the body-line spike at row {y_max} "
+            f"(slopes {s_left:.2f}, {s_right:.2f} px/row; m_min {cfg.m_min})",
+        )
+    return RowSegment(y_max=y_max, core=(a, b), interval=(y0, y1), prominence=prominence)
+
+
+# --------------------------------------------------------------------------------------------------
+# Columns
+# --------------------------------------------------------------------------------------------------
+
+
+def _runs(occupied: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
+    """Inclusive runs of True, merging runs separated by at most ``max_gap`` False entries."""
+    idx = np.flatnonzero(occupied)
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1)
+    starts = np.concatenate(([idx[0]], idx[breaks + 1]))
+    ends = np.concatenate((idx[breaks], [idx[-1]]))
+    return [(int(s), int(e)) for s, e in zip(starts, ends, strict=True)]
+
+
+def _tail_spike(
+    h_h: np.ndarray, h_body: np.ndarray, lo: int, hi: int, need: float
+) -> tuple[int, int, float] | None:
+    """Columns [c0, c1] and mass of the tail spike in columns lo…hi (inclusive), or None."""
+    lo, hi = max(0, lo), min(h_h.size - 1, hi)
+    if hi < lo:
+        return None
+    excess = h_h[lo : hi + 1] - h_body[lo : hi + 1]
+    cols = np.flatnonzero(excess >= need)
+    if cols.size == 0:
+        return None
+    c0, c1 = lo + int(cols[0]), lo + int(cols[-1])
+    mass = float(h_h[c0 : c1 + 1].sum())
+    return c0, c1, mass
+
+
+def segment_columns(
+    mask: np.ndarray, rows: RowSegment, prior: SegmentPrior, cfg: SegmentConfig
+) -> ColumnSegment | Rejection:
+    """Body plateau and tail spike in H_h over the tail interval; the fish's column interval."""
+    height, width = mask.shape
+    a, b = rows.core
+    h_body = horizontal_histogram(mask, (a, b))
+    h_h = horizontal_histogram(mask, rows.interval)
+    runs = _runs(h_body >= 1.0, cfg.plateau_gap_px)
+    min_len = cfg.plateau_min_frac * prior.body_len_min_px
+    if not runs:
+        return Rejection("columns", f"no body plateau in row {rows.y_max}")
+    p0, p1 = max(runs, key=lambda r: r[1] - r[0])
+    lp = p1 - p0 + 1
+    if lp < min_len:
+        return Rejection("columns", f"no body plateau: longest run {lp} px < {min_len:.1f} px")
+    need = cfg.tail_min_height_frac * prior.tail_per_body * lp
+    win = max(2, round(cfg.tail_window_frac * lp))
+    right = _tail_spike(h_h, h_body, p1 - win, p1 + 2, need)
+    left = _tail_spike(h_h, h_body, p0 - 2, p0 + win, need)
+    if right is None and left is None:
+        return Rejection("columns", f"no tail spike at either end of the body plateau ({p0}…{p1})")
+    on_right = left is None or (right is not None and right[2] >= left[2])
+    tail = right if on_right else left
+    other = left if on_right else right
+    assert tail is not None
+    other_mass = other[2] if other is not None else 0.0
+    if other is not None and other_mass >= cfg.second_tail_ratio * tail[2]:
+        return Rejection(
+            "columns", f"two tail spikes (masses {tail[2]:.0f} and {other_mass:.0f}) at both ends of the body"
+        )
+    c0, c1 = tail[0], tail[1]
+    plateau = (p0, c0 - 1) if on_right else (c1 + 1, p1)
+    body_len = plateau[1] - plateau[0] + 1
+    if body_len < min_len:
+        return Rejection("columns", f"no body plateau beside the tail: {body_len} px < {min_len:.1f} px")
+    cover = float(np.mean(h_body[plateau[0] : plateau[1] + 1] >= 1.0))
+    if cover < 0.5:
+        return Rejection("columns", f"body plateau only {100 * cover:.0f} % occupied")
+    # the tail's own extent: rows occupied in the tail columns, contiguous with the spike
+    y_lo = max(0, rows.interval[0] - 2)
+    y_hi = min(height - 1, rows.interval[1] + 2)
+    tail_rows_occ = mask[y_lo : y_hi + 1, c0 : c1 + 1].max(axis=1) > 0
+    runs_t = [r for r in _runs(tail_rows_occ, 1) if r[0] + y_lo <= b and r[1] + y_lo >= a]
+    if not runs_t:
+        return Rejection("columns", "tail spike does not cross the body line")
+    t0, t1 = runs_t[0][0] + y_lo, runs_t[0][1] + y_lo
+    expect = prior.tail_per_body * body_len / 0.9
+    t_h = t1 - t0 + 1
+    if not cfg.tail_min_height_frac * expect <= t_h <= cfg.tail_max_height_frac * expect:
+        return Rejection(
+            "columns",
+            f"tail height {t_h} px inconsistent with the body plateau ({body_len} px: expect ≈{expect:.0f} px)",
+        )
+    x0, x1 = min(plateau[0], c0), max(plateau[1], c1)
+    m = cfg.border_margin_px
+    if x0 < m or x1 > width - 1 - m or t0 < m or t1 > height - 1 - m:
+        return Rejection("columns", "fish touching the image border")
+    return ColumnSegment(
+        plateau=plateau,
+        tail=(c0, c1),
+        tail_rows=(t0, t1),
+        tail_on_right=on_right,
+        interval=(x0, x1),
+        tail_mass=tail[2],
+        other_mass=other_mass,
+    )
+
+
+def segment(
+    mask: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig
+) -> tuple[RowSegment, ColumnSegment] | Rejection:
+    """Stage 4 on an H×W 0/1 mask: try the strongest body-line spikes until one yields a fish.
+
+    Returns the first candidate's rows and columns, or the rejection of the strongest candidate.
+    """
+    h_v = vertical_histogram(mask)
+    cands = spike_candidates(h_v, prior, cfg)
+    if not cands:
+        return Rejection("rows", "no body-line spike in the vertical histogram H_v")
+    first: Rejection | None = None
+    for y, prom in cands:
+        rows = segment_rows(h_v, y, prom, prior, cfg)
+        if isinstance(rows, Rejection):
+            first = first or rows
+            continue
+        cols = segment_columns(mask, rows, prior, cfg)
+        if isinstance(cols, Rejection):
+            first = first or cols
+            continue
+        return rows, cols
+    assert first is not None
+    return first

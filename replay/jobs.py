@@ -1,0 +1,158 @@
+"""Running replays: grouping split series, local worker processes or a Ray cluster, progress.
+
+Each job is a pure function of its input files and the configuration, so the results are identical
+whichever engine runs it and however many workers there are.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from processing.config import RovlogConfig
+from replay.check import first_divergence
+from replay.engine import replay
+
+_SPLIT = re.compile(r"^(?P<stem>.+)_(?P<index>\d{3})\.mcap$")
+
+
+@dataclass(frozen=True)
+class ReplayJob:
+    inputs: list[Path]
+    out: Path
+
+
+def group_inputs(paths: list[Path]) -> list[list[Path]]:
+    """Files of one split series (``stem_000.mcap``, ``stem_001.mcap`` …, consecutive) form one group;
+    every other file is a group of its own. Order within a series is by index."""
+    groups: dict[str, list[tuple[int, Path]]] = {}
+    order: list[str] = []
+    for p in paths:
+        m = _SPLIT.match(p.name)
+        key = str(p.parent / m["stem"]) if m else str(p)
+        if key not in groups:
+            groups[key] = []
+            order.append(key)
+        groups[key].append((int(m["index"]) if m else 0, p))
+    out = []
+    for key in order:
+        members = sorted(groups[key])
+        indexes = [i for i, _ in members]
+        if len(members) > 1 and indexes != list(range(indexes[0], indexes[0] + len(members))):
+            raise ValueError(f"split series {key}_NNN.mcap is not consecutive: {indexes}")
+        out.append([p for _, p in members])
+    return out
+
+
+def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None, end_s: float | None,
+             with_inputs: bool, check: bool, progress: bool = False) -> dict[str, Any]:  # fmt: skip
+    t0 = time.perf_counter()
+    bar = _ProgressBar(job.inputs[0].name, frame_count(job.inputs)) if progress else None
+    res = replay(job.inputs, job.out, config=config, start_s=start_s, end_s=end_s, with_inputs=with_inputs,
+                 keep_outputs=check, progress=bar.update if bar else None)  # fmt: skip
+    if bar:
+        bar.close(res.frames)
+    div = first_divergence(res) if check and res.had_live_outputs else None
+    return {
+        "inputs": [str(p) for p in job.inputs],
+        "out": str(job.out),
+        "frames": res.frames,
+        "skipped_frames": res.skipped_frames,
+        "outputs": res.outputs,
+        "config_sha256": res.config_sha256,
+        "counterfactual_from_ns": res.counterfactual_from_ns,
+        "had_live_outputs": res.had_live_outputs,
+        "divergence": None if div is None else div.describe(),
+        "problems": res.problems,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def _run_tuple(args: tuple[Any, ...]) -> dict[str, Any]:
+    return _run_one(*args)
+
+
+def run_jobs(
+    jobs: list[ReplayJob],
+    *,
+    config: RovlogConfig | None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    with_inputs: bool = False,
+    check: bool = False,
+    workers: int = 1,
+    engine: str = "local",
+    progress: bool = False,
+) -> list[dict[str, Any]]:
+    args = [(j, config, start_s, end_s, with_inputs, check) for j in jobs]
+    if engine == "ray":
+        return _run_ray(args)
+    if engine != "local":
+        raise ValueError(f"unknown engine {engine!r} (local or ray)")
+    if workers <= 1 or len(jobs) == 1:
+        return [_run_one(*a, progress=progress) for a in args]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(_run_tuple, args))
+
+
+def _run_ray(args: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
+    try:
+        import ray  # type: ignore[import-not-found]
+    except ImportError:
+        raise ValueError("--engine ray needs Ray: pip install 'rovlog[ray]'") from None
+    if not ray.is_initialized():
+        try:
+            ray.init(address="auto")  # join an existing cluster
+        except ConnectionError:
+            ray.init(include_dashboard=False)  # or start a local one
+    remote = ray.remote(_run_tuple)
+    return list(ray.get([remote.remote(a) for a in args]))
+
+
+def frame_count(paths: list[Path]) -> int | None:
+    """Camera frames in the logs, from their summaries (None when a file has none, e.g. truncated)."""
+    from mcap.reader import make_reader
+
+    total = 0
+    for p in paths:
+        try:
+            with open(p, "rb") as f:
+                summary = make_reader(f).get_summary()
+        except Exception:
+            return None
+        if summary is None or summary.statistics is None:
+            return None
+        ids = [c.id for c in summary.channels.values() if c.topic == "/camera/image"]
+        total += sum(summary.statistics.channel_message_counts.get(i, 0) for i in ids)
+    return total
+
+
+class _ProgressBar:
+    """A one-line progress bar with the replay speed; only on a terminal."""
+
+    def __init__(self, name: str, total: int | None) -> None:
+        self.name = name
+        self.total = total
+        self.t0 = time.perf_counter()
+
+    def update(self, frames: int, messages: int) -> None:
+        dt = time.perf_counter() - self.t0
+        rate = frames / dt if dt > 0 else 0.0
+        if self.total and rate > 0:
+            done = min(1.0, frames / self.total)
+            bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
+            eta = (self.total - frames) / rate
+            text = f"[{bar}] {100 * done:5.1f} % {frames}/{self.total} frames, {rate:6.1f}/s, ETA {eta:5.0f} s"
+        else:
+            text = f"{frames} frames, {messages} messages, {rate:6.1f} frames/s"
+        print(f"\r{self.name}: {text}", end="", file=sys.stderr, flush=True)
+
+    def close(self, frames: int) -> None:
+        print(f"\r{self.name}: {frames} frames in {time.perf_counter() - self.t0:.1f} s" + " " * 20, file=sys.stderr)
+
+
