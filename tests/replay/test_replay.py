@@ -1,0 +1,166 @@
+"""Deterministic replay, --check, compare, split series and damaged logs — on real ``rovlog run`` logs."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from processing.config import RovlogConfig, dumps_toml
+from recorder import logformat as lf
+from replay.engine import replay
+from replay.jobs import ReplayJob, group_inputs, run_jobs
+from tests.conftest import SimProcess
+
+ROVLOG = [sys.executable, "-m", "rovlog.cli"]
+
+
+@pytest.fixture(scope="module")
+def run_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A short real closed-loop dive: rovlog run against rovlog sim."""
+    d = tmp_path_factory.mktemp("runlog")
+    sim = SimProcess("--seed", "12")
+    try:
+        out = d / "run.mcap"
+        r = subprocess.run(
+            [*ROVLOG, "run", "--link", sim.link, "--camera", sim.camera, "--truth", sim.truth,
+             "--out", str(out), "--duration", "5", "--no-keys"],
+            capture_output=True, text=True, timeout=90,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+    finally:
+        sim.stop()
+    return out
+
+
+def rovlog(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*ROVLOG, *args], capture_output=True, text=True, timeout=180)
+
+
+def test_check_reproduces_the_live_outputs_exactly(run_log: Path, tmp_path: Path) -> None:
+    r = rovlog("replay", str(run_log), "--out", str(tmp_path / "r.mcap"), "--check", "--quiet")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "identical to the logged live outputs" in r.stdout
+
+
+def test_check_fails_naming_the_first_divergence_when_a_gain_changes(run_log: Path, tmp_path: Path) -> None:
+    cfg = tmp_path / "cfg.toml"
+    base = RovlogConfig()
+    from dataclasses import replace
+
+    ctl = replace(base.controller, yaw=replace(base.controller.yaw, kp=base.controller.yaw.kp * 2))
+    cfg.write_text(dumps_toml(replace(base, controller=ctl)))
+    r = rovlog("replay", str(run_log), "--out", str(tmp_path / "r.mcap"), "--check", "--config", str(cfg), "--quiet")
+    assert r.returncode == 1
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("check FAILED"))
+    assert "/control/command" in line and "field" in line and "logged" in line and "replayed" in line
+    assert "differ from the logged ones from log time" in r.stdout  # the open-loop caveat
+
+
+def test_replay_is_byte_identical_twice_and_across_workers(run_log: Path, tmp_path: Path) -> None:
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    replay([run_log], a)
+    replay([run_log], b)
+    assert a.read_bytes() == b.read_bytes()
+    logs = []
+    for i in range(2):
+        p = tmp_path / f"copy{i}.mcap"
+        shutil.copy(run_log, p)
+        logs.append(p)
+    (tmp_path / "w1").mkdir()
+    (tmp_path / "w2").mkdir()
+    one = run_jobs([ReplayJob([p], tmp_path / "w1" / p.name) for p in logs], config=None, workers=1)
+    two = run_jobs([ReplayJob([p], tmp_path / "w2" / p.name) for p in logs], config=None, workers=2)
+    assert len(one) == len(two) == 2
+    for p in logs:
+        assert (tmp_path / "w1" / p.name).read_bytes() == (tmp_path / "w2" / p.name).read_bytes() == a.read_bytes()
+
+
+def test_outputs_use_the_live_topics_and_name_their_inputs(run_log: Path, tmp_path: Path) -> None:
+    out = tmp_path / "o.mcap"
+    res = replay([run_log], out)
+    report = lf.ReadReport(str(out))
+    topics = {m.topic for m in lf.iter_log(out, report=report)}
+    assert topics == set(lf.LIVE_OUTPUT_TOPICS)  # inputs not copied unless asked
+    meta = report.metadata["rovlog"]
+    inputs = json.loads(meta["inputs"])
+    assert inputs[0]["file"] == "run.mcap" and len(inputs[0]["sha256"]) == 64
+    assert meta["config_sha256"] == res.config_sha256 and meta["software_version"]
+    with_inputs = tmp_path / "wi.mcap"
+    replay([run_log], with_inputs, with_inputs=True)
+    assert lf.TOPIC_IMAGE in {m.topic for m in lf.iter_log(with_inputs)}
+
+
+def test_compare_exit_codes(run_log: Path, tmp_path: Path) -> None:
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    replay([run_log], a)
+    replay([run_log], b)
+    r = rovlog("compare", str(a), str(b), "--json")
+    assert r.returncode == 0, r.stdout
+    assert json.loads(r.stdout)["within_tolerance"]
+    r = rovlog("compare", str(run_log), str(a), "--truth", "--report", str(tmp_path / "rep"))
+    assert r.returncode == 0, r.stdout  # the replay of a run log equals its live outputs
+    assert "accuracy against /sim/truth" in r.stdout
+    assert (tmp_path / "rep" / "report.md").exists() and (tmp_path / "rep" / "bearing.png").exists()
+    cfg = tmp_path / "cfg.toml"
+    base = RovlogConfig()
+    from dataclasses import replace
+
+    cfg.write_text(dumps_toml(replace(base, controller=replace(base.controller, desired_range_m=1.3))))
+    c = tmp_path / "c.mcap"
+    r0 = rovlog("replay", str(run_log), "--out", str(c), "--config", str(cfg), "--quiet")
+    assert r0.returncode == 0, r0.stderr
+    r = rovlog("compare", str(a), str(c))
+    assert r.returncode == 1 and "NOT within tolerance" in r.stdout
+    r = rovlog("compare", str(a), str(c), "--tolerance", "port=2", "--tolerance", "starboard=2",
+               "--tolerance", "vertical=2", "--tolerance", "surge_cmd=2", "--tolerance", "yaw_cmd=2",
+               "--tolerance", "heave_cmd=2")  # fmt: skip
+    assert r.returncode in (0, 1)
+    r = rovlog("compare", str(a), str(tmp_path / "missing.mcap"))
+    assert r.returncode == 2
+    r = rovlog("compare", str(a), str(c), "--tolerance", "nonsense")
+    assert r.returncode == 2
+
+
+def test_truncated_log_replays_what_is_readable(run_log: Path, tmp_path: Path) -> None:
+    data = run_log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    r = rovlog("replay", str(cut), "--out", str(tmp_path / "cut.replay.mcap"), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr and "unreadable after byte" in r.stderr
+    frames = int(r.stdout.split(": ")[1].split(" frames")[0])
+    assert frames > 10
+
+
+def test_a_recorded_log_replays_too(sim: SimProcess, tmp_path: Path) -> None:
+    rec = tmp_path / "rec.mcap"
+    r = subprocess.run(
+        [*ROVLOG, "record", "--link", sim.link, "--camera", sim.camera, "--out", str(rec), "--duration", "2.5",
+         "--image-codec", "jpeg"], capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    r = rovlog("replay", str(rec), "--out", str(tmp_path / "o.mcap"), "--check", "--quiet")
+    assert r.returncode == 0 and "no live outputs to check against" in r.stdout
+    obs = [json.loads(m.data) for m in lf.iter_log(tmp_path / "o.mcap", topics={lf.TOPIC_OBSERVATION})]
+    assert len(obs) > 30
+
+
+def test_split_series_is_one_replay(tmp_path: Path) -> None:
+    names = [tmp_path / f"d_{i:03d}.mcap" for i in range(3)] + [tmp_path / "other.mcap"]
+    assert group_inputs(names) == [names[:3], [names[3]]]
+    with pytest.raises(ValueError, match="not consecutive"):
+        group_inputs([tmp_path / "d_000.mcap", tmp_path / "d_002.mcap"])
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"no mcap here")
+    r = rovlog("replay", str(bad), "--out", str(tmp_path / "o.mcap"), "--quiet")
+    assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
+    r = rovlog("replay", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o.mcap"))
+    assert r.returncode == 2 and "no such file" in r.stderr
