@@ -205,9 +205,9 @@ class SegmentConfig:
     background-subtracted count exceeds A belong to the tail interval."""
     delta_frac: float = 0.5
     """δ of the slope test, as a fraction of the expected tail half-height at the spike's range."""
-    m_min: float = 0.6
-    """m_min of the slope test: largest mean |slope| of H_v (pixels per row) on the tail plateau either
-    side of the body-line spike."""
+    m_min: float = 0.8
+    """m_min of the slope test: largest |least-squares slope| of H_v on the flanks either side of the
+    body-line spike, in units of the spike's height (above the higher flank) per δ rows."""
     spike_min_frac: float = 0.25
     """Smallest body-line spike in H_v (above the local background) as a fraction of the shortest expected
     body line (0.8 × ``body_line_len_m`` at ``range_max_m``)."""

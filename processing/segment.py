@@ -180,7 +180,7 @@ def spike_candidates(h_v: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -
     y = np.arange(n)
     left = _window_mean(cum, y - rc - wf, y - rc)
     right = _window_mean(cum, y + rc + 1, y + rc + 1 + wf)
-    prom = s3 - 1.5 * (left + right)
+    prom = s3 - 3.0 * np.maximum(left, right)
     need = cfg.spike_min_frac * prior.body_len_min_px
     order = np.argsort(-prom, kind="stable")
     out: list[tuple[int, float]] = []
@@ -260,11 +260,14 @@ def segment_rows(
     left = h_v[max(0, a - delta) : a]
     right = h_v[b + 1 : b + 1 + delta]
     s_left, s_right = _ls_slope(left), _ls_slope(right)
-    if abs(s_left) >= cfg.m_min or abs(s_right) >= cfg.m_min:
+    flank = max(float(left.mean()) if left.size else 0.0, float(right.mean()) if right.size else 0.0)
+    height = float(peak) - flank
+    limit = cfg.m_min * max(height, 0.0) / delta
+    if height <= 0.0 or abs(s_left) >= limit or abs(s_right) >= limit:
         return Rejection(
             "rows",
             f"no flat tail plateau beside the body-line spike at row {y_max} "
-            f"(slopes {s_left:.2f}, {s_right:.2f} px/row; m_min {cfg.m_min})",
+            f"(flank slopes {s_left:.2f}, {s_right:.2f} px/row; limit {limit:.2f})",
         )
     return RowSegment(y_max=y_max, core=(a, b), interval=(y0, y1), prominence=prominence)
 

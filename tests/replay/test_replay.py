@@ -164,3 +164,18 @@ def test_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
     assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
     r = rovlog("replay", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o.mcap"))
     assert r.returncode == 2 and "no such file" in r.stderr
+
+
+def test_ray_engine_on_a_local_cluster_gives_the_same_outputs(run_log: Path, tmp_path: Path) -> None:
+    logs = []
+    for i in range(2):
+        p = tmp_path / f"dive{i}.mcap"
+        shutil.copy(run_log, p)
+        logs.append(p)
+    r = rovlog("replay", *map(str, logs), "--out", str(tmp_path / "ray"), "--engine", "ray", "--quiet")
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = rovlog("replay", *map(str, logs), "--out", str(tmp_path / "local"), "--jobs", "2", "--quiet")
+    assert r.returncode == 0, r.stderr
+    for p in logs:
+        name = p.name.replace(".mcap", ".replay.mcap")
+        assert (tmp_path / "ray" / name).read_bytes() == (tmp_path / "local" / name).read_bytes()
