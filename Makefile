@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev,ray]'
+	$(VENV)/bin/rerun analytics disable >/dev/null  # rerun-sdk turns usage analytics on by default
 	touch $(STAMP)
 
 demo: install

@@ -165,10 +165,10 @@ class GaborConfig:
     period_per_width: float = 2.0
     """Per-axis carrier period Λ (the period seen across a horizontal or vertical stripe) in units of the
     design stripe width: 2 puts one stripe in the negative half-period."""
-    sigma_per_period: float = 0.2
+    sigma_per_period: float = 0.35
     """Envelope standard deviation along its major axis, in units of Λ. Larger σ narrows the frequency
     band but attenuates axis-aligned stripes by exp(−2π²σ²/Λ²) (0.45 at 0.2)."""
-    envelope_aspect: float = 1.0
+    envelope_aspect: float = 0.5
     """Ratio of the envelope's minor to major standard deviation (b/a of eq. 3); 1 = isotropic."""
     envelope_deg: float = 45.0
     """Envelope rotation θ (eq. 4), degrees; irrelevant when ``envelope_aspect`` is 1."""
@@ -183,7 +183,7 @@ class GaborConfig:
     """Kernel half-size in envelope standard deviations."""
     max_rank: int = 4
     """Most separable terms kept from the kernel's singular value decomposition."""
-    svd_rel_tol: float = 1e-3
+    svd_rel_tol: float = 0.05
     """Singular values below this fraction of the largest are dropped."""
 
 
@@ -191,7 +191,7 @@ class GaborConfig:
 class ThresholdConfig:
     """Stage 3: the Gabor response (real part, phase P) is thresholded to a binary image."""
 
-    tau: float = 0.15
+    tau: float = 0.25
     """Threshold in units of the response to a dark stripe of the design width and unit contrast."""
 
 
@@ -204,10 +204,10 @@ class SegmentConfig:
     """Threshold A of eq. 7 as a fraction of the tail band's expected width at ``range_max_m``: rows whose
     background-subtracted count exceeds A belong to the tail interval."""
     delta_frac: float = 0.5
-    """δ of the slope test, as a fraction of the expected tail half-height at the spike's range."""
-    m_min: float = 0.8
-    """m_min of the slope test: largest |least-squares slope| of H_v on the flanks either side of the
-    body-line spike, in units of the spike's height (above the higher flank) per δ rows."""
+    """δ of the slope test, as a fraction of the tail's half-height."""
+    m_min: float = 0.5
+    """m_min of the slope test: over δ rows either side of the body line, the tail's row histogram may
+    change by at most m_min × its level + 1 pixel (|least-squares slope| × δ)."""
     spike_min_frac: float = 0.25
     """Smallest body-line spike in H_v (above the local background) as a fraction of the shortest expected
     body line (0.8 × ``body_line_len_m`` at ``range_max_m``)."""
@@ -218,7 +218,11 @@ class SegmentConfig:
     plateau_min_frac: float = 0.4
     """Shortest body plateau, as a fraction of the shortest expected body line."""
     tail_window_frac: float = 0.3
-    """How far past a plateau end the tail spike is searched, as a fraction of the plateau length."""
+    """How far inside a plateau end the tail spike is searched, as a fraction of the plateau length (the
+    tail band crosses the body line's row, so the plateau's run often includes it)."""
+    tail_reach_frac: float = 0.5
+    """How far beyond a plateau end the tail spike is searched, as a fraction of the plateau length (the
+    tail band lies 5–10 % of the body line's length past its end; the rest allows for a fragmented line)."""
     tail_min_height_frac: float = 0.35
     """Smallest tail spike (rows) as a fraction of the tail height expected from the plateau length."""
     tail_max_height_frac: float = 2.2

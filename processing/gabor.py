@@ -109,7 +109,15 @@ class GaborDesign:
 
 
 def design_gabor(config: EstimatorConfig, camera: CameraModel) -> GaborDesign:
-    """Derive the Gabor filter and its pyramid level from the fish model, the range span and the camera."""
+    """Derive the Gabor filter and its pyramid level from the fish model, the range span and the camera.
+
+    Envelope: standard deviations σ_M along x_r and σ_m = ``envelope_aspect``·σ_M along y_r, rotated by θ
+    (eq. 4), so its covariance has Σ_xx = σ_M² cos²θ + σ_m² sin²θ and Σ_xy = (σ_M² − σ_m²) sinθ cosθ.
+    Summed along a vertical stripe, the kernel is a 1-D Gabor across it with envelope σ_x = √Σ_xx and
+    frequency f_x = u0 + v0·Σ_xy/Σ_xx. The design sets σ_x = ``sigma_per_period``·Λ and f_x = 1/Λ; by the
+    symmetry of the 45° default the same holds across a horizontal stripe. Axis-aligned stripes are
+    attenuated by exp(−2π² v0² (Σ_yy − Σ_xy²/Σ_xx)) relative to a stripe perpendicular to the carrier.
+    """
     fish, gc = config.fish, config.gabor
     f = camera.fy
     narrowest_full = f * fish.body_width_m / fish.range_max_m
@@ -123,23 +131,33 @@ def design_gabor(config: EstimatorConfig, camera: CameraModel) -> GaborDesign:
     d_mid = math.sqrt(fish.range_min_m * fish.range_max_m)
     w_bar = f * 0.5 * (fish.body_width_m + fish.tail_band_width_m) / d_mid / scale
     period = gc.period_per_width * w_bar
-    sigma = gc.sigma_per_period * period
+    sigma_x = gc.sigma_per_period * period
+    r = gc.envelope_aspect
+    th = math.radians(gc.envelope_deg)
+    ct, st = math.cos(th), math.sin(th)
+    sigma_major = sigma_x / math.sqrt(ct * ct + r * r * st * st)
+    sigma_minor = r * sigma_major
+    sxx = sigma_major**2 * ct * ct + sigma_minor**2 * st * st
+    sxy = (sigma_major**2 - sigma_minor**2) * st * ct
     phi = math.radians(gc.carrier_deg)
-    # per-axis period Λ: a carrier of radial frequency √2/Λ at 45° has period Λ along x and along y
-    radial = math.sqrt(2.0) / period
-    a = 1.0 / (sigma * math.sqrt(2.0 * math.pi))
+    denom = math.cos(phi) + math.sin(phi) * sxy / sxx
+    if not denom > 1e-6:
+        raise ValueError("estimator.gabor: carrier and envelope angles give no response across a vertical stripe")
+    f0 = 1.0 / (period * denom)
+    a = 1.0 / (sigma_major * math.sqrt(2.0 * math.pi))
+    b = 1.0 / (sigma_minor * math.sqrt(2.0 * math.pi))
     return GaborDesign(
         level=level,
-        u0=radial * math.cos(phi),
-        v0=radial * math.sin(phi),
+        u0=f0 * math.cos(phi),
+        v0=f0 * math.sin(phi),
         phase_rad=gc.phase_rad,
         a=a,
-        b=a / gc.envelope_aspect,
-        theta_rad=math.radians(gc.envelope_deg),
-        half_size=max(1, math.ceil(gc.half_size_sigmas * sigma / min(1.0, gc.envelope_aspect))),
+        b=b,
+        theta_rad=th,
+        half_size=max(1, math.ceil(gc.half_size_sigmas * sigma_major)),
         design_width_px=w_bar,
         period_px=period,
-        sigma_px=sigma,
+        sigma_px=sigma_x,
         narrowest_stripe_px=narrowest_full / scale,
     )
 

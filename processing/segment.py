@@ -254,21 +254,6 @@ def segment_rows(
     y1 -= gap
     y0 = max(0, min(y0, y_max - half_min))
     y1 = min(n - 1, max(y1, y_max + half_min))
-    # slope test over δ rows on both flanks of the spike
-    half = 0.5 * (y1 - y0)
-    delta = max(3, round(cfg.delta_frac * half))
-    left = h_v[max(0, a - delta) : a]
-    right = h_v[b + 1 : b + 1 + delta]
-    s_left, s_right = _ls_slope(left), _ls_slope(right)
-    flank = max(float(left.mean()) if left.size else 0.0, float(right.mean()) if right.size else 0.0)
-    height = float(peak) - flank
-    limit = cfg.m_min * max(height, 0.0) / delta
-    if height <= 0.0 or abs(s_left) >= limit or abs(s_right) >= limit:
-        return Rejection(
-            "rows",
-            f"no flat tail plateau beside the body-line spike at row {y_max} "
-            f"(flank slopes {s_left:.2f}, {s_right:.2f} px/row; limit {limit:.2f})",
-        )
     return RowSegment(y_max=y_max, core=(a, b), interval=(y0, y1), prominence=prominence)
 
 
@@ -288,20 +273,44 @@ def _runs(occupied: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
     return [(int(s), int(e)) for s, e in zip(starts, ends, strict=True)]
 
 
-def _tail_spike(
-    h_h: np.ndarray, h_body: np.ndarray, lo: int, hi: int, need: float
-) -> tuple[int, int, float] | None:
-    """Columns [c0, c1] and mass of the tail spike in columns lo…hi (inclusive), or None."""
+def _tail_groups(
+    h_h: np.ndarray, h_body: np.ndarray, lo: int, hi: int, need: float, max_gap: int
+) -> list[tuple[int, int]]:
+    """Column groups among lo…hi (inclusive) whose count over the tail interval exceeds the body line's own
+    by ``need``, grouped with gaps of up to ``max_gap``."""
     lo, hi = max(0, lo), min(h_h.size - 1, hi)
     if hi < lo:
-        return None
+        return []
     excess = h_h[lo : hi + 1] - h_body[lo : hi + 1]
-    cols = np.flatnonzero(excess >= need)
-    if cols.size == 0:
-        return None
-    c0, c1 = lo + int(cols[0]), lo + int(cols[-1])
-    mass = float(h_h[c0 : c1 + 1].sum())
-    return c0, c1, mass
+    return [(lo + g0, lo + g1) for g0, g1 in _runs(excess >= need, max_gap)]
+
+
+def _tail_extent(
+    mask: np.ndarray, cols: tuple[int, int], core: tuple[int, int], y_max: int, half_max: int
+) -> tuple[int, int]:
+    """Rows up and down from ``y_max`` occupied in the tail columns, walking out from the spike's core
+    rows (gaps of up to two rows bridged)."""
+    height = mask.shape[0]
+    y_lo, y_hi = max(0, y_max - half_max), min(height - 1, y_max + half_max)
+    occ = mask[y_lo : y_hi + 1, cols[0] : cols[1] + 1].max(axis=1) > 0
+
+    def walk(start: int, step: int) -> int:
+        i, last, miss = start, start, 0
+        while 0 <= i + step < occ.size:
+            i += step
+            if occ[i]:
+                last, miss = i, 0
+            else:
+                miss += 1
+                if miss > 2:
+                    break
+        return last
+
+    a = min(max(core[0] - y_lo, 0), occ.size - 1)
+    b = min(max(core[1] - y_lo, 0), occ.size - 1)
+    top, bottom = walk(a, -1), walk(b, 1)
+    i_max = y_max - y_lo
+    return i_max - top, bottom - i_max
 
 
 def segment_columns(
@@ -322,36 +331,61 @@ def segment_columns(
         return Rejection("columns", f"no body plateau: longest run {lp} px < {min_len:.1f} px")
     need = cfg.tail_min_height_frac * prior.tail_per_body * lp
     win = max(2, round(cfg.tail_window_frac * lp))
-    right = _tail_spike(h_h, h_body, p1 - win, p1 + 2, need)
-    left = _tail_spike(h_h, h_body, p0 - 2, p0 + win, need)
+    gap = max(1, round(0.06 * lp))
+    half_max = math.ceil(prior.tail_half_max_px)
+
+    def best_spike(lo: int, hi: int) -> tuple[int, int, int, float] | None:
+        # the tail band is centred on the body line: score a group by the shorter of its extents up
+        # and down from the spike (clutter touching one end does not count), then by its mass
+        best, best_key = None, (0, 0.0)
+        for c0, c1 in _tail_groups(h_h, h_body, lo, hi, need, gap):
+            up, down = _tail_extent(mask, (c0, c1), rows.core, rows.y_max, half_max)
+            mass = float(h_h[c0 : c1 + 1].sum())
+            key = (min(up, down), mass)
+            if key > best_key:
+                best, best_key = (c0, c1, min(up, down), mass), key
+        return best
+
+    out = max(3, round(cfg.tail_reach_frac * lp))
+    right = best_spike(p1 - win, p1 + out)
+    left = best_spike(p0 - out, p0 + win)
     if right is None and left is None:
         return Rejection("columns", f"no tail spike at either end of the body plateau ({p0}…{p1})")
-    on_right = left is None or (right is not None and right[2] >= left[2])
+    on_right = left is None or (right is not None and (right[2], right[3]) >= (left[2], left[3]))
     tail = right if on_right else left
     other = left if on_right else right
     assert tail is not None
-    other_mass = other[2] if other is not None else 0.0
-    if other is not None and other_mass >= cfg.second_tail_ratio * tail[2]:
+    other_mass = other[3] if other is not None else 0.0
+    if other is not None and other[2] >= cfg.second_tail_ratio * tail[2] and other_mass >= cfg.second_tail_ratio * tail[3]:
         return Rejection(
-            "columns", f"two tail spikes (masses {tail[2]:.0f} and {other_mass:.0f}) at both ends of the body"
+            "columns",
+            f"two tail spikes (heights {2 * tail[2] + 1} and {2 * other[2] + 1} px) at both ends of the body",
         )
-    c0, c1 = tail[0], tail[1]
-    plateau = (p0, c0 - 1) if on_right else (c1 + 1, p1)
+    c0, c1, half = tail[0], tail[1], tail[2]
+    plateau = (p0, min(p1, c0 - 1)) if on_right else (max(p0, c1 + 1), p1)
     body_len = plateau[1] - plateau[0] + 1
     if body_len < min_len:
         return Rejection("columns", f"no body plateau beside the tail: {body_len} px < {min_len:.1f} px")
     cover = float(np.mean(h_body[plateau[0] : plateau[1] + 1] >= 1.0))
     if cover < 0.5:
         return Rejection("columns", f"body plateau only {100 * cover:.0f} % occupied")
-    # the tail's own extent: rows occupied in the tail columns, contiguous with the spike
-    y_lo = max(0, rows.interval[0] - 2)
-    y_hi = min(height - 1, rows.interval[1] + 2)
-    tail_rows_occ = mask[y_lo : y_hi + 1, c0 : c1 + 1].max(axis=1) > 0
-    runs_t = [r for r in _runs(tail_rows_occ, 1) if r[0] + y_lo <= b and r[1] + y_lo >= a]
-    if not runs_t:
-        return Rejection("columns", "tail spike does not cross the body line")
-    t0, t1 = runs_t[0][0] + y_lo, runs_t[0][1] + y_lo
-    expect = prior.tail_per_body * body_len / 0.9
+    t0, t1 = rows.y_max - half, rows.y_max + half
+    # the slope test: within δ rows either side of the body line, the tail's own histogram (rows of the
+    # tail columns) is a flat plateau
+    h_tail = mask[:, c0 : c1 + 1].sum(axis=1, dtype=np.int64).astype(np.float64)
+    delta = max(2, round(cfg.delta_frac * half))
+    up_side = h_tail[max(t0, a - delta) : a]
+    down_side = h_tail[b + 1 : min(t1, b + delta) + 1]
+    level = float(np.median(np.concatenate((up_side, down_side)))) if up_side.size + down_side.size else 0.0
+    s_up, s_down = _ls_slope(up_side), _ls_slope(down_side)
+    limit = (cfg.m_min * level + 1.0) / delta
+    if abs(s_up) >= limit or abs(s_down) >= limit:
+        return Rejection(
+            "rows",
+            f"slope test: the tail plateau is not flat within δ = {delta} rows of the body line "
+            f"(slopes {s_up:.2f}, {s_down:.2f} px/row; limit {limit:.2f})",
+        )
+    expect = prior.tail_per_body * body_len
     t_h = t1 - t0 + 1
     if not cfg.tail_min_height_frac * expect <= t_h <= cfg.tail_max_height_frac * expect:
         return Rejection(
@@ -368,7 +402,7 @@ def segment_columns(
         tail_rows=(t0, t1),
         tail_on_right=on_right,
         interval=(x0, x1),
-        tail_mass=tail[2],
+        tail_mass=tail[3],
         other_mass=other_mass,
     )
 
