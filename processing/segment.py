@@ -374,11 +374,11 @@ def segment_columns(
     # tail columns) is a flat plateau
     h_tail = mask[:, c0 : c1 + 1].sum(axis=1, dtype=np.int64).astype(np.float64)
     delta = max(2, round(cfg.delta_frac * half))
-    up_side = h_tail[max(t0, a - delta) : a]
-    down_side = h_tail[b + 1 : min(t1, b + delta) + 1]
+    up_side = h_tail[max(t0, a - 1 - delta) : max(t0, a - 1)]
+    down_side = h_tail[min(t1, b + 2) : min(t1, b + 1 + delta) + 1]
     level = float(np.median(np.concatenate((up_side, down_side)))) if up_side.size + down_side.size else 0.0
     s_up, s_down = _ls_slope(up_side), _ls_slope(down_side)
-    limit = (cfg.m_min * level + 1.0) / delta
+    limit = (cfg.m_min * level + 2.0) / delta
     if abs(s_up) >= limit or abs(s_down) >= limit:
         return Rejection(
             "rows",

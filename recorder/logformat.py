@@ -11,10 +11,11 @@ at a time, and reads what it can of a truncated or damaged file, saying what it 
 
 from __future__ import annotations
 
+import heapq
 import json
 import logging
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -597,3 +598,22 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
     if not report.complete and not report.truncated:
         report.truncated = True
         report.add_problem(f"{path}: no footer — the recorder did not close this file (killed?)")
+
+
+REORDER_WINDOW_NS = 2_000_000_000
+"""How far out of log-time order a recorder may have written messages (its queue, the live loop)."""
+
+
+def in_log_order(messages: Iterable[LogMessage], window_ns: int = REORDER_WINDOW_NS) -> Iterator[LogMessage]:
+    """Messages in (log_time, topic, sequence) order, holding at most ``window_ns`` of log time."""
+    heap: list[tuple[int, str, int, int, LogMessage]] = []
+    n = 0
+    newest = None
+    for m in messages:
+        n += 1
+        heapq.heappush(heap, (m.log_time, m.topic, m.sequence, n, m))
+        newest = m.log_time if newest is None else max(newest, m.log_time)
+        while heap and heap[0][0] < newest - window_ns:
+            yield heapq.heappop(heap)[4]
+    while heap:
+        yield heapq.heappop(heap)[4]

@@ -13,10 +13,9 @@ inputs and configuration give byte-identical output files.
 from __future__ import annotations
 
 import hashlib
-import heapq
 import json
 import logging
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,27 +30,11 @@ from rovlog.version import software_version
 
 log = logging.getLogger(__name__)
 
-REORDER_WINDOW_NS = 2_000_000_000
 TELEMETRY_STALE_NS = 1_000_000_000
 INPUT_TOPICS = {
     lf.TOPIC_IMAGE, lf.TOPIC_CALIBRATION, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH,
     lf.TOPIC_OBSERVATION, lf.TOPIC_CONTROL, lf.TOPIC_TRACK, lf.TOPIC_THRUSTERS,
 }  # fmt: skip
-
-
-def ordered(messages: Iterable[lf.LogMessage], window_ns: int = REORDER_WINDOW_NS) -> Iterator[lf.LogMessage]:
-    """Messages in (log_time, topic, sequence) order, holding at most ``window_ns`` of log time."""
-    heap: list[tuple[int, str, int, int, lf.LogMessage]] = []
-    n = 0
-    newest = None
-    for m in messages:
-        n += 1
-        heapq.heappush(heap, (m.log_time, m.topic, m.sequence, n, m))
-        newest = m.log_time if newest is None else max(newest, m.log_time)
-        while heap and heap[0][0] < newest - window_ns:
-            yield heapq.heappop(heap)[4]
-    while heap:
-        yield heapq.heappop(heap)[4]
 
 
 def file_sha256(path: Path) -> str:
@@ -177,7 +160,7 @@ def replay(
         if res.counterfactual_from_ns is None and seq in logged_cmd and logged_cmd[seq] != (c.port, c.starboard, c.vertical):
             res.counterfactual_from_ns = frame.log_time
 
-    for m in ordered(all_messages()):
+    for m in lf.in_log_order(all_messages()):
         total += 1
         if t_first is None:
             t_first = m.log_time

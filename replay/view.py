@@ -1,0 +1,311 @@
+"""``rovlog view``: a log (recorded, run or replayed, or two runs side by side) as a Rerun recording.
+
+Entities (timelines ``log_time`` and ``frame``):
+
+- ``world``: x north, y east, z down. ``world/vehicle`` moves with the vehicle (``/sim/truth`` pose where
+  present, else the compass heading and depth gauge at the origin); ``world/vehicle/camera`` is the camera
+  (a Pinhole from ``/camera/calibration``, OpenCV axes) with the image, so the image sits in the 3D scene.
+- Overlays on the image: the fitted tail and body lines, the row and column intervals kept by the
+  projection segmentation, the projected ground-truth fish position and the track estimate with its
+  1σ uncertainty.
+- ``world/fish/truth`` and ``world/fish/<run>`` trajectories.
+- ``plots/…``: heading, depth, range, bearing, Z with ±σ bands and truth, the thruster commands of each
+  run, frame-to-command latency, link counters.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from recorder import logformat as lf
+
+CAM_IN_BODY = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # camera RDF axes in body FRD
+
+
+@dataclass
+class ViewStats:
+    messages: int = 0
+    frames: int = 0
+    entities: set[str] = field(default_factory=set)
+
+
+def blueprint(labels: list[str]) -> Any:
+    import rerun.blueprint as rrb
+
+    plots = [
+        rrb.TimeSeriesView(origin="plots/range", name="range (m)"),
+        rrb.TimeSeriesView(origin="plots/bearing", name="bearing (deg)"),
+        rrb.TimeSeriesView(origin="plots/z", name="Z (m)"),
+        rrb.TimeSeriesView(origin="plots/commands", name="thrusters"),
+    ]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="world/vehicle/camera", name="camera"),
+                rrb.Spatial3DView(origin="world", name="3D"),
+                row_shares=[3, 2],
+            ),
+            rrb.Vertical(
+                *plots,
+                rrb.Horizontal(
+                    rrb.TimeSeriesView(origin="plots/vehicle", name="heading and depth"),
+                    rrb.TimeSeriesView(origin="plots/latency", name="latency (ms)"),
+                    rrb.TimeSeriesView(origin="plots/link", name="link counters"),
+                ),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _messages(path: Path, start_s: float | None, end_s: float | None) -> Iterator[lf.LogMessage]:
+    t0 = None
+    for m in lf.in_log_order(lf.iter_log(path)):
+        t0 = m.log_time if t0 is None else t0
+        rel = (m.log_time - t0) / 1e9
+        if start_s is not None and rel < start_s:
+            continue
+        if end_s is not None and rel > end_s:
+            break
+        yield m
+
+
+def _yaw_matrix(heading_deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(heading_deg)), math.sin(math.radians(heading_deg))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class _Viewer:
+    def __init__(self, rec: Any, stats: ViewStats) -> None:
+        import rerun as rr
+
+        self.rr = rr
+        self.rec = rec
+        self.stats = stats
+        self.cal: Any = None
+        self.vehicle = (0.0, 0.0, 0.0, 0.0)  # x, y, depth, heading
+        self.truth_xyz: list[list[float]] = []
+        self.est_xyz: dict[str, list[list[float]]] = {}
+
+    def log(self, path: str, item: Any, static: bool = False) -> None:
+        self.rr.log(path, item, recording=self.rec, static=static)
+        self.stats.entities.add(path)
+
+    def scalar(self, path: str, value: float | None) -> None:
+        if value is not None and math.isfinite(value):
+            self.log(path, self.rr.Scalars(float(value)))
+
+    def time(self, m: lf.LogMessage) -> None:
+        self.rr.set_time("log_time", timestamp=np.datetime64(m.log_time, "ns"), recording=self.rec)
+
+    def setup(self, labels: list[str]) -> None:
+        rr = self.rr
+        self.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
+        self.log("world/vehicle/camera", rr.Transform3D(mat3x3=CAM_IN_BODY), static=True)
+        series = {
+            "plots/range/truth": ("truth", [0, 160, 0]), "plots/bearing/truth": ("truth", [0, 160, 0]),
+            "plots/z/truth": ("truth", [0, 160, 0]),
+            "plots/vehicle/heading": ("heading (deg)", [200, 120, 0]), "plots/vehicle/depth": ("depth (m)", [0, 120, 200]),
+        }  # fmt: skip
+        palette = [[220, 60, 60], [60, 90, 230]]
+        for i, label in enumerate(labels):
+            col = palette[i % 2]
+            for q in ("range", "bearing", "z"):
+                series[f"plots/{q}/{label}/estimate"] = (f"{label} track", col)
+                series[f"plots/{q}/{label}/plus_sd"] = (f"{label} +1σ", [*col, 90])
+                series[f"plots/{q}/{label}/minus_sd"] = (f"{label} −1σ", [*col, 90])
+                series[f"plots/{q}/{label}/observation"] = (f"{label} frame", [*col, 140])
+            for j, name in enumerate(("port", "starboard", "vertical")):
+                series[f"plots/commands/{label}/{name}"] = (f"{label} {name}", [col[0], (60 + 80 * j) % 255, col[2]])
+            series[f"plots/latency/{label}"] = (f"{label} latency", col)
+        for path, (name, color) in series.items():
+            self.log(path, rr.SeriesLines(names=name, colors=[color]), static=True)
+
+    # -- per topic -----------------------------------------------------------------------------------
+    def calibration(self, m: lf.LogMessage) -> None:
+        cam = lf.decode_calibration(m.data)
+        self.cal = cam
+        self.log("world/vehicle/camera", self.rr.Pinhole(
+            image_from_camera=cam.matrix(), resolution=[cam.width, cam.height], image_plane_distance=0.5))  # fmt: skip
+
+    def image(self, m: lf.LogMessage, primary: bool) -> None:
+        if not primary:
+            return
+        self.rr.set_time("frame", sequence=m.sequence, recording=self.rec)
+        if m.schema_name == lf.COMPRESSED_IMAGE.schema_name:
+            msg = lf.COMPRESSED_IMAGE.decode(m.data)
+            media = "image/png" if msg.format == "png" else "image/jpeg"
+            self.log("world/vehicle/camera/image", self.rr.EncodedImage(contents=msg.data, media_type=media))
+        else:
+            img = lf.decode_image(m.schema_name, m.data)
+            self.log("world/vehicle/camera/image", self.rr.Image(img, color_model="BGR"))
+        self.stats.frames += 1
+
+    def truth(self, m: lf.LogMessage) -> None:
+        t = json.loads(m.data)
+        v = t.get("vehicle") or {}
+        if "x_m" in v:
+            self.vehicle = (v["x_m"], v["y_m"], v["depth_m"], v["heading_deg"])
+            self._vehicle_transform()
+        rel = t.get("relative") or {}
+        self.scalar("plots/range/truth", rel.get("range_m"))
+        self.scalar("plots/bearing/truth", rel.get("bearing_deg"))
+        self.scalar("plots/z/truth", rel.get("z_m"))
+        f = t.get("fish") or {}
+        if "x_m" in f:
+            self.truth_xyz.append([f["x_m"], f["y_m"], f["depth_m"]])
+            self.log("world/fish/truth", self.rr.LineStrips3D([self.truth_xyz[-400:]], colors=[[0, 200, 0]]))
+        if self.cal is not None and t.get("fish_in_view") and rel.get("forward_m"):
+            fwd, right, down = rel["forward_m"], rel.get("right_m", 0.0), rel.get("z_m", 0.0)
+            u = self.cal.fx * right / fwd + self.cal.cx
+            vv = self.cal.fy * down / fwd + self.cal.cy
+            self.log("world/vehicle/camera/image/truth", self.rr.Points2D([[u, vv]], radii=6, colors=[[0, 220, 0]],
+                                                                         labels=["truth"]))  # fmt: skip
+
+    def _vehicle_transform(self) -> None:
+        x, y, d, h = self.vehicle
+        self.log("world/vehicle", self.rr.Transform3D(translation=[x, y, d], mat3x3=_yaw_matrix(h)))
+
+    def compass(self, m: lf.LogMessage, has_truth: bool) -> None:
+        c = json.loads(m.data)
+        self.scalar("plots/vehicle/heading", c.get("heading_deg"))
+        if not has_truth and c.get("heading_deg") is not None:
+            self.vehicle = (self.vehicle[0], self.vehicle[1], self.vehicle[2], c["heading_deg"])
+            self._vehicle_transform()
+
+    def depth(self, m: lf.LogMessage, has_truth: bool) -> None:
+        d = json.loads(m.data)
+        self.scalar("plots/vehicle/depth", d.get("depth_m"))
+        if not has_truth and d.get("depth_m") is not None:
+            self.vehicle = (self.vehicle[0], self.vehicle[1], d["depth_m"], self.vehicle[3])
+
+    def observation(self, m: lf.LogMessage, label: str, primary: bool) -> None:
+        o = json.loads(m.data)
+        for q in ("range", "bearing", "z"):
+            key = f"{q}_m" if q != "bearing" else "bearing_deg"
+            self.scalar(f"plots/{q}/{label}/observation", o.get(key))
+        if not primary:
+            return
+        base = "world/vehicle/camera/image"
+        lines = [o[k] for k in ("tail_line", "body_line") if o.get(k)]
+        self.log(f"{base}/features", self.rr.LineStrips2D([[[ln[0], ln[1]], [ln[2], ln[3]]] for ln in lines],
+                 colors=[[255, 60, 200]], radii=1.5))  # fmt: skip
+        boxes = []
+        if self.cal is not None and o.get("row_interval"):
+            r0, r1 = o["row_interval"]
+            c0, c1 = o.get("col_interval") or [0, self.cal.width - 1]
+            boxes.append([c0, r0, c1 - c0, r1 - r0])
+        self.log(f"{base}/segmentation", self.rr.Boxes2D(array=np.array(boxes).reshape(-1, 4),
+                 array_format=self.rr.Box2DFormat.XYWH, colors=[[255, 200, 0]],
+                 labels=[o.get("reason") or "kept"] * len(boxes)))  # fmt: skip
+
+    def track(self, m: lf.LogMessage, label: str, primary: bool) -> None:
+        t = json.loads(m.data)
+        for q, key, sd in (("range", "range_m", "range_sd_m"), ("bearing", "bearing_deg", "bearing_sd_deg"),
+                           ("z", "z_m", "z_sd_m")):  # fmt: skip
+            v, s = t.get(key), t.get(sd)
+            self.scalar(f"plots/{q}/{label}/estimate", v)
+            if v is not None and s is not None:
+                self.scalar(f"plots/{q}/{label}/plus_sd", v + s)
+                self.scalar(f"plots/{q}/{label}/minus_sd", v - s)
+        if t.get("range_m") is None:
+            return
+        b = math.radians(t["bearing_deg"])
+        fwd, right, down = t["range_m"] * math.cos(b), t["range_m"] * math.sin(b), t["z_m"]
+        x, y, d, h = self.vehicle
+        p = np.array([x, y, d]) + _yaw_matrix(h) @ np.array([fwd, right, down])
+        self.est_xyz.setdefault(label, []).append(p.tolist())
+        self.log(f"world/fish/{label}", self.rr.LineStrips3D([self.est_xyz[label][-400:]], colors=[[220, 60, 60]]))
+        if primary and self.cal is not None and fwd > 0.05:
+            u, v = self.cal.fx * right / fwd + self.cal.cx, self.cal.fy * down / fwd + self.cal.cy
+            r_px = max(4.0, self.cal.fx * (t.get("range_sd_m") or 0.0) / max(fwd, 0.1) * 0.25
+                       + self.cal.fx * math.radians(t.get("bearing_sd_deg") or 0.0))  # fmt: skip
+            self.log("world/vehicle/camera/image/track", self.rr.Points2D([[u, v]], radii=r_px,
+                     colors=[[255, 60, 60, 120]], labels=[f"{label} {t['status']}"]))  # fmt: skip
+
+    def control(self, m: lf.LogMessage, label: str) -> None:
+        c = json.loads(m.data)
+        for name in ("port", "starboard", "vertical"):
+            self.scalar(f"plots/commands/{label}/{name}", c.get(name))
+
+    def thrusters(self, m: lf.LogMessage, label: str, has_live: bool) -> None:
+        t = json.loads(m.data)
+        if t.get("latency_ms") is not None:
+            self.scalar(f"plots/latency/{label}", t["latency_ms"])
+        if not has_live:  # a recorded log: the commands actually sent
+            for name in ("port", "starboard", "vertical"):
+                self.scalar(f"plots/commands/{label}/{name}", t.get(name))
+
+    def link_status(self, m: lf.LogMessage) -> None:
+        s = json.loads(m.data)
+        if s.get("kind") == "counters":
+            for k in ("frames_ok", "checksum_errors", "timeouts", "resyncs", "camera_dropped"):
+                v = (s.get("counters") or {}).get(k)
+                self.scalar(f"plots/link/{k}", v)
+        else:
+            self.log("log/events", self.rr.TextLog(f"{s.get('component')} {s.get('state')}: {s.get('message', '')}"))
+
+
+def view(
+    logs: list[Path],
+    *,
+    save: Path | None = None,
+    spawn: bool = False,
+    connect: str | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+) -> ViewStats:
+    import rerun as rr
+
+    labels = ["A", "B"][: len(logs)] if len(logs) > 1 else ["run"]
+    rec = rr.RecordingStream("rovlog", recording_id=f"rovlog-{logs[0].stem}")
+    bp = blueprint(labels)
+    if save is not None:
+        rec.save(str(save), default_blueprint=bp)
+    elif spawn:
+        rec.spawn(default_blueprint=bp)
+    elif connect:
+        rec.connect_grpc(connect, default_blueprint=bp)
+    stats = ViewStats()
+    v = _Viewer(rec, stats)
+    v.setup(labels)
+    for i, (path, label) in enumerate(zip(logs, labels, strict=True)):
+        primary = i == 0
+        topics = {m.topic for m in lf.iter_log(path, topics={lf.TOPIC_TRUTH, lf.TOPIC_CONTROL})}
+        has_truth, has_live = lf.TOPIC_TRUTH in topics, lf.TOPIC_CONTROL in topics
+        for m in _messages(path, start_s, end_s):
+            stats.messages += 1
+            v.time(m)
+            topic = m.topic
+            if topic == lf.TOPIC_CALIBRATION and primary:
+                v.calibration(m)
+            elif topic == lf.TOPIC_IMAGE:
+                v.image(m, primary)
+            elif topic == lf.TOPIC_TRUTH and primary:
+                v.truth(m)
+            elif topic == lf.TOPIC_COMPASS and primary:
+                v.compass(m, has_truth)
+            elif topic == lf.TOPIC_DEPTH and primary:
+                v.depth(m, has_truth)
+            elif topic == lf.TOPIC_OBSERVATION:
+                v.observation(m, label, primary)
+            elif topic == lf.TOPIC_TRACK:
+                v.track(m, label, primary)
+            elif topic == lf.TOPIC_CONTROL:
+                v.control(m, label)
+            elif topic == lf.TOPIC_THRUSTERS:
+                v.thrusters(m, label, has_live)
+            elif topic == lf.TOPIC_LINK_STATUS and primary:
+                v.link_status(m)
+    rec.flush()
+    if save is not None:
+        rec.disconnect()
+    return stats
