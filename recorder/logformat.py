@@ -617,3 +617,17 @@ def in_log_order(messages: Iterable[LogMessage], window_ns: int = REORDER_WINDOW
             yield heapq.heappop(heap)[4]
     while heap:
         yield heapq.heappop(heap)[4]
+
+
+def log_topics(path: str | Path) -> set[str]:
+    """The topics of a log: from its summary when it has one, else by reading it through."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        if summary is not None:
+            return {c.topic for c in summary.channels.values()}
+    except Exception as exc:  # no usable summary (a truncated file): fall back to reading it
+        log.debug("%s: no summary (%s)", path, exc)
+    return {m.topic for m in iter_log(path)}

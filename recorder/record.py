@@ -98,6 +98,7 @@ class Recorder:
         self.write_errors = 0
         self.problems: list[str] = []
         self.truth_bad = 0
+        self.taps: list[Callable[[lf.LogMessage], None]] = []  # see every message written (--rerun)
         self._seq_lock = threading.Lock()
         self._status_seq = 0
         self._cal_seq = 0
@@ -261,6 +262,11 @@ class Recorder:
         topic, log_time, publish_time, seq, data = item
         try:
             self.writer.write(topic, log_time, publish_time, seq, data)
+            if self.taps:
+                spec = self.writer.topics[topic]
+                m = lf.LogMessage(topic, spec.schema_name, spec.message_encoding, log_time, publish_time, seq, data)
+                for tap in self.taps:
+                    tap(m)
         except OSError as exc:
             self.write_errors += 1
             msg = f"write to {self.writer.paths[-1] if self.writer.paths else self.config.out} failed: {exc}"

@@ -254,6 +254,68 @@ class _Viewer:
             self.log("log/events", self.rr.TextLog(f"{s.get('component')} {s.get('state')}: {s.get('message', '')}"))
 
 
+def dispatch(v: _Viewer, m: lf.LogMessage, label: str, primary: bool, has_truth: bool, has_live: bool) -> None:
+    """Log one message of one run into the recording."""
+    v.stats.messages += 1
+    v.time(m)
+    topic = m.topic
+    if topic == lf.TOPIC_CALIBRATION and primary:
+        v.calibration(m)
+    elif topic == lf.TOPIC_IMAGE:
+        v.image(m, primary)
+    elif topic == lf.TOPIC_TRUTH and primary:
+        v.truth(m)
+    elif topic == lf.TOPIC_COMPASS and primary:
+        v.compass(m, has_truth)
+    elif topic == lf.TOPIC_DEPTH and primary:
+        v.depth(m, has_truth)
+    elif topic == lf.TOPIC_OBSERVATION:
+        v.observation(m, label, primary)
+    elif topic == lf.TOPIC_TRACK:
+        v.track(m, label, primary)
+    elif topic == lf.TOPIC_CONTROL:
+        v.control(m, label)
+    elif topic == lf.TOPIC_THRUSTERS:
+        v.thrusters(m, label, has_live)
+    elif topic == lf.TOPIC_LINK_STATUS and primary:
+        v.link_status(m)
+
+
+def open_recording(name: str, labels: list[str], *, save: Path | None = None, spawn: bool = False,
+                   connect: str | None = None) -> tuple[Any, _Viewer]:  # fmt: skip
+    """A Rerun recording with the default blueprint, to a file, a spawned viewer or a running one."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("rovlog", recording_id=f"rovlog-{name}")
+    bp = blueprint(labels)
+    if save is not None:
+        rec.save(str(save), default_blueprint=bp)
+    elif spawn:
+        rec.spawn(default_blueprint=bp)
+    elif connect:
+        rec.connect_grpc(connect, default_blueprint=bp)
+    v = _Viewer(rec, ViewStats())
+    v.setup(labels)
+    return rec, v
+
+
+class LiveView:
+    """Streams a live or replaying loop's messages into Rerun as they are written (``--rerun``)."""
+
+    def __init__(self, name: str, *, save: Path | None = None, connect: str | None = None, spawn: bool = False,
+                 has_truth: bool = False) -> None:  # fmt: skip
+        self.rec, self.viewer = open_recording(name, ["run"], save=save, spawn=spawn or (save is None and not connect),
+                                               connect=connect)  # fmt: skip
+        self.has_truth = has_truth
+
+    def feed(self, m: lf.LogMessage) -> None:
+        dispatch(self.viewer, m, "run", True, self.has_truth, True)
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+
+
 def view(
     logs: list[Path],
     *,
@@ -263,49 +325,14 @@ def view(
     start_s: float | None = None,
     end_s: float | None = None,
 ) -> ViewStats:
-    import rerun as rr
-
     labels = ["A", "B"][: len(logs)] if len(logs) > 1 else ["run"]
-    rec = rr.RecordingStream("rovlog", recording_id=f"rovlog-{logs[0].stem}")
-    bp = blueprint(labels)
-    if save is not None:
-        rec.save(str(save), default_blueprint=bp)
-    elif spawn:
-        rec.spawn(default_blueprint=bp)
-    elif connect:
-        rec.connect_grpc(connect, default_blueprint=bp)
-    stats = ViewStats()
-    v = _Viewer(rec, stats)
-    v.setup(labels)
+    rec, v = open_recording(logs[0].stem, labels, save=save, spawn=spawn, connect=connect)
     for i, (path, label) in enumerate(zip(logs, labels, strict=True)):
-        primary = i == 0
-        topics = {m.topic for m in lf.iter_log(path, topics={lf.TOPIC_TRUTH, lf.TOPIC_CONTROL})}
+        topics = lf.log_topics(path)
         has_truth, has_live = lf.TOPIC_TRUTH in topics, lf.TOPIC_CONTROL in topics
         for m in _messages(path, start_s, end_s):
-            stats.messages += 1
-            v.time(m)
-            topic = m.topic
-            if topic == lf.TOPIC_CALIBRATION and primary:
-                v.calibration(m)
-            elif topic == lf.TOPIC_IMAGE:
-                v.image(m, primary)
-            elif topic == lf.TOPIC_TRUTH and primary:
-                v.truth(m)
-            elif topic == lf.TOPIC_COMPASS and primary:
-                v.compass(m, has_truth)
-            elif topic == lf.TOPIC_DEPTH and primary:
-                v.depth(m, has_truth)
-            elif topic == lf.TOPIC_OBSERVATION:
-                v.observation(m, label, primary)
-            elif topic == lf.TOPIC_TRACK:
-                v.track(m, label, primary)
-            elif topic == lf.TOPIC_CONTROL:
-                v.control(m, label)
-            elif topic == lf.TOPIC_THRUSTERS:
-                v.thrusters(m, label, has_live)
-            elif topic == lf.TOPIC_LINK_STATUS and primary:
-                v.link_status(m)
+            dispatch(v, m, label, i == 0, has_truth, has_live)
     rec.flush()
     if save is not None:
         rec.disconnect()
-    return stats
+    return v.stats

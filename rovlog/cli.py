@@ -152,6 +152,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     except (RecorderError, ValueError, KeyError) as exc:
         _err(str(exc).strip("'\""))
         return EXIT_BAD_INPUT
+    live_view = _live_view(args, f"run-{Path(args.out).stem}", has_truth=bool(args.truth))
+    if live_view is not None:
+        runner.taps.append(live_view.feed)
     stop = threading.Event()
     _install_stop_handlers(stop)
     keys = None
@@ -166,6 +169,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         if keys is not None:
             keys.close()
+        if live_view is not None:
+            live_view.close()
     if tty:
         print(file=sys.stderr)
     for p in result.problems:
@@ -180,6 +185,49 @@ def cmd_run(args: argparse.Namespace) -> int:
         f"{result.bytes_written / 1e6:.1f} MB -> {', '.join(str(p) for p in result.paths)}"
     )
     return EXIT_FAILED if result.write_errors else EXIT_OK
+
+
+def _live_view(args: argparse.Namespace, name: str, has_truth: bool) -> object | None:
+    if not (args.rerun or args.rerun_save):
+        return None
+    from replay.view import LiveView
+
+    if args.rerun_save:
+        return LiveView(name, save=Path(args.rerun_save), has_truth=has_truth)
+    return LiveView(name, connect=None if args.rerun == "spawn" else args.rerun, spawn=args.rerun == "spawn",
+                    has_truth=has_truth)  # fmt: skip
+
+
+def _add_rerun_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rerun", nargs="?", const="spawn", metavar="URL",
+                   help="stream the views to Rerun: a viewer's gRPC URL, or spawn one")  # fmt: skip
+    p.add_argument("--rerun-save", metavar="OUT.rrd", help="stream the views into a .rrd file instead")
+
+
+# -- rovlog view --------------------------------------------------------------------------------------------
+def cmd_view(args: argparse.Namespace) -> int:
+    from recorder.errors import RecorderError
+    from replay.view import view
+
+    logs = [Path(p) for p in [args.log, *([args.other] if args.other else [])]]
+    for p in logs:
+        if not p.is_file():
+            _err(f"{p}: no such file")
+            return EXIT_BAD_INPUT
+    if not (args.save or args.spawn or args.connect):
+        _err("say where the recording goes: --save OUT.rrd, --spawn or --connect URL")
+        return EXIT_BAD_INPUT
+    try:
+        stats = view(logs, save=Path(args.save) if args.save else None, spawn=args.spawn, connect=args.connect,
+                     start_s=args.start, end_s=args.end)  # fmt: skip
+    except RecorderError as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    where = args.save or args.connect or "a spawned viewer"
+    print(f"viewed {stats.messages} messages, {stats.frames} frames -> {where}")
+    if args.save:
+        print(f"open it with: rerun {args.save}")
+    return EXIT_OK
 
 
 # -- rovlog replay ------------------------------------------------------------------------------------------
@@ -343,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--notes", help="free-text notes, stored in the metadata")
     u.add_argument("--quiet", action="store_true", help="no live status line")
     u.add_argument("--no-keys", action="store_true", help="do not read operator keys from the terminal")
+    _add_rerun_flags(u)
     u.set_defaults(func=cmd_run)
 
     p_r = sub.add_parser("replay", help="replay logs through the estimator, tracker and controller")
@@ -367,6 +416,16 @@ def build_parser() -> argparse.ArgumentParser:
     p_c.add_argument("--report", metavar="DIR", help="write report.md and PNG plots here")
     p_c.add_argument("--json", action="store_true", help="print JSON")
     p_c.set_defaults(func=cmd_compare)
+
+    v = sub.add_parser("view", help="a log, or two runs side by side, as a Rerun recording")
+    v.add_argument("log", metavar="LOG.mcap")
+    v.add_argument("other", nargs="?", metavar="OTHER.mcap", help="a second run to overlay")
+    v.add_argument("--save", metavar="OUT.rrd", help="write a .rrd file (no display needed)")
+    v.add_argument("--spawn", action="store_true", help="spawn a Rerun viewer")
+    v.add_argument("--connect", metavar="URL", help="send to a running viewer (gRPC URL)")
+    v.add_argument("--start", type=float, metavar="S")
+    v.add_argument("--end", type=float, metavar="S")
+    v.set_defaults(func=cmd_view)
 
     i = sub.add_parser("info", help="summarise a log")
     i.add_argument("files", nargs="+", metavar="FILE")
