@@ -179,3 +179,34 @@ def test_ray_engine_on_a_local_cluster_gives_the_same_outputs(run_log: Path, tmp
     for p in logs:
         name = p.name.replace(".mcap", ".replay.mcap")
         assert (tmp_path / "ray" / name).read_bytes() == (tmp_path / "local" / name).read_bytes()
+
+
+def test_view_of_a_run_and_its_replay_side_by_side(run_log: Path, tmp_path: Path) -> None:
+    from tests.replay.test_view import rrd_entities
+
+    rep = tmp_path / "rep.mcap"
+    replay([run_log], rep)
+    rrd = tmp_path / "two.rrd"
+    r = rovlog("view", str(run_log), str(rep), "--save", str(rrd))
+    assert r.returncode == 0, r.stderr
+    ents = rrd_entities(rrd)
+    for path in ("/world/vehicle/camera/image/features", "/world/vehicle/camera/image/segmentation",
+                 "/world/vehicle/camera/image/track", "/plots/range/A/estimate", "/plots/range/B/estimate",
+                 "/plots/range/A/plus_sd", "/plots/commands/A/port", "/plots/commands/B/port",
+                 "/plots/latency/A", "/world/fish/A"):  # fmt: skip
+        assert path in ents, path
+    assert "LineStrips2D" in ents["/world/vehicle/camera/image/features"]
+
+
+def test_run_streams_the_views_live(sim: SimProcess, tmp_path: Path) -> None:
+    from tests.replay.test_view import rrd_entities
+
+    rrd = tmp_path / "live.rrd"
+    r = subprocess.run(
+        [*ROVLOG, "run", "--link", sim.link, "--camera", sim.camera, "--truth", sim.truth, "--out",
+         str(tmp_path / "l.mcap"), "--duration", "3", "--no-keys", "--rerun-save", str(rrd)],
+        capture_output=True, text=True, timeout=90,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    ents = rrd_entities(rrd)
+    assert "/world/vehicle/camera/image" in ents and "/plots/range/run/estimate" in ents

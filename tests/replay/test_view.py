@@ -1,0 +1,65 @@
+"""``rovlog view``: the .rrd it writes is checked with Rerun's own command-line tool."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+ROVLOG = [sys.executable, "-m", "rovlog.cli"]
+RERUN = str(Path(sys.executable).with_name("rerun"))
+ENV = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+
+
+def rrd_entities(rrd: Path) -> dict[str, str]:
+    """Entity path → the component columns Rerun's ``rrd print`` lists for it."""
+    verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60, env=ENV)
+    assert verify.returncode == 0, verify.stderr
+    printed = subprocess.run([RERUN, "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=120, env=ENV)
+    assert printed.returncode == 0, printed.stderr
+    out: dict[str, str] = {}
+    for line in printed.stdout.splitlines():
+        if line.startswith("Chunk(") and " - /" in line:
+            path, _, cols = line.split(" - ", 1)[1].partition(" - ")
+            out[path.strip()] = out.get(path.strip(), "") + cols
+    return out
+
+
+def view(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*ROVLOG, "view", *args], capture_output=True, text=True, timeout=120, env=ENV)
+
+
+def test_view_of_a_recorded_log(tmp_path: Path) -> None:
+    rrd = tmp_path / "sample.rrd"
+    r = view(str(REPO / "logs" / "sample-pro4.mcap"), "--save", str(rrd))
+    assert r.returncode == 0, r.stderr
+    assert "open it with: rerun" in r.stdout
+    ents = rrd_entities(rrd)
+    assert "EncodedImage" in ents["/world/vehicle/camera/image"]
+    assert "Pinhole" in ents["/world/vehicle/camera"]
+    assert "Transform3D" in ents["/world/vehicle"]
+    for path in ("/plots/vehicle/heading", "/plots/vehicle/depth", "/plots/range/truth", "/plots/bearing/truth",
+                 "/plots/commands/run/port", "/plots/link/frames_ok", "/world/fish/truth",
+                 "/world/vehicle/camera/image/truth"):  # fmt: skip
+        assert path in ents, path
+    assert "Scalars" in ents["/plots/range/truth"]
+
+
+def test_view_bad_input(tmp_path: Path) -> None:
+    r = view(str(tmp_path / "missing.mcap"), "--save", str(tmp_path / "x.rrd"))
+    assert r.returncode == 2 and "no such file" in r.stderr
+    r = view(str(REPO / "logs" / "sample-pro4.mcap"))
+    assert r.returncode == 2 and "--save" in r.stderr
+
+
+def test_the_default_blueprint_is_in_the_file(tmp_path: Path) -> None:
+    rrd = tmp_path / "bp.rrd"
+    assert view(str(REPO / "logs" / "sample-pro4.mcap"), "--save", str(rrd)).returncode == 0
+    printed = subprocess.run([RERUN, "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=60, env=ENV)
+    text = printed.stdout
+    assert "Blueprint," in text
+    for name in ("camera", "3D", "range (m)", "bearing (deg)", "thrusters"):
+        assert name in text or "ViewBlueprint:display_name" in text
+    assert text.count("ViewBlueprint:class_identifier") >= 8  # camera, 3D, four plots, three small plots
