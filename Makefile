@@ -29,6 +29,10 @@ lint: install
 
 bench: install
 	$(PY) bench/record.py
+	$(PY) bench/estimator_speed.py
+	$(PY) bench/estimator_accuracy.py
+	$(PY) bench/closed_loop.py
+	$(PY) bench/replay.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache

@@ -59,6 +59,12 @@ class Observation:
     cov: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
     row_interval: tuple[int, int] | None = None
     col_interval: tuple[int, int] | None = None
+    # Added by the estimator (seed 000, §4.3/§5): the centre point (band midpoint) in full-resolution
+    # pixels, and the standard deviations of the two feature depths and the fusion gain K (eq. 12).
+    centre_uv: tuple[float, float] | None = None
+    d_tail_sd_m: float = float("nan")
+    d_body_sd_m: float = float("nan")
+    fusion_gain: float = float("nan")
 
     @property
     def range_sd_m(self) -> float:

@@ -1,0 +1,135 @@
+"""Replay speed. Prints figures; asserts nothing.
+
+``.venv/bin/python bench/replay.py [--seconds 60]``
+
+1. A 640×480, 20 Hz log through the seed-000 pipeline on one core: replay speed as a multiple of real
+   time (target ≥ 20×), and the engine's overhead: replay time ÷ the time of the estimator alone on the
+   same frames in the same process (target ≤ 1.10).
+2. Telemetry-only replay: messages per second (target ≥ 200,000/s).
+3. ``--jobs 2`` speed-up over ``--jobs 1`` on four logs (target ≥ 1.8×; the machine has 2 cores).
+4. ``rovlog view`` conversion speed as a multiple of real time (target ≥ 5×).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from hwlink.camera_model import NOMINAL_PRO_CAMERA  # noqa: E402
+from hwlink.messages import STOP, Telemetry  # noqa: E402
+from hwlink.sim.render import Renderer  # noqa: E402
+from hwlink.sim.world import World, WorldConfig, relative_truth, sensors  # noqa: E402
+from processing.config import RovlogConfig  # noqa: E402
+from processing.estimator import estimate  # noqa: E402
+from recorder import logformat as lf  # noqa: E402
+from recorder.live import camera_model  # noqa: E402
+from recorder.writer import LogWriter, WriterConfig  # noqa: E402
+from replay.engine import replay  # noqa: E402
+from replay.jobs import ReplayJob, run_jobs  # noqa: E402
+from replay.view import view  # noqa: E402
+
+FPS = 20
+
+
+def make_log(path: Path, seconds: float, seed: int, codec: str = "jpeg", telemetry_hz: float = 20.0,
+             frames: bool = True) -> int:  # fmt: skip
+    """A simulator dive written straight to a log (no real time): frames, compass, depth, truth."""
+    world = World(WorldConfig(seed=seed))
+    renderer = Renderer(NOMINAL_PRO_CAMERA, seed=seed)
+    c = lf.get_image_codec(codec)
+    topics = {**lf.JSON_TOPICS, lf.TOPIC_IMAGE: c.spec, lf.TOPIC_CALIBRATION: lf.CALIBRATION}
+    w = LogWriter(path, topics, metadata={"log_format_version": "1"}, monotonic_ns=lambda: 0,
+                  config=WriterConfig(flush_interval_s=float("inf")))  # fmt: skip
+    w.write(lf.TOPIC_CALIBRATION, 0, 0, 0, lf.encode_calibration(NOMINAL_PRO_CAMERA, 0))
+    n = 0
+    steps = int(seconds * telemetry_hz)
+    per_frame = max(1, round(telemetry_hz / FPS))
+    for k in range(steps):
+        t = 1 + k * round(1e9 / telemetry_hz)
+        world.step(1 / telemetry_hz, STOP)
+        tel: Telemetry = sensors(world)
+        for topic, data in ((lf.TOPIC_COMPASS, lf.encode_compass(tel)), (lf.TOPIC_DEPTH, lf.encode_depth(tel))):
+            assert data is not None
+            w.write(topic, t, t, k, data)
+            n += 1
+        w.write(lf.TOPIC_THRUSTERS, t, t, k, lf.encode_thrusters(STOP, "idle"))
+        n += 1
+        if frames and k % per_frame == 0:
+            img = renderer.render(world)
+            w.write(lf.TOPIC_IMAGE, t + 500, t + 500, k // per_frame, c.encode(img, t + 500))
+            truth = relative_truth(world).to_json_dict()
+            truth.update(frame_seq=k // per_frame, render_time_ns=t)
+            w.write(lf.TOPIC_TRUTH, t, t, k // per_frame, lf.TRUTH.encode(truth))
+            n += 2
+    w.close()
+    return n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=60.0, help="length of the benchmark dive")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    with tempfile.TemporaryDirectory() as d:
+        dd = Path(d)
+        log = dd / "dive.mcap"
+        make_log(log, args.seconds, seed=1)
+        cfg = RovlogConfig()
+
+        # the estimator alone, on the same decoded frames, in the same process
+        frames = [m for m in lf.iter_log(log, topics={lf.TOPIC_IMAGE})]
+        cam = camera_model(NOMINAL_PRO_CAMERA)
+        t0 = time.perf_counter()
+        for m in frames:
+            estimate(lf.decode_image(m.schema_name, m.data), cam, cfg.estimator)
+        t_est = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = replay([log], dd / "out.mcap")
+        t_rep = time.perf_counter() - t0
+        print(f"== replay of a {args.seconds:g} s 640x480 20 Hz log (JPEG frames) through the seed-000 pipeline, one core ==")
+        print(f"frames {res.frames}; decode + estimator alone {t_est:.2f} s; full replay {t_rep:.2f} s")
+        print(f"replay speed: {args.seconds / t_rep:.1f}x real time (target >= 20x)")
+        print(f"engine overhead: replay / (decode + estimator alone) = {t_rep / t_est:.3f} (target <= 1.10)")
+
+        tel = dd / "telemetry.mcap"
+        n = make_log(tel, args.seconds * 5, seed=2, telemetry_hz=100.0, frames=False)
+        t0 = time.perf_counter()
+        replay([tel], dd / "tel.out.mcap")
+        dt = time.perf_counter() - t0
+        print("\n== telemetry-only replay (compass, depth, thrusters at 100 Hz) ==")
+        print(f"{n} messages in {dt:.2f} s: {n / dt:,.0f} messages/s (target >= 200,000/s)")
+
+        logs = []
+        for i in range(4):
+            p = dd / f"four{i}.mcap"
+            make_log(p, args.seconds / 3, seed=10 + i)
+            logs.append(p)
+        times = {}
+        for jobs in (1, 2):
+            outd = dd / f"jobs{jobs}"
+            outd.mkdir()
+            t0 = time.perf_counter()
+            run_jobs([ReplayJob([p], outd / p.name) for p in logs], config=None, workers=jobs)
+            times[jobs] = time.perf_counter() - t0
+        same = all((dd / "jobs1" / p.name).read_bytes() == (dd / "jobs2" / p.name).read_bytes() for p in logs)
+        print("\n== four logs: --jobs 1 vs --jobs 2 ==")
+        print(f"--jobs 1 {times[1]:.2f} s, --jobs 2 {times[2]:.2f} s: speed-up {times[1] / times[2]:.2f}x "
+              f"(target >= 1.8x); outputs identical: {same}")  # fmt: skip
+
+        t0 = time.perf_counter()
+        stats = view([log], save=dd / "v.rrd")
+        dt = time.perf_counter() - t0
+        print("\n== rovlog view: log to .rrd ==")
+        print(f"{stats.frames} frames, {stats.messages} messages in {dt:.2f} s: {args.seconds / dt:.1f}x real time (target >= 5x)")
+
+
+if __name__ == "__main__":
+    main()

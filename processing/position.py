@@ -1,0 +1,195 @@
+"""Stage 6 — position from the monocular camera (seed 000, §5, eqs. 10–14).
+
+Inputs are image measurements in full-resolution pixels; outputs are metres and degrees in the camera
+frame (x right, y down, z forward; the observation's conventions, :mod:`processing.observation`).
+
+* Feature scaling (eq. 10): ``D = k·f·L / l``. With the calibration in pixels ``k·f`` is the focal length
+  in pixels; both features are vertical extents (the tail band's height, the body line's width), so it is
+  ``f_y``. ``D`` is the distance of the feature's plane along the optical axis ("forward").
+* Fusion (eqs. 11–12): ``D_k = D_t + K (D_b − D_t)``, ``K = σ_t² / (σ_t² + σ_b²)``, where σ_t², σ_b² are
+  the variances of D_t and D_b from the fish-size variances σ_L² and the length measurement variances
+  σ_l² (first order: σ_D² = (f/l)² σ_L² + (D/l)² σ_l²).
+* Pinhole geometry (eq. 13, in its consistent form): at the centre point (u, v)::
+
+      forward = D_k,  right = (u − c_x)/f_x · D_k,  down = (v − c_y)/f_y · D_k
+      ρ = √(forward² + right²),  ψ = atan2(right, forward),  Z = down
+
+* Error propagation (eq. 14): ``Σ = ∇f C ∇fᵀ`` with f: (u, v, l_t, l_b, L_t, L_b) ↦ (ρ, ψ°, Z),
+  C = diag(σ_u², σ_v², σ_lt², σ_lb², σ_Lt², σ_Lb²) and the fusion gain K held at its value (it is a
+  weight computed from the variances, not a measurement); :func:`jacobian` gives ∇f analytically.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from processing.config import CameraModel, EstimatorConfig
+from processing.segment import Rejection
+
+__all__ = [
+    "PositionEstimate",
+    "depth_from_size",
+    "depth_variance",
+    "fuse_depths",
+    "pinhole_position",
+    "forward_model",
+    "jacobian",
+    "propagate",
+    "measurement_covariance",
+    "estimate_position",
+]
+
+_DEG = 180.0 / math.pi
+
+
+def depth_from_size(f_px: float, size_m: float, length_px: float) -> float:
+    """Eq. 10: ``D = k·f·L / l`` with ``k·f = f_px`` (pixels), L in metres, l in pixels; D in metres."""
+    return f_px * size_m / length_px  # eq. 10
+
+
+def depth_variance(f_px: float, size_m: float, size_var_m2: float, length_px: float, length_var_px2: float) -> float:
+    """Variance of eq. 10's D (m²) from the size variance (m²) and the length variance (px²), first order:
+    ``(f/l)²·σ_L² + (f·L/l²)²·σ_l²``."""
+    return (f_px / length_px) ** 2 * size_var_m2 + (f_px * size_m / length_px**2) ** 2 * length_var_px2
+
+
+def fuse_depths(d_t: float, var_t: float, d_b: float, var_b: float) -> tuple[float, float, float]:
+    """Eqs. 11–12: ``(D_k, var(D_k), K)`` with ``K = σ_t²/(σ_t² + σ_b²)``, ``D_k = D_t + K (D_b − D_t)``."""
+    k = var_t / (var_t + var_b)  # eq. 12
+    d_k = d_t + k * (d_b - d_t)  # eq. 11
+    return d_k, (1.0 - k) ** 2 * var_t + k**2 * var_b, k
+
+
+def pinhole_position(u: float, v: float, d: float, camera: CameraModel) -> tuple[float, float, float, float, float, float]:
+    """Eq. 13 (consistent pinhole form): ``(forward, right, down, ρ, ψ_deg, Z)`` of the image point (u, v)
+    at forward distance ``d`` (m)."""
+    xn = (u - camera.cx) / camera.fx
+    yn = (v - camera.cy) / camera.fy
+    forward = d  # eq. 13: P_x = D_k
+    right = xn * d  # eq. 13: P_y = p_u/(kf)·D_k
+    down = yn * d  # eq. 13: Z = P_z = p_v/(kf)·D_k
+    rho = math.hypot(forward, right)  # eq. 13: ρ = √(P_x² + P_y²)
+    psi = math.degrees(math.atan2(right, forward))  # eq. 13: ψ = atan(p_u/(kf))
+    return forward, right, down, rho, psi, down
+
+
+def forward_model(x: np.ndarray, camera: CameraModel, gain: float) -> np.ndarray:
+    """f(x) of eq. 14: x = (u, v, l_t, l_b, L_t, L_b) (px, px, px, px, m, m) ↦ (ρ m, ψ deg, Z m), with the
+    fusion gain K = ``gain`` held fixed."""
+    u, v, l_t, l_b, big_lt, big_lb = (float(a) for a in x)
+    d_t = depth_from_size(camera.fy, big_lt, l_t)
+    d_b = depth_from_size(camera.fy, big_lb, l_b)
+    d = d_t + gain * (d_b - d_t)
+    _f, _r, _d, rho, psi, z = pinhole_position(u, v, d, camera)
+    return np.array([rho, psi, z])
+
+
+def jacobian(x: np.ndarray, camera: CameraModel, gain: float) -> np.ndarray:
+    """∇f (3×6) of :func:`forward_model` at x, analytically."""
+    u, v, l_t, l_b, big_lt, big_lb = (float(a) for a in x)
+    f = camera.fy
+    d_t = f * big_lt / l_t
+    d_b = f * big_lb / l_b
+    d = d_t + gain * (d_b - d_t)
+    xn = (u - camera.cx) / camera.fx
+    yn = (v - camera.cy) / camera.fy
+    sq = math.sqrt(1.0 + xn * xn)
+    # ∂D/∂(l_t, l_b, L_t, L_b)
+    dd = np.array([-(1.0 - gain) * d_t / l_t, -gain * d_b / l_b, (1.0 - gain) * f / l_t, gain * f / l_b])
+    jac = np.zeros((3, 6))
+    jac[0, 0] = d * xn / sq / camera.fx  # ∂ρ/∂u
+    jac[0, 2:] = sq * dd  # ∂ρ/∂D · ∂D/∂·
+    jac[1, 0] = _DEG / (1.0 + xn * xn) / camera.fx  # ∂ψ/∂u
+    jac[2, 1] = d / camera.fy  # ∂Z/∂v
+    jac[2, 2:] = yn * dd  # ∂Z/∂D · ∂D/∂·
+    return jac
+
+
+def propagate(jac: np.ndarray, cov_in: np.ndarray) -> np.ndarray:
+    """Eq. 14: ``Σ = ∇f C ∇fᵀ`` (symmetrised)."""
+    out = jac @ cov_in @ jac.T  # eq. 14
+    return 0.5 * (out + out.T)
+
+
+def measurement_covariance(
+    l_t: float, l_b: float, body_len_px: float, config: EstimatorConfig
+) -> np.ndarray:
+    """C of eq. 14: diag(σ_u², σ_v², σ_lt², σ_lb², σ_Lt², σ_Lb²) in px² and m²."""
+    pc, fish = config.position, config.fish
+    var_u = pc.sigma_u_px**2 + (pc.sigma_u_frac * body_len_px) ** 2
+    var_v = pc.sigma_v_px**2
+    var_lt = pc.sigma_lt_px**2 + (pc.sigma_lt_frac * l_t) ** 2
+    var_lb = pc.sigma_lb_px**2 + (pc.sigma_lb_frac * l_b) ** 2
+    var_big_lt = fish.tail_len_var_cm2 * 1e-4
+    var_big_lb = fish.body_width_var_cm2 * 1e-4
+    return np.diag([var_u, var_v, var_lt, var_lb, var_big_lt, var_big_lb])
+
+
+@dataclass(frozen=True, slots=True)
+class PositionEstimate:
+    """Stage 6's output."""
+
+    d_tail_m: float
+    d_body_m: float
+    var_tail_m2: float
+    var_body_m2: float
+    gain: float
+    d_fused_m: float
+    var_fused_m2: float
+    forward_m: float
+    right_m: float
+    down_m: float
+    range_m: float
+    bearing_deg: float
+    z_m: float
+    cov: np.ndarray
+    """3×3 covariance of (range_m, bearing_deg, z_m), eq. 14."""
+
+
+def estimate_position(
+    u: float, v: float, l_t: float, l_b: float, body_len_px: float, camera: CameraModel, config: EstimatorConfig
+) -> PositionEstimate | Rejection:
+    """Stage 6 from the centre point (u, v), the tail length l_t and body-line width l_b (px).
+
+    Rejects (stage ``position``) non-positive lengths and tail/body depths that disagree by more than
+    ``gate_sigmas`` combined standard deviations.
+    """
+    if not (l_t > 0 and l_b > 0 and math.isfinite(l_t) and math.isfinite(l_b)):
+        return Rejection("position", f"non-positive feature length (l_t={l_t:.3g}, l_b={l_b:.3g} px)")
+    fish = config.fish
+    c = measurement_covariance(l_t, l_b, body_len_px, config)
+    f = camera.fy
+    d_t = depth_from_size(f, fish.tail_len_m, l_t)
+    d_b = depth_from_size(f, fish.body_width_m, l_b)
+    var_t = depth_variance(f, fish.tail_len_m, c[4, 4], l_t, c[2, 2])
+    var_b = depth_variance(f, fish.body_width_m, c[5, 5], l_b, c[3, 3])
+    gate = config.position.gate_sigmas * math.sqrt(var_t + var_b)
+    if abs(d_t - d_b) > gate:
+        return Rejection(
+            "position",
+            f"tail and body imply inconsistent ranges: D_t = {d_t:.2f} m, D_b = {d_b:.2f} m "
+            f"(|ΔD| > {config.position.gate_sigmas:g}σ = {gate:.2f} m)",
+        )
+    d_k, var_k, gain = fuse_depths(d_t, var_t, d_b, var_b)
+    forward, right, down, rho, psi, z = pinhole_position(u, v, d_k, camera)
+    x = np.array([u, v, l_t, l_b, fish.tail_len_m, fish.body_width_m])
+    cov = propagate(jacobian(x, camera, gain), c)
+    return PositionEstimate(
+        d_tail_m=d_t,
+        d_body_m=d_b,
+        var_tail_m2=var_t,
+        var_body_m2=var_b,
+        gain=gain,
+        d_fused_m=d_k,
+        var_fused_m2=var_k,
+        forward_m=forward,
+        right_m=right,
+        down_m=down,
+        range_m=rho,
+        bearing_deg=psi,
+        z_m=z,
+        cov=cov,
+    )
