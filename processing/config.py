@@ -137,13 +137,13 @@ class FishModel:
 class ScalingConfig:
     """Stage 1 (§4.1): greyscale in [0, 1], linear stretch, histogram equalisation."""
 
-    stretch_low_pct: float = 0.5
+    stretch_low_pct: float = 0.1
     """Percentile of the grey histogram mapped to 0 by the linear stretch."""
-    stretch_high_pct: float = 99.5
+    stretch_high_pct: float = 99.9
     """Percentile mapped to 1 by the linear stretch."""
     equalize: bool = True
     """Apply histogram equalisation after the stretch (the paper does)."""
-    clip_limit: float = 3.0
+    clip_limit: float = 2.0
     """Contrast limit of the equalisation: histogram bins are clipped at ``clip_limit`` × the mean bin count
     and the excess spread evenly over all bins before the cumulative histogram is taken. 0 disables
     clipping (plain equalisation, as in the paper); see docs/estimator.md for why the default clips."""
@@ -191,7 +191,7 @@ class GaborConfig:
 class ThresholdConfig:
     """Stage 3: the Gabor response (real part, phase P) is thresholded to a binary image."""
 
-    tau: float = 0.25
+    tau: float = 0.22
     """Threshold in units of the response to a dark stripe of the design width and unit contrast."""
 
 

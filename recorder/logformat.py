@@ -11,23 +11,30 @@ at a time, and reads what it can of a truncated or damaged file, saying what it 
 
 from __future__ import annotations
 
-import heapq
+import bisect
+import io
 import json
 import logging
+import operator
 import os
+import struct
+import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
+import lz4.frame
 import numpy as np
+import zstandard
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import InvalidMagic
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from hwlink.camera_model import CameraIntrinsics
@@ -469,8 +476,9 @@ def decode_calibration(data: bytes) -> CameraIntrinsics:
 # ---------------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class LogMessage:
+class LogMessage(NamedTuple):
+    """One message as read from a log (a tuple: cheap to make, which matters at 10⁵ messages/s)."""
+
     topic: str
     schema_name: str
     message_encoding: str
@@ -517,6 +525,50 @@ def _stream_offset(reader: StreamReader, fallback: int) -> int:
     return int(count) if isinstance(count, int) else fallback
 
 
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time (MCAP Message)
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
+
+
+def _chunk_records(chunk: Chunk) -> list[Any]:
+    """Records of one chunk: Schema and Channel records, and each Message as a plain tuple
+    ``(channel_id, sequence, log_time, publish_time, data)``. mcap's ``breakup_chunk`` builds a record
+    object per message through a byte stream (about 60,000 messages/s here); this reads the fixed
+    Message header with one ``struct`` call (several times faster). Raises on a damaged chunk."""
+    if chunk.compression == "zstd":
+        buf = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        buf = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == "":
+        buf = bytes(chunk.data)
+    else:
+        raise LogFormatError("chunk", f"unknown compression {chunk.compression!r}")
+    if len(buf) != chunk.uncompressed_size:
+        raise LogFormatError("chunk", f"decompressed to {len(buf)} bytes, expected {chunk.uncompressed_size}")
+    if chunk.uncompressed_crc and zlib.crc32(buf) != chunk.uncompressed_crc:
+        raise LogFormatError("chunk", "CRC mismatch")
+    out: list[Any] = []
+    pos, n = 0, len(buf)
+    head, msg = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    while pos < n:
+        if pos + 9 > n:
+            raise LogFormatError("chunk", f"record header cut at byte {pos} of {n}")
+        op, length = head(buf, pos)
+        body, end = pos + 9, pos + 9 + length
+        if end > n:
+            raise LogFormatError("chunk", f"record at byte {pos} overruns the chunk ({length} bytes)")
+        if op == _OP_MESSAGE:
+            if length < 22:
+                raise LogFormatError("chunk", f"message record at byte {pos} too short ({length} bytes)")
+            out.append((*msg(buf, body), buf[body + 22 : end]))
+        elif op == _OP_SCHEMA:
+            out.append(Schema.read(ReadDataStream(io.BytesIO(buf[body:end]))))
+        elif op == _OP_CHANNEL:
+            out.append(Channel.read(ReadDataStream(io.BytesIO(buf[body:end]))))
+        pos = end
+    return out
+
+
 RECORD_SIZE_LIMIT = 512 * 2**20
 """No record rovlog writes is near this; a larger length field is garbage, not a reason to allocate."""
 
@@ -532,6 +584,7 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
     report = report if report is not None else ReadReport(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
+    heads: dict[int, tuple[str, str, str]] = {}  # channel id → (topic, schema name, encoding)
     with open(path, "rb") as f:
         size = os.fstat(f.fileno()).st_size
         reader = StreamReader(f, emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT)
@@ -556,7 +609,7 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
             good_offset = _stream_offset(reader, good_offset)
             if isinstance(record, Chunk):
                 try:
-                    inner = breakup_chunk(record, validate_crc=True)
+                    inner = _chunk_records(record)
                 except Exception as exc:  # any decompression or CRC failure loses this one chunk only
                     report.skipped_chunks += 1
                     report.add_problem(
@@ -569,13 +622,29 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
             for rec in inner:
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec
+                    heads.clear()
                 elif isinstance(rec, Channel):
                     channels[rec.id] = rec
+                    heads.pop(rec.id, None)
                 elif isinstance(rec, Metadata):
                     report.metadata[rec.name] = dict(rec.metadata)
                     if rec.name == METADATA_NAME:
                         check_version(path, rec.metadata)
-                elif isinstance(rec, Message):
+                elif isinstance(rec, tuple):  # a message inside a chunk, parsed by _chunk_records
+                    ch_id, seq, log_time, publish_time, data = rec
+                    head = heads.get(ch_id)
+                    if head is None:
+                        ch = channels.get(ch_id)
+                        if ch is None:
+                            report.unknown_channel_messages += 1
+                            continue
+                        sc = schemas.get(ch.schema_id)
+                        head = heads[ch_id] = (ch.topic, sc.name if sc else "", ch.message_encoding)
+                    if topics is not None and head[0] not in topics:
+                        continue
+                    report.messages += 1
+                    yield LogMessage(head[0], head[1], head[2], log_time, publish_time, seq, data)
+                elif isinstance(rec, Message):  # an unchunked file's message
                     ch = channels.get(rec.channel_id)
                     if ch is None:
                         report.unknown_channel_messages += 1
@@ -584,15 +653,8 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
                         continue
                     sc = schemas.get(ch.schema_id)
                     report.messages += 1
-                    yield LogMessage(
-                        topic=ch.topic,
-                        schema_name=sc.name if sc else "",
-                        message_encoding=ch.message_encoding,
-                        log_time=rec.log_time,
-                        publish_time=rec.publish_time,
-                        sequence=rec.sequence,
-                        data=bytes(rec.data),
-                    )
+                    yield LogMessage(ch.topic, sc.name if sc else "", ch.message_encoding, rec.log_time,
+                                     rec.publish_time, rec.sequence, bytes(rec.data))  # fmt: skip
                 elif isinstance(rec, Footer):
                     report.complete = True
     if not report.complete and not report.truncated:
@@ -605,18 +667,25 @@ REORDER_WINDOW_NS = 2_000_000_000
 
 
 def in_log_order(messages: Iterable[LogMessage], window_ns: int = REORDER_WINDOW_NS) -> Iterator[LogMessage]:
-    """Messages in (log_time, topic, sequence) order, holding at most ``window_ns`` of log time."""
-    heap: list[tuple[int, str, int, int, LogMessage]] = []
-    n = 0
-    newest = None
+    """Messages in (log_time, topic, sequence) order — a total, stable order — holding at most about
+    ``window_ns`` of log time in memory. A message more than ``window_ns`` older than the newest one seen
+    before it is not reordered further (``rovlog`` never writes one)."""
+    key = operator.itemgetter(3, 0, 5)  # log_time, topic, sequence
+    buf: list[LogMessage] = []
+    newest = -(2**63)
+    batch = 4096
     for m in messages:
-        n += 1
-        heapq.heappush(heap, (m.log_time, m.topic, m.sequence, n, m))
-        newest = m.log_time if newest is None else max(newest, m.log_time)
-        while heap and heap[0][0] < newest - window_ns:
-            yield heapq.heappop(heap)[4]
-    while heap:
-        yield heapq.heappop(heap)[4]
+        buf.append(m)
+        if m.log_time > newest:
+            newest = m.log_time
+        if len(buf) >= batch:
+            buf.sort(key=key)  # nearly sorted already: timsort is close to linear here
+            cut = bisect.bisect_left(buf, newest - window_ns, key=lambda x: x.log_time)
+            yield from buf[:cut]
+            del buf[:cut]
+            batch = max(4096, 2 * len(buf))
+    buf.sort(key=key)
+    yield from buf
 
 
 def log_topics(path: str | Path) -> set[str]:

@@ -79,15 +79,18 @@ def log_config(paths: list[Path]) -> RovlogConfig | None:
 def _frame_inputs(
     frame: lf.LogMessage,
     control_inputs: dict[str, Any] | None,
-    compass: tuple[int, float] | None,
-    depth: tuple[int, float] | None,
+    compass: lf.LogMessage | None,
+    depth: lf.LogMessage | None,
 ) -> tuple[float | None, float | None, ManualCommand | None, bool, dict[str, Any]]:
     if control_inputs is not None:
         ci = control_inputs
         manual = ManualCommand(*ci["manual"]) if ci.get("manual") else None
         return ci.get("heading_deg"), ci.get("depth_m"), manual, bool(ci.get("stop")), ci
-    heading = compass[1] if compass is not None and frame.log_time - compass[0] <= TELEMETRY_STALE_NS else None
-    depth_m = depth[1] if depth is not None and frame.log_time - depth[0] <= TELEMETRY_STALE_NS else None
+    # telemetry is decoded only here, for the reading a frame actually uses (replay speed)
+    fresh_c = compass is not None and frame.log_time - compass.log_time <= TELEMETRY_STALE_NS
+    fresh_d = depth is not None and frame.log_time - depth.log_time <= TELEMETRY_STALE_NS
+    heading = json.loads(compass.data)["heading_deg"] if fresh_c and compass is not None else None
+    depth_m = json.loads(depth.data)["depth_m"] if fresh_d and depth is not None else None
     inputs = {"heading_deg": heading, "depth_m": depth_m, "compass_seq": None, "depth_seq": None,
               "manual": None, "stop": False}  # fmt: skip
     return heading, depth_m, None, False, inputs
@@ -129,8 +132,8 @@ def replay(
 
     state = pipeline.initial_state(cfg)
     camera = None
-    compass: tuple[int, float] | None = None
-    depth: tuple[int, float] | None = None
+    compass: lf.LogMessage | None = None
+    depth: lf.LogMessage | None = None
     pending: lf.LogMessage | None = None
     group_inputs: dict[int, dict[str, Any]] = {}
     group_skipped: set[int] = set()
@@ -160,17 +163,22 @@ def replay(
         if res.counterfactual_from_ns is None and seq in logged_cmd and logged_cmd[seq] != (c.port, c.starboard, c.vertical):
             res.counterfactual_from_ns = frame.log_time
 
+    live_topics = set(lf.LIVE_OUTPUT_TOPICS)
     for m in lf.in_log_order(all_messages()):
         total += 1
+        topic = m.topic
         if t_first is None:
             t_first = m.log_time
-        rel_s = (m.log_time - t_first) / 1e9
         if pending is not None and m.log_time > pending.log_time:
             process(pending)
             pending = None
-        if end_s is not None and rel_s > end_s:
+        if end_s is not None and m.log_time - t_first > end_s * 1e9:
             break
-        if m.topic in lf.LIVE_OUTPUT_TOPICS:
+        if topic == lf.TOPIC_COMPASS:
+            compass = m
+        elif topic == lf.TOPIC_DEPTH:
+            depth = m
+        elif topic in live_topics:
             res.had_live_outputs = True
             body = json.loads(m.data)
             if keep_outputs:
@@ -180,18 +188,14 @@ def replay(
                 logged_cmd[m.sequence] = (body["port"], body["starboard"], body["vertical"])
             elif m.topic == lf.TOPIC_OBSERVATION and body.get("skipped"):
                 group_skipped.add(m.sequence)
-        elif m.topic == lf.TOPIC_CALIBRATION:
+        elif topic == lf.TOPIC_CALIBRATION:
             camera = camera_model(lf.decode_calibration(m.data))
-        elif m.topic == lf.TOPIC_COMPASS:
-            compass = (m.log_time, json.loads(m.data)["heading_deg"])
-        elif m.topic == lf.TOPIC_DEPTH:
-            depth = (m.log_time, json.loads(m.data)["depth_m"])
-        elif m.topic == lf.TOPIC_IMAGE and (start_s is None or rel_s >= start_s):
+        elif topic == lf.TOPIC_IMAGE and (start_s is None or m.log_time - t_first >= start_s * 1e9):
             if camera is None:
                 res.problems.append(f"frame {m.sequence} at {m.log_time} before any /camera/calibration: skipped")
                 continue
             pending = m
-        if with_inputs and m.topic not in lf.LIVE_OUTPUT_TOPICS:
+        if with_inputs and topic not in live_topics:
             _copy_input(writer, m)
         if progress is not None and total % 200 == 0:
             progress(res.frames, total)

@@ -8,6 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
@@ -147,3 +149,11 @@ def test_iter_log_skips_a_damaged_chunk(tmp_path: Path) -> None:
     assert report.skipped_chunks == 1
     assert 0 < len(got) < 100 and got == sorted(got)
     assert "damaged chunk" in report.problems[0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.integers(-1_900_000_000, 1_900_000_000)), max_size=12000))
+def test_in_log_order_is_a_total_stable_order_within_the_window(jitter: list[tuple[int, int]]) -> None:
+    msgs = [lf.LogMessage(f"/t{c}", "", "json", i * 1_000_000 + j, 0, i, b"") for i, (c, j) in enumerate(jitter)]
+    out = list(lf.in_log_order(msgs))
+    assert out == sorted(msgs, key=lambda m: (m.log_time, m.topic, m.sequence))

@@ -1,0 +1,284 @@
+"""The single-frame fish pose estimator (seed 000: Zhou & Clark, §4–5): one frame in, one
+:class:`~processing.observation.Observation` out.
+
+Pipeline (each stage a pure function in its own module; arrays are C-contiguous, images H×W, index
+[row v, column u], pixel centres at integer coordinates):
+
+====  ===========================  ===============================================================
+ 1    scaling (§4.1)               :mod:`processing.scaling` — H×W uint8 grey → float32 [0, 1]
+ 2    Gabor texture (§4.2)         :mod:`processing.gabor` — float32 at pyramid level ℓ → response
+ 3    threshold                    :func:`processing.segment.threshold` — response → uint8 0/1
+ 4    projection segmentation      :mod:`processing.segment` — rows (eqs. 7–8), then columns
+ 5    feature extraction (§4.3)    :mod:`processing.features` — lines (eq. 9), l_tail, l_body
+ 6    position (§5)                :mod:`processing.position` — eqs. 10–14
+====  ===========================  ===============================================================
+
+Stages 1–4 run at pyramid level ℓ (derived from the expected stripe width, :func:`design_gabor`);
+stage 5 measures lengths on the full-resolution grey frame around the lines found at level ℓ.
+
+Input contract (:func:`check_image`): an H×W×3 uint8 BGR or H×W uint8 grey frame, or the same in float32
+/ float64 with values in [0, 1]; H×W must be the camera model's height × width. Anything else raises
+``ValueError`` naming the problem. A frame without a fish (black, white, noise, water) gives
+``Observation(found=False, stage=…, reason=…)``.
+
+Everything that depends only on the configuration and the camera — the filter design, its kernel and
+separable terms, the segmentation priors — is computed once by :func:`make_plan` into a frozen
+:class:`EstimatorPlan` (its arrays read-only). :func:`estimate` memoises the plan per (config, camera);
+:meth:`EstimatorPlan.estimate` uses a plan directly.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from processing import features as feat
+from processing import gabor, scaling, segment
+from processing.config import NOMINAL_CAMERA, CameraModel, EstimatorConfig
+from processing.observation import Line, Observation
+from processing.position import estimate_position
+
+__all__ = [
+    "CameraModel",
+    "NOMINAL_CAMERA",
+    "EstimatorPlan",
+    "Trace",
+    "make_plan",
+    "check_image",
+    "estimate",
+    "estimate_with_trace",
+    "stage_images",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorPlan:
+    """What depends only on (config, camera): build with :func:`make_plan`. Immutable."""
+
+    config: EstimatorConfig
+    camera: CameraModel
+    design: gabor.GaborDesign
+    kernel: np.ndarray
+    """The complex Gabor kernel g (eq. 5) at level ℓ, complex128 (2h+1)², read-only."""
+    terms: tuple[tuple[np.ndarray, np.ndarray], ...]
+    """Separable terms (column, row) of the flipped real kernel: the fast path of eq. 6."""
+    prior: segment.SegmentPrior
+
+    @property
+    def level(self) -> int:
+        return self.design.level
+
+    def estimate(self, image: np.ndarray) -> Observation:
+        """Stages 1–6 on one frame."""
+        return _run(image, self, None)
+
+
+def make_plan(config: EstimatorConfig, camera: CameraModel) -> EstimatorPlan:
+    """Design the filter for this camera and configuration and precompute its separable form."""
+    design = gabor.design_gabor(config, camera)
+    if camera.width >> design.level < 2 * design.half_size + 1 or camera.height >> design.level < 2 * design.half_size + 1:
+        raise ValueError(
+            f"camera {camera.width}×{camera.height} too small for the Gabor kernel at pyramid level {design.level}"
+        )
+    kernel = gabor.gabor_kernel(design)
+    kernel.setflags(write=False)
+    flipped = np.ascontiguousarray(np.real(kernel)[::-1, ::-1])
+    terms = gabor.separable_terms(flipped, config.gabor.max_rank, config.gabor.svd_rel_tol)
+    prior = segment.segment_prior(config, camera, design.level)
+    return EstimatorPlan(config=config, camera=camera, design=design, kernel=kernel, terms=terms, prior=prior)
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_plan(config: EstimatorConfig, camera: CameraModel) -> EstimatorPlan:
+    # memoisation of a pure function of immutable arguments: the cache changes no result
+    return make_plan(config, camera)
+
+
+def check_image(image: object, camera: CameraModel) -> np.ndarray:
+    """Validate a frame and return it as H×W×3 or H×W uint8 (C-contiguous).
+
+    Raises ``ValueError`` for: not an ndarray; empty; wrong number of dimensions or channels; a dtype
+    other than uint8/float32/float64; NaN or infinite values; float values outside [0, 1]; a size other
+    than the camera model's.
+    """
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.size == 0:
+        raise ValueError(f"image is empty (shape {image.shape})")
+    if image.ndim == 3:
+        if image.shape[2] == 1:
+            image = image[:, :, 0]
+        elif image.shape[2] != 3:
+            raise ValueError(f"image must be H×W grey or H×W×3 BGR, got {image.shape[2]} channels (shape {image.shape})")
+    elif image.ndim != 2:
+        raise ValueError(f"image must be H×W grey or H×W×3 BGR, got shape {image.shape}")
+    h, w = image.shape[:2]
+    if (h, w) != (camera.height, camera.width):
+        raise ValueError(f"image is {w}×{h} but the camera model is {camera.width}×{camera.height}")
+    if image.dtype == np.uint8:
+        return np.ascontiguousarray(image)
+    if image.dtype not in (np.float32, np.float64):
+        raise ValueError(f"image dtype must be uint8, float32 or float64, got {image.dtype}")
+    if not np.isfinite(image).all():
+        raise ValueError("image contains NaN or infinite values")
+    lo, hi = float(image.min()), float(image.max())
+    if lo < 0.0 or hi > 1.0:
+        raise ValueError(f"float image values must lie in [0, 1], got [{lo:.3g}, {hi:.3g}]")
+    return np.ascontiguousarray(np.rint(image * 255.0).astype(np.uint8))
+
+
+@dataclass(frozen=True)
+class Trace:
+    """The intermediate arrays of one run, for visualisation and tests (level-ℓ arrays unless said)."""
+
+    level: int
+    grey: np.ndarray
+    """Full-resolution H×W uint8 greyscale."""
+    small: np.ndarray
+    """H'×W' uint8 greyscale at level ℓ."""
+    scaled: np.ndarray
+    """H'×W' float32 stage-1 output in [0, 1]."""
+    response: np.ndarray
+    """H'×W' float32 Gabor response (real part, phase P)."""
+    mask: np.ndarray
+    """H'×W' uint8 0/1 thresholded response."""
+    h_v: np.ndarray
+    """(H',) float64 vertical histogram (row sums) of the mask."""
+    rows: segment.RowSegment | None = None
+    cols: segment.ColumnSegment | None = None
+    h_h: np.ndarray | None = None
+    """(W',) float64 horizontal histogram over the tail interval."""
+    features: feat.Features | None = None
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+    """Centre points of eq. 9 (level ℓ): ``tail_u0``, ``tail_v0``, ``body_u0``, ``body_v0``."""
+
+
+def _reject(rej: segment.Rejection) -> Observation:
+    return Observation.not_found(rej.stage, rej.reason)
+
+
+def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> Observation:
+    cfg = plan.config
+    img = check_image(image, plan.camera)
+    level = plan.design.level
+    # stage 1 — scaling (histogram from the level-ℓ image; the LUT is the fused stretch + equalisation)
+    grey = scaling.to_grey_u8(img)
+    small = gabor.downsample(grey, level)
+    hist = scaling.grey_histogram(small)
+    lo, hi = scaling.stretch_bounds(hist, cfg.scaling)
+    if hi - lo < 2:
+        if trace is not None:
+            z = np.zeros(small.shape, np.float32)
+            trace.append(Trace(level, grey, small, z, z, z.astype(np.uint8), np.zeros(small.shape[0])))
+        return Observation.not_found("scaling", f"no contrast: grey levels {lo}…{hi}")
+    scaled = scaling.apply_lut(small, scaling.scaling_lut(hist, cfg.scaling))
+    # stage 2 — Gabor response (real part, separable fast path)
+    response = gabor.response_separable(scaled, plan.terms)
+    # stage 3 — threshold
+    mask = segment.threshold(response, cfg.threshold.tau)
+    # stage 4 — projection curve segmentation
+    h_v = segment.vertical_histogram(mask)
+    tr = Trace(level, grey, small, scaled, response, mask, h_v) if trace is not None else None
+    if not mask.any():
+        if trace is not None and tr is not None:
+            trace.append(tr)
+        return Observation.not_found("threshold", "no pixel of the Gabor response above the threshold")
+    seg = segment.segment(mask, plan.prior, cfg.segment)
+    if isinstance(seg, segment.Rejection):
+        if trace is not None and tr is not None:
+            trace.append(tr)
+        return _reject(seg)
+    rows, cols = seg
+    # stage 5 — features
+    feats = feat.extract_features(grey, mask, level, rows, cols, cfg)
+    if trace is not None and tr is not None:
+        tu, tv = feat.tail_centre_points(mask, cols.tail_rows, cols.tail)
+        a, b = rows.core
+        bu, bv = feat.body_centre_points(mask, (max(0, a - 2), min(mask.shape[0] - 1, b + 2)), cols.plateau)
+        trace.append(
+            Trace(
+                level,
+                grey,
+                small,
+                scaled,
+                response,
+                mask,
+                h_v,
+                rows=rows,
+                cols=cols,
+                h_h=segment.horizontal_histogram(mask, rows.interval),
+                features=feats if isinstance(feats, feat.Features) else None,
+                extras={"tail_u0": tu, "tail_v0": tv, "body_u0": bu, "body_v0": bv},
+            )
+        )
+    if isinstance(feats, segment.Rejection):
+        return _reject(feats)
+    # stage 6 — position
+    body_len = math.hypot(feats.body_rear[0] - feats.body_front[0], feats.body_rear[1] - feats.body_front[1])
+    pos = estimate_position(
+        feats.centre[0], feats.centre[1], feats.l_tail_px, feats.l_body_px, body_len, plan.camera, cfg
+    )
+    if isinstance(pos, segment.Rejection):
+        return _reject(pos)
+    s = 1 << level
+    return Observation(
+        found=True,
+        tail_line=Line(feats.tail_top[0], feats.tail_top[1], feats.tail_bottom[0], feats.tail_bottom[1]),
+        body_line=Line(feats.body_front[0], feats.body_front[1], feats.body_rear[0], feats.body_rear[1]),
+        l_tail_px=feats.l_tail_px,
+        l_body_px=feats.l_body_px,
+        d_tail_m=pos.d_tail_m,
+        d_body_m=pos.d_body_m,
+        d_fused_m=pos.d_fused_m,
+        range_m=pos.range_m,
+        bearing_deg=pos.bearing_deg,
+        z_m=pos.z_m,
+        cov=pos.cov,
+        row_interval=(rows.interval[0] * s, (rows.interval[1] + 1) * s - 1),
+        col_interval=(cols.interval[0] * s, (cols.interval[1] + 1) * s - 1),
+        centre_uv=feats.centre,
+        d_tail_sd_m=math.sqrt(pos.var_tail_m2),
+        d_body_sd_m=math.sqrt(pos.var_body_m2),
+        fusion_gain=pos.gain,
+    )
+
+
+def estimate(image_bgr_or_gray: np.ndarray, camera: CameraModel, config: EstimatorConfig) -> Observation:
+    """Stages 1–6 on one frame: the fish's range, bearing and height with their covariance, or why not.
+
+    ``image_bgr_or_gray``: H×W×3 uint8 BGR or H×W uint8 grey (or float in [0, 1]), H×W = the camera's.
+    """
+    return _run(image_bgr_or_gray, _cached_plan(config, camera), None)
+
+
+def estimate_with_trace(
+    image_bgr_or_gray: np.ndarray, camera: CameraModel, config: EstimatorConfig
+) -> tuple[Observation, Trace]:
+    """:func:`estimate` plus the intermediate arrays of every stage that ran (:class:`Trace`)."""
+    out: list[Trace] = []
+    obs = _run(image_bgr_or_gray, _cached_plan(config, camera), out)
+    if not out:  # rejected before stage 1 produced anything (cannot happen after check_image)
+        raise RuntimeError("no trace recorded")
+    return obs, out[0]
+
+
+def stage_images(trace: Trace) -> dict[str, np.ndarray]:
+    """Uint8 visualisations of a trace's stages at level ℓ: ``scaled``, ``response``, ``mask`` and
+    ``segmented`` (the mask with rows and columns outside the intervals removed)."""
+    resp = trace.response
+    scale = float(np.percentile(np.abs(resp), 99.9)) or 1.0
+    out = {
+        "scaled": np.clip(trace.scaled * 255.0, 0, 255).astype(np.uint8),
+        "response": np.clip(128.0 + 127.0 * resp / scale, 0, 255).astype(np.uint8),
+        "mask": (trace.mask * 255).astype(np.uint8),
+    }
+    seg_img = np.zeros_like(trace.mask)
+    if trace.rows is not None and trace.cols is not None:
+        y0, y1 = trace.rows.interval
+        x0, x1 = trace.cols.interval
+        seg_img[y0 : y1 + 1, x0 : x1 + 1] = trace.mask[y0 : y1 + 1, x0 : x1 + 1]
+    out["segmented"] = seg_img * 255
+    return out
