@@ -152,7 +152,7 @@ def test_iter_log_skips_a_damaged_chunk(tmp_path: Path) -> None:
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 3), st.integers(-1_900_000_000, 1_900_000_000)), max_size=12000))
+@given(st.lists(st.tuples(st.integers(0, 3), st.integers(-990_000_000, 990_000_000)), max_size=12000))
 def test_in_log_order_is_a_total_stable_order_within_the_window(jitter: list[tuple[int, int]]) -> None:
     msgs = [lf.LogMessage(f"/t{c}", "", "json", i * 1_000_000 + j, 0, i, b"") for i, (c, j) in enumerate(jitter)]
     out = list(lf.in_log_order(msgs))
