@@ -35,9 +35,8 @@ from hwlink.messages import ThrusterCommand  # noqa: E402
 from hwlink.sim.render import Renderer  # noqa: E402
 from hwlink.sim.world import FishParams, World, WorldConfig, relative_truth, sensors  # noqa: E402
 from processing import pipeline  # noqa: E402
-from processing.config import RovlogConfig  # noqa: E402
+from processing.config import CameraModel, RovlogConfig  # noqa: E402
 from processing.controller import ControllerConfig, PidGains  # noqa: E402
-from processing.estimator import CameraModel  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
 
 FPS = 20

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
+from processing.controller import ControllerConfig
 from processing.tracker import TrackerConfig
 
 __all__ = [
@@ -298,10 +299,18 @@ class EstimatorConfig:
 
 @dataclass(frozen=True, slots=True)
 class RovlogConfig:
-    """The processing configuration stored with a log: the estimator's and the tracker's."""
+    """The processing configuration stored with a log: the estimator's, the tracker's and the controller's."""
 
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_toml_dict(self)
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any]) -> RovlogConfig:
+        return config_from_dict(data)
 
 
 # Fields that may be zero or negative (everything else numeric must be > 0).
@@ -392,8 +401,8 @@ def config_from_dict(data: Mapping[str, Any]) -> RovlogConfig:
     if not isinstance(data, Mapping):
         raise ValueError(f"config must be a table, got {data!r}")
     for key in data:
-        if key not in ("estimator", "tracker"):
-            raise ValueError(f"unknown config key {key} (known: estimator, tracker)")
+        if key not in ("estimator", "tracker", "controller"):
+            raise ValueError(f"unknown config key {key} (known: estimator, tracker, controller)")
     est = estimator_config_from_dict(data.get("estimator", {}))
     trk_data = data.get("tracker", {})
     if not isinstance(trk_data, Mapping):
@@ -402,7 +411,11 @@ def config_from_dict(data: Mapping[str, Any]) -> RovlogConfig:
         trk = TrackerConfig.from_dict(dict(trk_data))
     except ValueError as exc:
         raise ValueError(f"tracker: {exc}") from exc
-    return RovlogConfig(estimator=est, tracker=trk)
+    ctl_data = data.get("controller", {})
+    if not isinstance(ctl_data, Mapping):
+        raise ValueError(f"controller must be a table, got {ctl_data!r}")
+    ctl = ControllerConfig.from_dict(dict(ctl_data))
+    return RovlogConfig(estimator=est, tracker=trk, controller=ctl)
 
 
 def loads_config(text: str) -> RovlogConfig:
@@ -424,7 +437,7 @@ def load_config(path: str | Path) -> RovlogConfig:
 
 def _to_plain(obj: Any) -> Any:
     if is_dataclass(obj) and not isinstance(obj, type):
-        if isinstance(obj, TrackerConfig):
+        if isinstance(obj, (TrackerConfig, ControllerConfig)):
             return dict(obj.to_dict())
         return {f.name: _to_plain(getattr(obj, f.name)) for f in fields(obj)}
     return obj

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from processing import controller, tracker
-from processing.config import RovlogConfig
-from processing.estimator import CameraModel, estimate
+from processing.config import CameraModel, RovlogConfig
+from processing.estimator import estimate
 from processing.observation import Observation
 
 

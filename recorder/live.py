@@ -16,7 +16,6 @@ Latency from a frame's receipt to its command on the wire is logged per frame on
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import threading
 from collections import OrderedDict
@@ -30,9 +29,8 @@ from hwlink.clock import Clock
 from hwlink.link import CommandSample, LinkMessage, TelemetrySample
 from hwlink.messages import ThrusterCommand
 from processing import pipeline
-from processing.config import RovlogConfig
+from processing.config import CameraModel, RovlogConfig, canonical_json, config_hash
 from processing.controller import ManualCommand
-from processing.estimator import CameraModel
 from recorder import logformat as lf
 from recorder.record import RecordConfig, Recorder
 from recorder.sources import Frame
@@ -40,15 +38,6 @@ from recorder.sources import Frame
 log = logging.getLogger(__name__)
 
 TELEMETRY_STALE_S = 1.0  # older compass/depth readings are not servoed against
-
-
-def config_json(config: RovlogConfig) -> bytes:
-    """The canonical serialisation stored in the log and hashed."""
-    return lf.canonical_json(config.to_dict())
-
-
-def config_hash(config: RovlogConfig) -> str:
-    return hashlib.sha256(config_json(config)).hexdigest()
 
 
 def camera_model(cal: Any) -> CameraModel:
@@ -132,7 +121,7 @@ class LiveRunner(Recorder):
         super().__init__(config, clock, status=status, open_capture=open_capture)
         for spec in lf.JSON_OUTPUT_TOPICS.values():
             self.writer.set_topic(spec.topic, spec)
-        cfg_json = config_json(rovlog_config)
+        cfg_json = canonical_json(rovlog_config).encode()
         self.writer.metadata.update(mode="run", config_sha256=config_hash(rovlog_config))
         self._config_json = cfg_json
         self._camera = camera_model(self.calibration)

@@ -13,10 +13,10 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from hwlink.clock import MonotonicClock
-from processing.config import RovlogConfig
+from processing.config import RovlogConfig, config_hash
 from processing.controller import ManualCommand
 from recorder import logformat as lf
-from recorder.live import LiveRunner, Operator, config_hash
+from recorder.live import LiveRunner, Operator
 from recorder.record import RecordConfig
 from rovlog.keys import apply_key
 from tests.conftest import SimProcess
