@@ -193,10 +193,15 @@ class RovLink:
         self._emit_event("disconnected", reason)
 
     def _run(self) -> None:
+        """The loop. Idle, it cycles on its own timer (one cycle a second is a full CSR read on PRO 4).
+        Driven (``send_now`` within the last two periods: the live loop sends a command per camera
+        frame), it sends each command the moment it arrives and puts the slow full CSR read right after
+        one, so a frame's command never waits behind it; its own timer then only reads, never resends."""
         period_ns = round(1e9 / self.config.rate_hz)
         aux_period_ns = round(self.config.aux_period_s * 1e9) if self.config.aux_period_s > 0 else 0
         next_ns = self._clock.monotonic_ns()
         last_aux_ns = next_ns
+        last_wake_ns: int | None = None
         woken = False
         try:
             while not self._stop.is_set():
@@ -204,11 +209,18 @@ class RovLink:
                     self._stop.wait(self.config.reconnect_s)
                     continue
                 now = self._clock.monotonic_ns()
-                aux_due = bool(aux_period_ns) and not woken and now - last_aux_ns >= aux_period_ns
-                if aux_due:
-                    last_aux_ns = now
+                if woken:
+                    last_wake_ns = now
+                driven = last_wake_ns is not None and now - last_wake_ns < 2 * period_ns
+                aux_due = bool(aux_period_ns) and now - last_aux_ns >= aux_period_ns
                 try:
-                    self._cycle(aux_due)
+                    if woken or not driven:
+                        self._cycle(aux_due and not driven and not woken)
+                        if aux_due and not driven and not woken:
+                            last_aux_ns = now
+                    if aux_due and (woken or driven) and not self._wake.is_set():
+                        self._cycle(True)
+                        last_aux_ns = now
                 except PORT_ERRORS as exc:
                     self._close(f"port lost: {exc}")
                     continue

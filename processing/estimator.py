@@ -66,6 +66,8 @@ class EstimatorPlan:
     terms: tuple[tuple[np.ndarray, np.ndarray], ...]
     """Separable terms (column, row) of the flipped real kernel: the fast path of eq. 6."""
     prior: segment.SegmentPrior
+    width_table: feat.WidthTable
+    """Blur correction of the body line's measured width (stage 5)."""
 
     @property
     def level(self) -> int:
@@ -88,7 +90,12 @@ def make_plan(config: EstimatorConfig, camera: CameraModel) -> EstimatorPlan:
     flipped = np.ascontiguousarray(np.real(kernel)[::-1, ::-1])
     terms = gabor.separable_terms(flipped, config.gabor.max_rank, config.gabor.svd_rel_tol)
     prior = segment.segment_prior(config, camera, design.level)
-    return EstimatorPlan(config=config, camera=camera, design=design, kernel=kernel, terms=terms, prior=prior)
+    table = feat.width_table(config.features.psf_sigma_px)
+    table.w.setflags(write=False)
+    table.s.setflags(write=False)
+    return EstimatorPlan(
+        config=config, camera=camera, design=design, kernel=kernel, terms=terms, prior=prior, width_table=table
+    )
 
 
 @functools.lru_cache(maxsize=8)
@@ -193,7 +200,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
         return _reject(seg)
     rows, cols = seg
     # stage 5 — features
-    feats = feat.extract_features(grey, mask, level, rows, cols, cfg)
+    feats = feat.extract_features(grey, mask, level, rows, cols, cfg, plan.width_table)
     if trace is not None and tr is not None:
         tu, tv = feat.tail_centre_points(mask, cols.tail_rows, cols.tail)
         a, b = rows.core

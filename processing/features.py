@@ -43,7 +43,11 @@ __all__ = [
     "tail_centre_points",
     "body_centre_points",
     "tail_length",
-    "body_profile",
+    "WidthTable",
+    "width_table",
+    "band_contrast",
+    "pooled_derivative",
+    "edge_separation",
     "extract_features",
 ]
 
@@ -83,6 +87,9 @@ class Features:
     """Tail band height along the tail line."""
     l_body_px: float
     """Body line width (thickness) at the centre point."""
+    l_body_gain: float
+    """dw/ds of the blur correction at the measured width: how much an edge-separation error is amplified
+    in ``l_body_px`` (≈ 1 for wide lines, larger for lines near the blur's size)."""
     tail_symmetric: bool
     """False when one end of the tail band was cut short or extended by clutter and ``l_tail_px`` was
     taken as twice the shorter half (the band is centred on the body line)."""
@@ -204,63 +211,118 @@ def tail_length(
 
 
 @dataclass(frozen=True, slots=True)
-class BodyProfile:
-    """The body line's intensity dip, column by column (full-resolution columns ``u``)."""
+class WidthTable:
+    """Edge separation s(w) of a dark bar of width w blurred by the optics (Gaussian σ) and measured as
+    the distance between the extrema of its central-difference derivative: s ≈ w for w ≫ σ, and
+    s → 2·√(σ² + 1/3) as w → 0. Inverted by interpolation (:meth:`width`)."""
 
-    u: np.ndarray
-    """Columns, float64 (n,)."""
-    area: np.ndarray
-    """Zeroth moment of the dip per column (grey levels × px), float64 (n,)."""
-    var: np.ndarray
-    """Second central moment / zeroth per column (px²), float64 (n,); NaN where the area is ≤ 0."""
-    centroid: np.ndarray
-    """Dip centroid offset from the fitted line per column (px), float64 (n,)."""
+    w: np.ndarray
+    s: np.ndarray
+
+    def width(self, sep: float) -> tuple[float, float]:
+        """(w, dw/ds) for a measured separation (w = 0 below the separation of a vanishing bar)."""
+        if sep <= self.s[0]:
+            i = 1
+            return 0.0, float((self.w[i] - self.w[0]) / max(self.s[i] - self.s[0], 1e-9))
+        w = float(np.interp(sep, self.s, self.w))
+        i = int(np.clip(np.searchsorted(self.s, sep), 1, self.s.size - 1))
+        return w, float((self.w[i] - self.w[i - 1]) / max(self.s[i] - self.s[i - 1], 1e-9))
 
 
-def body_profile(grey: np.ndarray, fit: LineFit, u_lo: int, u_hi: int, half: int, base: int) -> BodyProfile | None:
-    """Dips across the body line ``v = fit.at(u)`` for columns u_lo…u_hi: per column, ``2·half + 1`` rows
-    centred on the line; a straight baseline through the outer ``base`` samples each side; the dip is
-    baseline − intensity, its moments over the inner ``2·(half − base) + 1`` rows."""
+def width_table(psf_sigma_px: float, w_max: float = 60.0) -> WidthTable:
+    """The :class:`WidthTable` for a Gaussian point-spread function of ``psf_sigma_px``."""
+    sig = math.sqrt(psf_sigma_px**2 + 1.0 / 3.0)  # + the central difference over ±1 px (a 2-px box)
+    ws = np.linspace(0.0, w_max, 601)
+    x = np.linspace(0.0, w_max / 2.0 + 6.0 * sig, 4001)
+    d = np.exp(-((x[None, :] - ws[:, None] / 2.0) ** 2) / (2 * sig**2)) - np.exp(
+        -((x[None, :] + ws[:, None] / 2.0) ** 2) / (2 * sig**2)
+    )
+    sep = 2.0 * x[np.argmax(d, axis=1)]
+    sep = np.maximum.accumulate(sep)  # monotonic for the inversion
+    keep = np.concatenate(([True], np.diff(sep) > 1e-9))
+    return WidthTable(w=ws[keep], s=sep[keep])
+
+
+def _sample_rows(grey: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``grey`` down each column ``u`` (int) at float rows ``v`` (same shape)."""
+    v0 = np.floor(v).astype(np.int64)
+    f = v - v0
+    return (1.0 - f) * grey[v0, u] + f * grey[v0 + 1, u]
+
+
+def band_contrast(grey: np.ndarray, fit: LineFit, u: np.ndarray, r: float) -> np.ndarray:
+    """Darkness of the body line per column ``u`` (int array): ½(I(v − r) + I(v + r)) − I(v) at the line's
+    row v (linear shading cancels). float64, same shape as ``u``."""
+    v = fit.slope * u + fit.intercept
+    mid = _sample_rows(grey, u, v)
+    above = _sample_rows(grey, u, v - r)
+    below = _sample_rows(grey, u, v + r)
+    return 0.5 * (above + below) - mid
+
+
+def pooled_derivative(
+    grey: np.ndarray, fit: LineFit, u_lo: int, u_hi: int, half: int, bin_px: float = 0.25
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The derivative across the body line, pooled over columns u_lo…u_hi and binned by the sub-pixel
+    offset from the line: ``(y, dI/dy)`` float64 arrays (bin centres, px; grey levels per px).
+
+    Each column's central differences (I(r+1) − I(r−1))/2 at offsets y = r − v_line(u) are averaged per
+    ``bin_px`` bin; empty bins are filled by linear interpolation. Differencing removes each column's
+    brightness; pooling many sub-pixel phases samples the blurred edge profile finely.
+    """
     h, w = grey.shape
-    u_lo, u_hi = max(0, u_lo), min(w - 1, u_hi)
-    if u_hi < u_lo:
+    u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1)
+    if u.size == 0:
         return None
-    u = np.arange(u_lo, u_hi + 1)
     vl = fit.slope * u + fit.intercept
-    r0 = np.rint(vl).astype(np.int64)
-    k = np.arange(-half, half + 1)
-    rows = r0[:, None] + k[None, :]
+    k = np.arange(-half - 1, half + 2)
+    rows = np.rint(vl).astype(np.int64)[:, None] + k[None, :]
     if rows.min() < 0 or rows.max() > h - 1:
         return None
     p = grey[rows, u[:, None]].astype(np.float64)
-    y = rows - vl[:, None]
-    outer = np.abs(k) > half - base
-    yo, po = y[:, outer], p[:, outer]
-    my, mp = yo.mean(axis=1, keepdims=True), po.mean(axis=1, keepdims=True)
-    syy = ((yo - my) ** 2).sum(axis=1, keepdims=True)
-    slope = ((yo - my) * (po - mp)).sum(axis=1, keepdims=True) / np.maximum(syy, 1e-12)
-    inner = ~outer
-    yi = y[:, inner]
-    d = (mp + slope * (yi - my)) - p[:, inner]
-    m0 = d.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = (d * yi).sum(axis=1) / m0
-        var = (d * (yi - c[:, None]) ** 2).sum(axis=1) / m0
-    var = np.where(m0 > 0, var, np.nan)
-    return BodyProfile(u=u.astype(np.float64), area=m0, var=var, centroid=np.where(m0 > 0, c, np.nan))
+    d = 0.5 * (p[:, 2:] - p[:, :-2])
+    y = rows[:, 1:-1] - vl[:, None]
+    nb = int(round(2 * (half + 0.5) / bin_px))
+    idx = np.clip(np.floor((y + half + 0.5) / bin_px).astype(np.int64), 0, nb - 1).ravel()
+    cnt = np.bincount(idx, minlength=nb)
+    tot = np.bincount(idx, weights=d.ravel(), minlength=nb)
+    yc = -half - 0.5 + (np.arange(nb) + 0.5) * bin_px
+    ok = cnt > 0
+    if ok.sum() < 3:
+        return None
+    dd = np.interp(yc, yc[ok], tot[ok] / cnt[ok])
+    return yc, dd
 
 
-def _half_crossing(area: np.ndarray, level: float, start: int, step: int) -> float:
-    """From index ``start`` walking by ``step`` (±1), the fractional index where ``area`` first drops
-    below ``level`` (linear interpolation); the last index if it never does."""
+def edge_separation(y: np.ndarray, d: np.ndarray, reach: float) -> tuple[float, float, float] | None:
+    """Top and bottom edges of a dark line from its derivative profile: the minimum of dI/dy (bright above
+    → dark) in [−reach, 1] and the maximum in [−1, reach] (sub-pixel, parabolic). Returns
+    ``(separation, y_top, slope_contrast)`` or None."""
+    top = np.flatnonzero((y >= -reach) & (y <= 1.0))
+    bot = np.flatnonzero((y >= -1.0) & (y <= reach))
+    if top.size < 3 or bot.size < 3:
+        return None
+    it = int(top[np.argmin(d[top])])
+    ib = int(bot[np.argmax(d[bot])])
+    step = float(y[1] - y[0])
+    yt = float(y[0]) + step * _subpixel_peak(d, it)
+    yb = float(y[0]) + step * _subpixel_peak(d, ib)
+    if not yb > yt:
+        return None
+    return yb - yt, yt, 0.5 * (float(d[ib]) - float(d[it]))
+
+
+def _walk_end(c: np.ndarray, level: float, start: int, step: int) -> float:
+    """From index ``start`` walking by ``step`` (±1), the fractional index where ``c`` drops below
+    ``level`` for two consecutive samples (linear interpolation at the first); the last index if never."""
     i = start
-    n = area.size
+    n = c.size
     while 0 <= i + step < n:
         j = i + step
-        if area[j] < level:
-            a0, a1 = area[i], area[j]
+        if c[j] < level and (not 0 <= j + step < n or c[j + step] < level):
+            a0, a1 = c[i], c[j]
             t = (a0 - level) / (a0 - a1) if a0 != a1 else 0.5
-            return i + step * float(t)
+            return i + step * float(np.clip(t, 0.0, 1.0))
         i = j
     return float(i)
 
@@ -288,6 +350,7 @@ def extract_features(
     rows: RowSegment,
     cols: ColumnSegment,
     config: EstimatorConfig,
+    table: WidthTable,
 ) -> Features | Rejection:
     """Stage 5: the tail and body lines (eq. 9, least squares) on the level-ℓ ``mask`` (H'×W' uint8 0/1)
     and the lengths l_tail, l_body and the centre point on the full-resolution ``grey`` (H×W uint8)."""
@@ -316,41 +379,49 @@ def extract_features(
     # full-resolution lines: u_f = s(u + ½) − ½ (same for v), so slopes are unchanged
     body_fit = _to_full(body_fit_l, s)
     tail_fit = _to_full(tail_fit_l, s)
-    # ---- body line profile: width and ends, full resolution
+    # ---- body line: width (edge separation, pooled over the plateau's central 60 %) and ends
     p0f = float(level_to_full(float(cols.plateau[0]), level)) - 0.5 * s
     p1f = float(level_to_full(float(cols.plateau[1]), level)) + 0.5 * s
     length_guess = p1f - p0f
-    t_guess = length_guess * fish.body_width_m / fish.body_line_len_m
-    base = 3
-    half = min(40, math.ceil(0.75 * t_guess + 3.0 * fc.psf_sigma_px) + base + 1)
-    ext = math.ceil(0.1 * length_guess) + 2 * (1 << level)
-    prof = body_profile(grey, body_fit, math.floor(p0f) - ext, math.ceil(p1f) + ext, half, base)
-    if prof is None or prof.u.size < fc.min_body_columns:
-        return Rejection("features", "body line too close to the image border for its profile")
-    inside = (prof.u >= p0f) & (prof.u <= p1f)
-    core = prof.area[inside]
-    if core.size < fc.min_body_columns:
-        return Rejection("features", "body line too short for its profile")
-    med = float(np.median(core))
-    if not med > 0:
-        return Rejection("features", "no intensity dip across the body line")
-    mid_i = int(np.flatnonzero(inside)[core.size // 2])
-    i_front = _half_crossing(prof.area, 0.5 * med, mid_i, -1)
-    i_rear = _half_crossing(prof.area, 0.5 * med, mid_i, +1)
-    u_left = float(prof.u[0] + i_front)
-    u_right = float(prof.u[0] + i_rear)
-    # width from the central 60 % of the band: pooled second moment, blur-corrected
-    span = u_right - u_left
-    if span < fc.min_body_columns:
+    if length_guess < fc.min_body_columns:
         return Rejection("features", "body line too short")
-    sel = (prof.u >= u_left + 0.2 * span) & (prof.u <= u_right - 0.2 * span) & (prof.area > 0)
-    if int(sel.sum()) < fc.min_body_columns // 2:
-        return Rejection("features", "body line profile too noisy")
-    m0 = float(prof.area[sel].sum())
-    m2 = float((prof.area[sel] * prof.var[sel]).sum())
-    var = m2 / m0
-    w2 = 12.0 * (var - fc.psf_sigma_px**2)
-    l_body = math.sqrt(max(w2, 0.25))
+    t_guess = length_guess * fish.body_width_m / fish.body_line_len_m
+    reach = 1.0 * t_guess + 2.0 * fc.psf_sigma_px + 1.5
+    half = min(60, math.ceil(reach) + 2)
+    pooled = pooled_derivative(
+        grey, body_fit, math.ceil(p0f + 0.2 * length_guess), math.floor(p1f - 0.2 * length_guess), half
+    )
+    if pooled is None:
+        return Rejection("features", "body line too close to the image border for its profile")
+    edges = edge_separation(pooled[0], pooled[1], reach)
+    if edges is None:
+        return Rejection("features", "no edges across the body line")
+    sep, y_top, _contrast = edges
+    l_body, dw_ds = table.width(sep)
+    # re-centre the line on the band (the level-ℓ fit is good to about a pixel)
+    body_fit = LineFit(body_fit.slope, body_fit.intercept + y_top + 0.5 * sep, body_fit.n, body_fit.rms)
+    # ends: where the line's darkness falls below half its median over the plateau's centre
+    r = max(2.0, 0.5 * max(l_body, sep) + 2.0 * fc.psf_sigma_px)
+    h, w = grey.shape
+    ext = math.ceil(0.15 * length_guess) + 2 * (1 << level)
+    u_all = np.arange(max(0, math.floor(p0f) - ext), min(w - 1, math.ceil(p1f) + ext) + 1)
+    v_all = body_fit.slope * u_all + body_fit.intercept
+    ok = (v_all - r >= 0) & (v_all + r + 1 <= h - 1)
+    if int(ok.sum()) < fc.min_body_columns:
+        return Rejection("features", "body line too close to the image border")
+    u_all = u_all[ok]
+    c = band_contrast(grey, body_fit, u_all, r)
+    centre_sel = (u_all >= p0f + 0.25 * length_guess) & (u_all <= p1f - 0.25 * length_guess)
+    if int(centre_sel.sum()) < 3:
+        return Rejection("features", "body line too short for its profile")
+    ref = float(np.median(c[centre_sel]))
+    if not ref > 0:
+        return Rejection("features", "no intensity dip along the body line")
+    mid_i = int(np.flatnonzero(centre_sel)[int(centre_sel.sum()) // 2])
+    u_left = float(u_all[0]) + _walk_end(c, 0.5 * ref, mid_i, -1)
+    u_right = float(u_all[0]) + _walk_end(c, 0.5 * ref, mid_i, +1)
+    if u_right - u_left < fc.min_body_columns:
+        return Rejection("features", "body line too short")
     # centre point: the band's midpoint
     u_c = 0.5 * (u_left + u_right)
     v_c = body_fit.at(u_c)
@@ -405,5 +476,6 @@ def extract_features(
         centre=(u_c, v_c),
         l_tail_px=l_tail,
         l_body_px=l_body,
+        l_body_gain=dw_ds,
         tail_symmetric=symmetric,
     )

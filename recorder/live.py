@@ -38,6 +38,7 @@ from recorder.sources import Frame
 log = logging.getLogger(__name__)
 
 TELEMETRY_STALE_S = 1.0  # older compass/depth readings are not servoed against
+FRAME_STALE_S = 0.5  # no camera frame for this long: the loop stops the thrusters
 
 
 def camera_model(cal: Any) -> CameraModel:
@@ -168,10 +169,22 @@ class LiveRunner(Recorder):
     def _work(self) -> None:
         """The one thread that steps the pipeline. Frames that queued up while it was busy are stepped
         as skipped (in order), and only the newest is processed: the loop never falls further behind."""
+        last_frame = self._clock.monotonic_ns()
+        commanding = False
         while not self._stop.is_set():
             with self._mail_cond:
-                self._mail_cond.wait_for(lambda: bool(self._pending) or self._stop.is_set(), timeout=0.2)
+                self._mail_cond.wait_for(lambda: bool(self._pending) or self._stop.is_set(), timeout=0.1)
                 batch, self._pending = self._pending, []
+            now = self._clock.monotonic_ns()
+            if batch:
+                last_frame = now
+                commanding = True
+            elif commanding and now - last_frame > FRAME_STALE_S * 1e9:
+                # no camera frames: the controller is blind, so the thrusters stop (the link stays up)
+                self.link.set_command(ThrusterCommand(), source="stop", send_now=True)
+                commanding = False
+                self._status_event(self._clock.now_ns(), "camera", "stale",
+                                   f"no frame for {FRAME_STALE_S:g} s: thrusters stopped", None)  # fmt: skip
             for frame, _ in batch[:-1]:
                 self._process(frame, None)
             if batch:
