@@ -173,20 +173,33 @@ def _subpixel_peak(y: np.ndarray, i: int) -> float:
     return float(i) + 0.5 * (a - c) / den
 
 
+def _crossing(prof: np.ndarray, start: int, step: int, stop: int, level: float) -> int | None:
+    """First index walking from ``start`` by ``step`` (up to, excluding, ``stop``) where ``prof`` rises
+    to ``level`` or above."""
+    i = start
+    while i != stop:
+        if prof[i] >= level:
+            return i
+        i += step
+    return None
+
+
 def tail_length(
-    grey: np.ndarray, u_band: float, slope: float, v_centre: float, l_guess: float, half_width: int
-) -> tuple[float, float, float, float] | None:
+    grey: np.ndarray, u_band: float, slope: float, v_centre: float, reach: float, half_width: int, core: float
+) -> tuple[float, float] | None:
     """The tail band's top and bottom ends along its line ``u = u_band + slope·(v − v_centre)``.
 
-    Samples the mean of ``2·half_width + 1`` columns around the line for rows v_centre ± 0.85·l_guess and
-    takes, in windows around v_centre ± l_guess/2, the steepest dark-inside steps (sub-pixel, parabolic).
-    Returns ``(v_top, v_bottom, contrast_top, contrast_bottom)`` (contrasts in grey levels per pixel) or
-    None if the window leaves the frame.
+    The profile is the mean of ``2·half_width + 1`` columns around the line, rows v_centre ± ``reach``.
+    The band's level is the median over v_centre ± ``core`` (certainly inside the band: it is centred on
+    the body line); walking out from the centre, each end is first located where the profile rises
+    half-way to the brightest level on that side, then refined to the steepest step within two pixels
+    of it (central differences, parabolic sub-pixel peak), which is where a blurred step edge lies.
+    Nearer clutter beyond the fin cannot pull the end outwards. Returns ``(v_top, v_bottom)`` or None.
     """
     h, w = grey.shape
-    reach = math.ceil(0.85 * l_guess) + 3
-    v0, v1 = math.floor(v_centre) - reach, math.ceil(v_centre) + reach
-    if v0 < 1 or v1 > h - 2:
+    r = math.ceil(reach) + 3
+    v0, v1 = math.floor(v_centre) - r, math.ceil(v_centre) + r
+    if v0 < 0 or v1 > h - 1:
         return None
     v = np.arange(v0, v1 + 1)
     u = np.rint(u_band + slope * (v - v_centre)).astype(np.int64)
@@ -198,16 +211,23 @@ def tail_length(
     prof /= 2 * half_width + 1
     grad = np.zeros_like(prof)
     grad[1:-1] = 0.5 * (prof[2:] - prof[:-2])
-    win = max(3, math.ceil(0.2 * l_guess))
-    top_c = v_centre - 0.5 * l_guess - v0
-    bot_c = v_centre + 0.5 * l_guess - v0
-    t_lo, t_hi = max(1, math.floor(top_c - win)), min(v.size - 2, math.ceil(top_c + win))
-    b_lo, b_hi = max(1, math.floor(bot_c - win)), min(v.size - 2, math.ceil(bot_c + win))
-    if t_hi <= t_lo or b_hi <= b_lo:
+    ic = int(round(v_centre)) - v0
+    k = max(1, int(core))
+    if ic - k < 2 or ic + k > v.size - 3:
         return None
-    it = t_lo + int(np.argmin(grad[t_lo : t_hi + 1]))  # bright above, dark below: dp/dv < 0
-    ib = b_lo + int(np.argmax(grad[b_lo : b_hi + 1]))
-    return v0 + _subpixel_peak(grad, it), v0 + _subpixel_peak(grad, ib), float(-grad[it]), float(grad[ib])
+    inside = float(np.median(prof[ic - k : ic + k + 1]))
+    ends = []
+    for step, g in ((-1, -grad), (+1, grad)):
+        stop = 0 if step < 0 else v.size - 1
+        side = prof[: ic + 1] if step < 0 else prof[ic:]
+        level = 0.5 * (inside + float(side.max()))
+        i = _crossing(prof, ic, step, stop, level)
+        if i is None or not level > inside:
+            return None
+        lo, hi = max(1, min(i, i - step) - 2), min(v.size - 2, max(i, i - step) + 2)
+        j = lo + int(np.argmax(g[lo : hi + 1]))
+        ends.append(v0 + _subpixel_peak(g, j))
+    return ends[0], ends[1]
 
 
 @dataclass(frozen=True, slots=True)
@@ -448,10 +468,12 @@ def extract_features(
     u_band = u_band_mid + tail_fit.slope * (v_c - v_mid)
     w_t = l_guess * fish.tail_band_width_m / fish.tail_len_m
     hw = max(0, round(w_t / 4.0))
-    ends = tail_length(grey, u_band, tail_fit.slope, v_c, l_guess, hw)
+    l_expect = length_guess * fish.tail_len_m / fish.body_line_len_m
+    reach = 0.5 * max(1.3 * l_guess, 1.8 * l_expect)
+    ends = tail_length(grey, u_band, tail_fit.slope, v_c, reach, hw, 0.25 * min(l_guess, l_expect))
     if ends is None:
-        return Rejection("features", "tail band too close to the image border")
-    v_top, v_bot, c_top, c_bot = ends
+        return Rejection("features", "no tail band ends found (or too close to the image border)")
+    v_top, v_bot = ends
     up, down = v_c - v_top, v_bot - v_c
     if up <= 0 or down <= 0:
         return Rejection("features", "tail band does not straddle the body line")

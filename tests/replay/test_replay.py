@@ -76,8 +76,12 @@ def test_replay_is_byte_identical_twice_and_across_workers(run_log: Path, tmp_pa
     one = run_jobs([ReplayJob([p], tmp_path / "w1" / p.name) for p in logs], config=None, workers=1)
     two = run_jobs([ReplayJob([p], tmp_path / "w2" / p.name) for p in logs], config=None, workers=2)
     assert len(one) == len(two) == 2
+    from replay.golden import digests
+
+    ref = {k: v for k, v in digests(a).items() if k != "file"}  # the metadata names the input file
     for p in logs:
-        assert (tmp_path / "w1" / p.name).read_bytes() == (tmp_path / "w2" / p.name).read_bytes() == a.read_bytes()
+        assert (tmp_path / "w1" / p.name).read_bytes() == (tmp_path / "w2" / p.name).read_bytes()
+        assert {k: v for k, v in digests(tmp_path / "w1" / p.name).items() if k != "file"} == ref
 
 
 def test_outputs_use_the_live_topics_and_name_their_inputs(run_log: Path, tmp_path: Path) -> None:
