@@ -453,10 +453,11 @@ def extract_features(
     l_guess = s * (cols.tail_rows[1] - cols.tail_rows[0] + 1)
     # the band's column: the darkest column of the tail region over its central rows (the band is the
     # widest and darkest of the tail's stripes)
-    h, w = grey.shape
     c_lo, c_hi = max(0, math.floor(tail_cols_f[0]) - 1), min(w - 1, math.ceil(tail_cols_f[1]) + 1)
-    r_lo = max(0, round(v_c - 0.3 * l_guess))
-    r_hi = min(h - 1, round(v_c + 0.3 * l_guess))
+    # the band is centred on the body line's extension: its centre row at the tail's columns
+    v_t = body_fit.at(0.5 * (tail_cols_f[0] + tail_cols_f[1]))
+    r_lo = max(0, round(v_t - 0.3 * l_guess))
+    r_hi = min(h - 1, round(v_t + 0.3 * l_guess))
     if c_hi - c_lo < 1 or r_hi - r_lo < 2:
         return Rejection("features", "tail region too small")
     block = grey[r_lo : r_hi + 1, c_lo : c_hi + 1].astype(np.float64)
@@ -465,25 +466,28 @@ def extract_features(
     j = int(np.argmin(colmean))
     u_band_mid = c_lo + _subpixel_peak(colmean, j)
     v_mid = 0.5 * (r_lo + r_hi)
-    u_band = u_band_mid + tail_fit.slope * (v_c - v_mid)
+    u_band = u_band_mid
+    v_t = body_fit.at(u_band)
+    u_band = u_band_mid + tail_fit.slope * (v_t - v_mid)
+    v_t = body_fit.at(u_band)
     w_t = l_guess * fish.tail_band_width_m / fish.tail_len_m
     hw = max(0, round(w_t / 4.0))
     l_expect = length_guess * fish.tail_len_m / fish.body_line_len_m
     reach = 0.5 * max(1.3 * l_guess, 1.8 * l_expect)
-    ends = tail_length(grey, u_band, tail_fit.slope, v_c, reach, hw, 0.25 * min(l_guess, l_expect))
+    ends = tail_length(grey, u_band, tail_fit.slope, v_t, reach, hw, 0.25 * min(l_guess, l_expect))
     if ends is None:
         return Rejection("features", "no tail band ends found (or too close to the image border)")
     v_top, v_bot = ends
-    up, down = v_c - v_top, v_bot - v_c
+    up, down = v_t - v_top, v_bot - v_t
     if up <= 0 or down <= 0:
         return Rejection("features", "tail band does not straddle the body line")
     symmetric = abs(up - down) <= max(2.0, 0.12 * (up + down))
     length_v = up + down if symmetric else 2.0 * min(up, down)
     l_tail = length_v * math.sqrt(1.0 + tail_fit.slope**2)
     if not symmetric:
-        v_top, v_bot = v_c - 0.5 * length_v, v_c + 0.5 * length_v
-    tail_top = (u_band + tail_fit.slope * (v_top - v_c), v_top)
-    tail_bottom = (u_band + tail_fit.slope * (v_bot - v_c), v_bot)
+        v_top, v_bot = v_t - 0.5 * length_v, v_t + 0.5 * length_v
+    tail_top = (u_band + tail_fit.slope * (v_top - v_t), v_top)
+    tail_bottom = (u_band + tail_fit.slope * (v_bot - v_t), v_bot)
     if cols.tail_on_right:
         front, rear = u_left, u_right
     else:
