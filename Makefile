@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: install
-	$(PY) -m rovlog.demo --out logs/demo --duration 15
+	$(PY) -m rovlog.demo --out logs/demo --duration 30
 
 test: install
 	$(VENV)/bin/ruff check .

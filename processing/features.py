@@ -451,37 +451,46 @@ def extract_features(
         float(level_to_full(float(cols.tail[1]), level)) + 0.5 * s,
     )
     l_guess = s * (cols.tail_rows[1] - cols.tail_rows[0] + 1)
-    # the band's column: the darkest column of the tail region over its central rows (the band is the
-    # widest and darkest of the tail's stripes)
-    c_lo, c_hi = max(0, math.floor(tail_cols_f[0]) - 1), min(w - 1, math.ceil(tail_cols_f[1]) + 1)
-    # the band is centred on the body line's extension: its centre row at the tail's columns
+    # the band's line: in the upper and the lower half of the tail (the band is centred on the body
+    # line's extension), the darkest column of the tail region — the band is the widest and darkest of
+    # the tail's stripes; the line through the two is the band's centre line
+    c_lo = max(0, math.floor(tail_cols_f[0]) - (1 << level))
+    c_hi = min(w - 1, math.ceil(tail_cols_f[1]) + (1 << level))
     v_t = body_fit.at(0.5 * (tail_cols_f[0] + tail_cols_f[1]))
-    r_lo = max(0, round(v_t - 0.3 * l_guess))
-    r_hi = min(h - 1, round(v_t + 0.3 * l_guess))
-    if c_hi - c_lo < 1 or r_hi - r_lo < 2:
-        return Rejection("features", "tail region too small")
-    block = grey[r_lo : r_hi + 1, c_lo : c_hi + 1].astype(np.float64)
-    # straighten along the tail line's tilt is unnecessary for |tilt| ≤ 15° over the central rows
-    colmean = block.mean(axis=0)
-    j = int(np.argmin(colmean))
-    u_band_mid = c_lo + _subpixel_peak(colmean, j)
-    v_mid = 0.5 * (r_lo + r_hi)
-    u_band = u_band_mid
+    l_expect = length_guess * fish.tail_len_m / fish.body_line_len_m
+    l_in = min(l_guess, l_expect)
+    pts = []
+    for lo_f, hi_f in ((-0.35, -0.08), (0.08, 0.35)):
+        r_lo = max(0, round(v_t + lo_f * l_in))
+        r_hi = min(h - 1, round(v_t + hi_f * l_in))
+        if c_hi - c_lo < 2 or r_hi < r_lo:
+            return Rejection("features", "tail region too small")
+        colmean = grey[r_lo : r_hi + 1, c_lo : c_hi + 1].mean(axis=0, dtype=np.float64)
+        j = int(np.argmin(colmean))
+        pts.append((c_lo + _subpixel_peak(colmean, j), 0.5 * (r_lo + r_hi)))
+    (u_up, v_up), (u_dn, v_dn) = pts
+    band_slope = (u_dn - u_up) / (v_dn - v_up) if v_dn > v_up else 0.0
+    if abs(math.degrees(math.atan(band_slope))) > fc.max_tail_tilt_deg:
+        return Rejection("features", f"tail band {math.degrees(math.atan(band_slope)):.1f}° from vertical")
+    u_band = 0.5 * (u_up + u_dn)
+    v_band = 0.5 * (v_up + v_dn)
+    # where the band line meets the body line (the band's centre)
+    for _ in range(2):
+        v_t = body_fit.at(u_band)
+        u_band = 0.5 * (u_up + u_dn) + band_slope * (v_t - v_band)
     v_t = body_fit.at(u_band)
-    u_band = u_band_mid + tail_fit.slope * (v_t - v_mid)
-    v_t = body_fit.at(u_band)
+    tail_fit = LineFit(band_slope, u_band - band_slope * v_t, 2, abs(u_dn - u_up - band_slope * (v_dn - v_up)))
     w_t = l_guess * fish.tail_band_width_m / fish.tail_len_m
     hw = max(0, round(w_t / 4.0))
-    l_expect = length_guess * fish.tail_len_m / fish.body_line_len_m
     reach = 0.5 * max(1.3 * l_guess, 1.8 * l_expect)
-    ends = tail_length(grey, u_band, tail_fit.slope, v_t, reach, hw, 0.25 * min(l_guess, l_expect))
+    ends = tail_length(grey, u_band, tail_fit.slope, v_t, reach, hw, 0.25 * l_in)
     if ends is None:
         return Rejection("features", "no tail band ends found (or too close to the image border)")
     v_top, v_bot = ends
     up, down = v_t - v_top, v_bot - v_t
     if up <= 0 or down <= 0:
         return Rejection("features", "tail band does not straddle the body line")
-    symmetric = abs(up - down) <= max(2.0, 0.12 * (up + down))
+    symmetric = abs(up - down) <= max(2.5, 0.15 * (up + down))
     length_v = up + down if symmetric else 2.0 * min(up, down)
     l_tail = length_v * math.sqrt(1.0 + tail_fit.slope**2)
     if not symmetric:

@@ -1,35 +1,73 @@
-"""``make demo``: start the simulator, record a dive from it, and show what was recorded.
+"""``make demo``: the simulator, a 30 s autonomous dive recorded by ``rovlog run``, what happened, and
+the dive as a Rerun recording.
 
-Runs the real commands a field crew would: ``rovlog sim`` in the background, ``rovlog record`` against
-its pty and camera stream, then ``rovlog info`` on the file.
+Runs the real commands a field crew would: ``rovlog sim`` in the background, ``rovlog run`` against its
+pty and camera stream, ``rovlog info``, then ``rovlog view --save``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
+
+from recorder import logformat as lf
+from replay.compare import load_truth, truth_at
+
+
+def summarise(path: Path) -> list[str]:
+    """Time tracked and errors against truth, from the log alone."""
+    tt, rows = load_truth(path)
+    track = [(m.log_time, json.loads(m.data)) for m in lf.iter_log(path, topics={lf.TOPIC_TRACK})]
+    n = len(track)
+    tracked = sum(1 for _, t in track if t["status"] == "tracking")
+    in_view = 0
+    errs: dict[str, list[float]] = {"range_m": [], "bearing_deg": [], "z_m": []}
+    for t_ns, t in track:
+        truth = truth_at(tt, rows, t_ns)
+        if truth is None or not truth["fish_in_view"]:
+            continue
+        in_view += 1
+        if t["range_m"] is None:
+            continue
+        for k in errs:
+            errs[k].append(t[k] - truth["relative"][k])
+    rel = [truth_at(tt, rows, t_ns) for t_ns, _ in track]
+    centred = [abs(r["relative"]["bearing_deg"]) <= 5 for r in rel if r and r["fish_in_view"]]
+
+    def rms(v: list[float]) -> float:
+        return math.sqrt(sum(x * x for x in v) / len(v)) if v else float("nan")
+
+    lat = [json.loads(m.data).get("latency_ms") for m in lf.iter_log(path, topics={lf.TOPIC_THRUSTERS})]
+    lat = sorted(x for x in lat if x is not None)
+    return [
+        f"frames processed: {n}; fish in view {100 * in_view / max(1, n):.0f} % of them; "
+        f"tracked {100 * tracked / max(1, n):.0f} % of the time",
+        f"fish within 5 deg of the image centre: {100 * sum(centred) / max(1, len(centred)):.0f} % of in-view frames",
+        f"track error against truth (RMS): range {rms(errs['range_m']):.3f} m, bearing "
+        f"{rms(errs['bearing_deg']):.2f} deg, height {rms(errs['z_m']):.3f} m",
+        f"frame-to-command latency: p50 {lat[len(lat) // 2]:.1f} ms, p99 {lat[int(0.99 * (len(lat) - 1))]:.1f} ms"
+        if lat else "no commands were sent",
+    ]
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--out", default="logs/demo", help="output directory")
-    p.add_argument("--duration", type=float, default=15.0)
+    p.add_argument("--duration", type=float, default=30.0)
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--protocol", default="pro4", choices=("pro4", "pro3"))
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    log_path = out / "demo.mcap"
+    log_path, rrd = out / "demo.mcap", out / "demo.rrd"
     rovlog = [sys.executable, "-m", "rovlog.cli"]
     print(f"starting the simulator (seed {args.seed}, {args.protocol}) ...", flush=True)
-    sim = subprocess.Popen(
-        [*rovlog, "sim", "--seed", str(args.seed), "--protocol", args.protocol],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    sim = subprocess.Popen([*rovlog, "sim", "--seed", str(args.seed), "--protocol", args.protocol],
+                           stdout=subprocess.PIPE, text=True)  # fmt: skip
     try:
         assert sim.stdout is not None
         line = sim.stdout.readline()
@@ -38,18 +76,16 @@ def main() -> int:
             return 1
         ends = json.loads(line)
         print(f"simulator up: link {ends['link']}, camera {ends['camera']}", flush=True)
-        print(f"recording {args.duration:g} s into {log_path} ...", flush=True)
-        rec = subprocess.run(
-            [
-                *rovlog, "record", "--link", ends["link"], "--camera", ends["camera"], "--truth", ends["truth"],
-                "--protocol", ends["protocol"], "--out", str(log_path), "--duration", str(args.duration),
-                "--image-codec", "jpeg", "--site", "simulated lake", "--notes", "make demo",
-            ],
+        print(f"following the fish for {args.duration:g} s (rovlog run) into {log_path} ...", flush=True)
+        run = subprocess.run(
+            [*rovlog, "run", "--link", ends["link"], "--camera", ends["camera"], "--truth", ends["truth"],
+             "--protocol", ends["protocol"], "--out", str(log_path), "--duration", str(args.duration),
+             "--site", "simulated lake", "--notes", "make demo", "--no-keys"],
             check=False,
         )  # fmt: skip
-        if rec.returncode != 0:
-            print(f"demo: rovlog record exited {rec.returncode}", file=sys.stderr)
-            return rec.returncode
+        if run.returncode != 0:
+            print(f"demo: rovlog run exited {run.returncode}", file=sys.stderr)
+            return run.returncode
     finally:
         sim.terminate()
         try:
@@ -57,9 +93,17 @@ def main() -> int:
         except subprocess.TimeoutExpired:
             sim.kill()
     print(flush=True)
-    info = subprocess.run([*rovlog, "info", str(log_path)], check=False)
-    print(f"\nThe log is {log_path}; open it in Foxglove (File > Open local file) or run: rovlog info {log_path}")
-    return info.returncode
+    subprocess.run([*rovlog, "info", str(log_path)], check=False)
+    print("\nWhat happened:")
+    for s in summarise(log_path):
+        print("  " + s)
+    view = subprocess.run([*rovlog, "view", str(log_path), "--save", str(rrd)], capture_output=True, text=True)
+    if view.returncode != 0:
+        print(view.stderr, file=sys.stderr)
+        return view.returncode
+    print(f"\nThe log is {log_path} (open it in Foxglove: File > Open local file).")
+    print(f"The Rerun recording is {rrd}; open it with: .venv/bin/rerun {rrd}")
+    return 0
 
 
 if __name__ == "__main__":
