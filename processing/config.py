@@ -206,9 +206,9 @@ class SegmentConfig:
     background-subtracted count exceeds A belong to the tail interval."""
     delta_frac: float = 0.5
     """δ of the slope test, as a fraction of the tail's half-height."""
-    m_min: float = 0.5
+    m_min: float = 1.0
     """m_min of the slope test: over δ rows either side of the body line, the tail's row histogram may
-    change by at most m_min × its level + 1 pixel (|least-squares slope| × δ)."""
+    change by at most m_min × its level + 3 pixels (|least-squares slope| × δ)."""
     spike_min_frac: float = 0.25
     """Smallest body-line spike in H_v (above the local background) as a fraction of the shortest expected
     body line (0.8 × ``body_line_len_m`` at ``range_max_m``)."""
@@ -227,10 +227,11 @@ class SegmentConfig:
     tail_min_height_frac: float = 0.35
     """Smallest tail spike (rows) as a fraction of the tail height expected from the plateau length."""
     tail_max_height_frac: float = 2.2
-    """Largest tail spike (rows) as a fraction of the tail height expected from the plateau length."""
+    """Largest tail spike (rows) as a fraction of the tail height expected from the plateau length
+    (the plateau can be fragmented, so it may be much shorter than the body line)."""
     second_tail_ratio: float = 0.7
-    """A spike at the other plateau end at least this fraction of the tail spike (in mass) is a second
-    tail: the frame is rejected."""
+    """A spike of plausible height at the other plateau end at least this fraction of the tail spike's
+    strength (Gabor response summed over its pixels) is a second tail: the frame is rejected."""
     border_margin_px: int = 1
     """A fish whose intervals come within this many pixels of the image border is rejected."""
 

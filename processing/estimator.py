@@ -193,7 +193,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
         if trace is not None and tr is not None:
             trace.append(tr)
         return Observation.not_found("threshold", "no pixel of the Gabor response above the threshold")
-    seg = segment.segment(mask, plan.prior, cfg.segment)
+    seg = segment.segment(mask, plan.prior, cfg.segment, response)
     if isinstance(seg, segment.Rejection):
         if trace is not None and tr is not None:
             trace.append(tr)

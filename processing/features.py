@@ -198,13 +198,11 @@ def tail_length(
     """
     h, w = grey.shape
     r = math.ceil(reach) + 3
-    v0, v1 = math.floor(v_centre) - r, math.ceil(v_centre) + r
-    if v0 < 0 or v1 > h - 1:
+    v0, v1 = max(0, math.floor(v_centre) - r), min(h - 1, math.ceil(v_centre) + r)
+    if not v0 < v_centre < v1:
         return None
     v = np.arange(v0, v1 + 1)
-    u = np.rint(u_band + slope * (v - v_centre)).astype(np.int64)
-    if u.min() - half_width < 0 or u.max() + half_width > w - 1:
-        return None
+    u = np.clip(np.rint(u_band + slope * (v - v_centre)).astype(np.int64), half_width, w - 1 - half_width)
     prof = np.zeros(v.size, dtype=np.float64)
     for du in range(-half_width, half_width + 1):
         prof += grey[v, u + du]
@@ -222,7 +220,7 @@ def tail_length(
         side = prof[: ic + 1] if step < 0 else prof[ic:]
         level = 0.5 * (inside + float(side.max()))
         i = _crossing(prof, ic, step, stop, level)
-        if i is None or not level > inside:
+        if i is None or not level > inside or i in (0, v.size - 1):
             return None
         lo, hi = max(1, min(i, i - step) - 2), min(v.size - 2, max(i, i - step) + 2)
         j = lo + int(np.argmax(g[lo : hi + 1]))

@@ -314,9 +314,16 @@ def _tail_extent(
 
 
 def segment_columns(
-    mask: np.ndarray, rows: RowSegment, prior: SegmentPrior, cfg: SegmentConfig
+    mask: np.ndarray,
+    rows: RowSegment,
+    prior: SegmentPrior,
+    cfg: SegmentConfig,
+    weight: np.ndarray | None = None,
 ) -> ColumnSegment | Rejection:
-    """Body plateau and tail spike in H_h over the tail interval; the fish's column interval."""
+    """Body plateau and tail spike in H_h over the tail interval; the fish's column interval.
+
+    ``weight`` (H×W float32, e.g. the Gabor response) ranks competing tail spikes by the summed weight of
+    their pixels instead of their pixel count."""
     height, width = mask.shape
     a, b = rows.core
     h_body = horizontal_histogram(mask, (a, b))
@@ -334,16 +341,34 @@ def segment_columns(
     gap = max(1, round(0.06 * lp))
     half_max = math.ceil(prior.tail_half_max_px)
 
-    def best_spike(lo: int, hi: int) -> tuple[int, int, int, float] | None:
-        # the tail band is centred on the body line: score a group by the shorter of its extents up
-        # and down from the spike (clutter touching one end does not count), then by its mass
-        best, best_key = None, (0, 0.0)
+    expect_lp = prior.tail_per_body * lp
+    h_lo, h_hi = cfg.tail_min_height_frac * expect_lp, cfg.tail_max_height_frac * expect_lp
+
+    def best_spike(lo: int, hi: int) -> tuple[int, int, int, float, int] | None:
+        # the tail band is centred on the body line, and it ends (the fin is bounded): a group whose
+        # occupied rows end both above and below the spike, at similar distances, is a tail of height
+        # 2·min(up, down) + 1 (tier 2); a weed frond behind the fin runs on past one end or both — then the
+        # bounded end gives the height (tier 1), or, if neither ends, the plateau's expectation (tier 0).
+        # Within a tier the strongest group (Gabor response summed over its pixels) wins.
+        best, best_key = None, (-1, False, 0.0)
         for c0, c1 in _tail_groups(h_h, h_body, lo, hi, need, gap):
             up, down = _tail_extent(mask, (c0, c1), rows.core, rows.y_max, half_max)
-            mass = float(h_h[c0 : c1 + 1].sum())
-            key = (min(up, down), mass)
+            ends_up, ends_down = up < half_max - 1, down < half_max - 1
+            if ends_up and ends_down:
+                half, tier = min(up, down), 2
+                centred = abs(up - down) <= max(3, 0.35 * max(up, down))
+            elif ends_up or ends_down:
+                half, tier, centred = (up if ends_up else down), 1, False
+            else:
+                half, tier, centred = round(0.5 * expect_lp), 0, False
+            if not h_lo <= 2 * half + 1 <= h_hi:
+                continue
+            y0, y1 = max(0, rows.y_max - half), min(height - 1, rows.y_max + half)
+            sub = mask[y0 : y1 + 1, c0 : c1 + 1]
+            strength = float((sub * weight[y0 : y1 + 1, c0 : c1 + 1]).sum()) if weight is not None else float(sub.sum())
+            key = (tier, centred, strength)
             if key > best_key:
-                best, best_key = (c0, c1, min(up, down), mass), key
+                best, best_key = (c0, c1, half, strength, tier), key
         return best
 
     out = max(3, round(cfg.tail_reach_frac * lp))
@@ -351,15 +376,20 @@ def segment_columns(
     left = best_spike(p0 - out, p0 + win)
     if right is None and left is None:
         return Rejection("columns", f"no tail spike at either end of the body plateau ({p0}…{p1})")
-    on_right = left is None or (right is not None and (right[2], right[3]) >= (left[2], left[3]))
+
+    def rank(t: tuple[int, int, int, float, int] | None) -> tuple[int, float]:
+        return (-1, -1.0) if t is None else (t[4], t[3])
+
+    on_right = rank(right) >= rank(left)
     tail = right if on_right else left
     other = left if on_right else right
-    assert tail is not None
+    if tail is None:
+        return Rejection("columns", "no tail spike of plausible height at either end of the body plateau")
     other_mass = other[3] if other is not None else 0.0
-    if other is not None and other[2] >= cfg.second_tail_ratio * tail[2] and other_mass >= cfg.second_tail_ratio * tail[3]:
+    if other is not None and other[4] == tail[4] and other_mass >= cfg.second_tail_ratio * tail[3]:
         return Rejection(
             "columns",
-            f"two tail spikes (heights {2 * tail[2] + 1} and {2 * other[2] + 1} px) at both ends of the body",
+            f"two tail spikes (strengths {tail[3]:.0f} and {other_mass:.0f}) at both ends of the body",
         )
     c0, c1, half = tail[0], tail[1], tail[2]
     plateau = (p0, min(p1, c0 - 1)) if on_right else (max(p0, c1 + 1), p1)
@@ -378,7 +408,7 @@ def segment_columns(
     down_side = h_tail[min(t1, b + 2) : min(t1, b + 1 + delta) + 1]
     level = float(np.median(np.concatenate((up_side, down_side)))) if up_side.size + down_side.size else 0.0
     s_up, s_down = _ls_slope(up_side), _ls_slope(down_side)
-    limit = (cfg.m_min * level + 2.0) / delta
+    limit = (cfg.m_min * level + 3.0) / delta
     if abs(s_up) >= limit or abs(s_down) >= limit:
         return Rejection(
             "rows",
@@ -408,7 +438,7 @@ def segment_columns(
 
 
 def segment(
-    mask: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig
+    mask: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig, weight: np.ndarray | None = None
 ) -> tuple[RowSegment, ColumnSegment] | Rejection:
     """Stage 4 on an H×W 0/1 mask: try the strongest body-line spikes until one yields a fish.
 
@@ -424,7 +454,7 @@ def segment(
         if isinstance(rows, Rejection):
             first = first or rows
             continue
-        cols = segment_columns(mask, rows, prior, cfg)
+        cols = segment_columns(mask, rows, prior, cfg, weight)
         if isinstance(cols, Rejection):
             first = first or cols
             continue

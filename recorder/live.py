@@ -127,6 +127,9 @@ class LiveRunner(Recorder):
         self._config_json = cfg_json
         self._camera = camera_model(self.calibration)
         self._state = pipeline.initial_state(rovlog_config)
+        # build the estimator's kernels and caches now, not on the first frame of the dive
+        warm = np.zeros((self._camera.height, self._camera.width, 3), np.uint8)
+        pipeline.step(self._state, pipeline.FrameInput(0, -1, warm), rovlog_config, self._camera)
         self._pending: list[tuple[Frame, bytes | None]] = []
         self._mail_cond = threading.Condition()
         self._frame_times: OrderedDict[int, int] = OrderedDict()
