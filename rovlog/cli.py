@@ -61,34 +61,33 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _record_config(args: argparse.Namespace, split: bool, config_source: str | None = None) -> object:
+    """The capture configuration ``record`` and ``run`` build from their shared flags."""
+    from recorder.record import RecordConfig
+
+    extra = {
+        "software_version": software_version(),
+        "git_commit": git_commit(),
+        "command_line": shlex.join(["rovlog", *args.argv]),
+    }
+    if config_source is not None:
+        extra["config_source"] = config_source
+    return RecordConfig(
+        link=args.link, camera=args.camera, out=Path(args.out), truth=args.truth, protocol=args.protocol,
+        duration_s=args.duration, image_codec=args.image_codec, compression=args.compression,
+        split_size_mb=args.split_size if split else None, split_duration_s=args.split_duration if split else None,
+        calibration=Path(args.calibration) if args.calibration else None, link_rate_hz=args.link_rate,
+        operator=args.operator or "", site=args.site or "", notes=args.notes or "", extra_metadata=extra,
+    )  # fmt: skip
+
+
 # -- rovlog record ----------------------------------------------------------------------------------------
 def cmd_record(args: argparse.Namespace) -> int:
     from hwlink.clock import MonotonicClock
     from recorder.errors import RecorderError
-    from recorder.record import RecordConfig, Recorder
+    from recorder.record import Recorder
 
-    config = RecordConfig(
-        link=args.link,
-        camera=args.camera,
-        out=Path(args.out),
-        truth=args.truth,
-        protocol=args.protocol,
-        duration_s=args.duration,
-        image_codec=args.image_codec,
-        compression=args.compression,
-        split_size_mb=args.split_size,
-        split_duration_s=args.split_duration,
-        calibration=Path(args.calibration) if args.calibration else None,
-        link_rate_hz=args.link_rate,
-        operator=args.operator or "",
-        site=args.site or "",
-        notes=args.notes or "",
-        extra_metadata={
-            "software_version": software_version(),
-            "git_commit": git_commit(),
-            "command_line": shlex.join(["rovlog", *args.argv]),
-        },
-    )
+    config = _record_config(args, split=True)
     tty = sys.stderr.isatty() and not args.quiet
 
     def status(line: str) -> None:
@@ -121,25 +120,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from processing.config import RovlogConfig, load_config
     from recorder.errors import RecorderError
     from recorder.live import LiveRunner, Operator
-    from recorder.record import RecordConfig
 
     try:
         rcfg = load_config(Path(args.config)) if args.config else RovlogConfig()
     except (OSError, ValueError) as exc:
         _err(f"{args.config}: {exc}")
         return EXIT_BAD_INPUT
-    config = RecordConfig(
-        link=args.link, camera=args.camera, out=Path(args.out), truth=args.truth, protocol=args.protocol,
-        duration_s=args.duration, image_codec=args.image_codec, compression=args.compression,
-        calibration=Path(args.calibration) if args.calibration else None, link_rate_hz=args.link_rate,
-        operator=args.operator or "", site=args.site or "", notes=args.notes or "",
-        extra_metadata={
-            "software_version": software_version(),
-            "git_commit": git_commit(),
-            "command_line": shlex.join(["rovlog", *args.argv]),
-            "config_source": args.config or "defaults",
-        },
-    )  # fmt: skip
+    config = _record_config(args, split=False, config_source=args.config or "defaults")
     tty = sys.stderr.isatty() and not args.quiet
     operator = Operator()
 
@@ -340,6 +327,24 @@ def cmd_info(args: argparse.Namespace) -> int:
     return status
 
 
+def _add_capture_flags(p: argparse.ArgumentParser, image_codec: str) -> None:
+    """The flags ``record`` and ``run`` share: link, camera, output and metadata."""
+    p.add_argument("--link", required=True, help="serial device or pyserial URL (/dev/ttyUSB0, socket://h:p, a pty)")
+    p.add_argument("--camera", required=True, help="what cv2.VideoCapture opens: device index, file or URL")
+    p.add_argument("--out", required=True, help="output FILE.mcap")
+    p.add_argument("--truth", help="URL of the simulator's ground-truth stream")
+    p.add_argument("--protocol", choices=("pro4", "pro3"), default="pro4")
+    p.add_argument("--duration", type=float, help="seconds (default: until SIGINT/SIGTERM, or q in run)")
+    p.add_argument("--image-codec", choices=("raw", "png", "jpeg"), default=image_codec)
+    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    p.add_argument("--calibration", metavar="FILE", help="camera calibration (JSON or OpenCV YAML/XML)")
+    p.add_argument("--link-rate", type=float, default=20.0, metavar="HZ", help="idle request/reply rate (default 20)")
+    p.add_argument("--operator", help="operator name, stored in the metadata")
+    p.add_argument("--site", help="dive site, stored in the metadata")
+    p.add_argument("--notes", help="free-text notes, stored in the metadata")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+
+
 # -- parser ------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rovlog", description="Record, replay and inspect fish-tracking ROV dives.")
@@ -356,40 +361,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_sim)
 
     r = sub.add_parser("record", help="record a dive into MCAP")
-    r.add_argument("--link", required=True, help="serial device or pyserial URL (/dev/ttyUSB0, socket://h:p, a pty)")
-    r.add_argument("--camera", required=True, help="what cv2.VideoCapture opens: device index, file or URL")
-    r.add_argument("--out", required=True, help="output FILE.mcap")
-    r.add_argument("--truth", help="URL of the simulator's ground-truth stream")
-    r.add_argument("--protocol", choices=("pro4", "pro3"), default="pro4")
-    r.add_argument("--duration", type=float, help="seconds to record (default: until SIGINT/SIGTERM)")
-    r.add_argument("--image-codec", choices=("raw", "png", "jpeg"), default="raw")
-    r.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    _add_capture_flags(r, image_codec="raw")
     r.add_argument("--split-size", type=float, metavar="MB", help="start a new file after this many MB")
     r.add_argument("--split-duration", type=float, metavar="S", help="start a new file after this many seconds")
-    r.add_argument("--calibration", metavar="FILE", help="camera calibration (JSON or OpenCV YAML/XML)")
-    r.add_argument("--link-rate", type=float, default=20.0, metavar="HZ", help="request/reply rate (default 20)")
-    r.add_argument("--operator", help="operator name, stored in the metadata")
-    r.add_argument("--site", help="dive site, stored in the metadata")
-    r.add_argument("--notes", help="free-text notes, stored in the metadata")
-    r.add_argument("--quiet", action="store_true", help="no live status line")
     r.set_defaults(func=cmd_record)
 
     u = sub.add_parser("run", help="follow the fish: the live closed loop, recorded")
-    u.add_argument("--link", required=True, help="serial device or pyserial URL")
-    u.add_argument("--camera", required=True, help="what cv2.VideoCapture opens: device index, file or URL")
-    u.add_argument("--out", required=True, help="output FILE.mcap")
-    u.add_argument("--truth", help="URL of the simulator's ground-truth stream")
+    _add_capture_flags(u, image_codec="jpeg")
     u.add_argument("--config", metavar="FILE", help="TOML with [estimator], [tracker] and [controller] tables")
-    u.add_argument("--protocol", choices=("pro4", "pro3"), default="pro4")
-    u.add_argument("--duration", type=float, help="seconds to run (default: until q, SIGINT or SIGTERM)")
-    u.add_argument("--image-codec", choices=("raw", "png", "jpeg"), default="jpeg")
-    u.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
-    u.add_argument("--calibration", metavar="FILE", help="camera calibration (JSON or OpenCV YAML/XML)")
-    u.add_argument("--link-rate", type=float, default=20.0, metavar="HZ", help="idle request/reply rate")
-    u.add_argument("--operator", help="operator name, stored in the metadata")
-    u.add_argument("--site", help="dive site, stored in the metadata")
-    u.add_argument("--notes", help="free-text notes, stored in the metadata")
-    u.add_argument("--quiet", action="store_true", help="no live status line")
     u.add_argument("--no-keys", action="store_true", help="do not read operator keys from the terminal")
     _add_rerun_flags(u)
     u.set_defaults(func=cmd_run)
