@@ -166,7 +166,7 @@ class GaborConfig:
     period_per_width: float = 2.0
     """Per-axis carrier period Λ (the period seen across a horizontal or vertical stripe) in units of the
     design stripe width: 2 puts one stripe in the negative half-period."""
-    sigma_per_period: float = 0.35
+    sigma_per_period: float = 0.25
     """Envelope standard deviation along its major axis, in units of Λ. Larger σ narrows the frequency
     band but attenuates axis-aligned stripes by exp(−2π²σ²/Λ²) (0.45 at 0.2)."""
     envelope_aspect: float = 0.5
@@ -180,11 +180,11 @@ class GaborConfig:
     """Coarsest pyramid level allowed."""
     level: int = -1
     """Pyramid level to filter at; −1 derives it (see ``min_stripe_px``)."""
-    half_size_sigmas: float = 3.0
+    half_size_sigmas: float = 2.4
     """Kernel half-size in envelope standard deviations."""
-    max_rank: int = 4
+    max_rank: int = 3
     """Most separable terms kept from the kernel's singular value decomposition."""
-    svd_rel_tol: float = 0.05
+    svd_rel_tol: float = 0.01
     """Singular values below this fraction of the largest are dropped."""
 
 
@@ -192,7 +192,7 @@ class GaborConfig:
 class ThresholdConfig:
     """Stage 3: the Gabor response (real part, phase P) is thresholded to a binary image."""
 
-    tau: float = 0.22
+    tau: float = 0.2
     """Threshold in units of the response to a dark stripe of the design width and unit contrast."""
 
 
@@ -212,8 +212,13 @@ class SegmentConfig:
     spike_min_frac: float = 0.25
     """Smallest body-line spike in H_v (above the local background) as a fraction of the shortest expected
     body line (0.8 × ``body_line_len_m`` at ``range_max_m``)."""
-    max_candidates: int = 4
+    max_candidates: int = 5
     """Body-line spikes tried, strongest first; the first that yields a tail and a body plateau wins."""
+    shear_max_deg: float = 8.0
+    """Largest tilt of the projection direction for H_v, degrees: a fish away from the horizon at an
+    aspect α appears tilted by about atan((Z/D)·sin α), up to ~8° in the expected poses."""
+    shear_steps: int = 2
+    """Projection directions each side of horizontal (0 = rows only, as in the paper)."""
     plateau_gap_px: int = 3
     """Largest gap (columns) bridged inside the body plateau."""
     plateau_min_frac: float = 0.4
@@ -244,6 +249,13 @@ class FeatureConfig:
     """A tail line farther than this from vertical is rejected."""
     max_body_tilt_deg: float = 20.0
     """A body line farther than this from horizontal is rejected."""
+    tail_centre_tol_frac: float = 0.1
+    """A tail band whose mid-height is farther than this fraction of its height (+2 px) from the body
+    line's extension is rejected (the band is centred on the body line)."""
+    tail_ratio_min: float = 0.6
+    """Smallest l_tail / (body line length) as a fraction of tail_len_m / body_line_len_m."""
+    tail_ratio_max: float = 2.0
+    """Largest l_tail / (body line length) as a fraction of tail_len_m / body_line_len_m."""
     psf_sigma_px: float = 0.9
     """Standard deviation of the optics' point-spread function (Gaussian), used to correct the measured
     thickness of thin lines (the simulator: 0.8 px blur plus texture resampling)."""
@@ -255,9 +267,9 @@ class FeatureConfig:
 class PositionConfig:
     """Stage 6 (§5, eqs. 10–14): feature scaling, fusion, pinhole geometry and error propagation."""
 
-    sigma_u_px: float = 1.5
+    sigma_u_px: float = 0.6
     """Standard deviation of the centre point's u, px."""
-    sigma_u_frac: float = 0.01
+    sigma_u_frac: float = 0.004
     """Further standard deviation of u per pixel of body-line length (end-point and perspective
     errors grow with the line's image length); combined in quadrature with ``sigma_u_px``."""
     sigma_v_px: float = 0.5
@@ -270,6 +282,12 @@ class PositionConfig:
     """Standard deviation of the measured body-line width l_b, px."""
     sigma_lb_frac: float = 0.08
     """Further relative standard deviation of l_b (quadrature)."""
+    aspect_sd_deg: float = 12.0
+    """Spread of the fish's aspect (body axis from broadside) the covariance allows for, degrees
+    (uniform within ±20° has an rms of 11.5°)."""
+    tail_offset_m: float = 0.12
+    """Distance along the body from the centre point to the tail band, m (0.34 of a 35 cm bass): the
+    tail's depth differs from the centre's by this × sin(aspect)."""
     gate_sigmas: float = 3.0
     """Frames with |D_t − D_b| > gate_sigmas·√(σ_t² + σ_b²) are rejected as inconsistent."""
 
@@ -323,6 +341,8 @@ _MAY_BE_ZERO = {
     ("GaborConfig", "envelope_deg"),
     ("GaborConfig", "level"),
     ("SegmentConfig", "border_margin_px"),
+    ("SegmentConfig", "shear_max_deg"),
+    ("SegmentConfig", "shear_steps"),
     ("PositionConfig", "sigma_u_frac"),
     ("PositionConfig", "sigma_lt_frac"),
     ("PositionConfig", "sigma_lb_frac"),

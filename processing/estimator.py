@@ -198,13 +198,15 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
         if trace is not None and tr is not None:
             trace.append(tr)
         return _reject(seg)
-    rows, cols = seg
+    rows, cols, smask = seg.rows, seg.cols, seg.mask
     # stage 5 — features
-    feats = feat.extract_features(grey, mask, level, rows, cols, cfg, plan.width_table)
+    feats = feat.extract_features(grey, smask, level, rows, cols, cfg, plan.width_table)
     if trace is not None and tr is not None:
-        tu, tv = feat.tail_centre_points(mask, cols.tail_rows, cols.tail)
+        tu, tv = feat.tail_centre_points(smask, cols.tail_rows, cols.tail)
         a, b = rows.core
-        bu, bv = feat.body_centre_points(mask, (max(0, a - 2), min(mask.shape[0] - 1, b + 2)), cols.plateau)
+        bu, bv = feat.body_centre_points(smask, (max(0, a - 2), min(smask.shape[0] - 1, b + 2)), cols.plateau)
+        tv = np.asarray(rows.unshear_row(tv, tu))
+        bv = np.asarray(rows.unshear_row(bv, bu))
         trace.append(
             Trace(
                 level,
@@ -216,7 +218,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
                 h_v,
                 rows=rows,
                 cols=cols,
-                h_h=segment.horizontal_histogram(mask, rows.interval),
+                h_h=segment.horizontal_histogram(smask, rows.interval),
                 features=feats if isinstance(feats, feat.Features) else None,
                 extras={"tail_u0": tu, "tail_v0": tv, "body_u0": bu, "body_v0": bv},
             )
@@ -226,7 +228,8 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
     # stage 6 — position
     body_len = math.hypot(feats.body_rear[0] - feats.body_front[0], feats.body_rear[1] - feats.body_front[1])
     pos = estimate_position(
-        feats.centre[0], feats.centre[1], feats.l_tail_px, feats.l_body_px, body_len, plan.camera, cfg
+        feats.centre[0], feats.centre[1], feats.l_tail_px, feats.l_body_px, body_len, plan.camera, cfg,
+        feats.l_body_gain,
     )
     if isinstance(pos, segment.Rejection):
         return _reject(pos)

@@ -45,9 +45,9 @@ __all__ = [
     "tail_length",
     "WidthTable",
     "width_table",
-    "band_contrast",
-    "pooled_derivative",
+    "LineStrip",
     "edge_separation",
+    "dip_centre",
     "extract_features",
 ]
 
@@ -90,9 +90,6 @@ class Features:
     l_body_gain: float
     """dw/ds of the blur correction at the measured width: how much an edge-separation error is amplified
     in ``l_body_px`` (≈ 1 for wide lines, larger for lines near the blur's size)."""
-    tail_symmetric: bool
-    """False when one end of the tail band was cut short or extended by clutter and ``l_tail_px`` was
-    taken as twice the shorter half (the band is centred on the body line)."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -129,12 +126,12 @@ def fit_line(ind: np.ndarray, dep: np.ndarray) -> LineFit:
     n = x.size
     if n == 0:
         raise ValueError("fit_line needs at least one point")
-    mx, my = float(x.mean()), float(y.mean())
-    sxx = float(((x - mx) ** 2).sum())
-    slope = float(((x - mx) * (y - my)).sum()) / sxx if sxx > 0 else 0.0
-    intercept = my - slope * mx
-    rms = float(np.sqrt(np.mean((y - (slope * x + intercept)) ** 2)))
-    return LineFit(slope=slope, intercept=intercept, n=n, rms=rms)
+    mx, my = float(x.sum()) / n, float(y.sum()) / n
+    dx, dy = x - mx, y - my
+    sxx = float(np.dot(dx, dx))
+    slope = float(np.dot(dx, dy)) / sxx if sxx > 0 else 0.0
+    r = dy - slope * dx
+    return LineFit(slope=slope, intercept=my - slope * mx, n=n, rms=math.sqrt(float(np.dot(r, r)) / n))
 
 
 def tail_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -173,15 +170,18 @@ def _subpixel_peak(y: np.ndarray, i: int) -> float:
     return float(i) + 0.5 * (a - c) / den
 
 
-def _crossing(prof: np.ndarray, start: int, step: int, stop: int, level: float) -> int | None:
-    """First index walking from ``start`` by ``step`` (up to, excluding, ``stop``) where ``prof`` rises
-    to ``level`` or above."""
-    i = start
-    while i != stop:
-        if prof[i] >= level:
-            return i
-        i += step
-    return None
+def _median(x: np.ndarray) -> float:
+    """Median (upper middle for even sizes) by partial sort: cheaper than ``np.median`` on small arrays."""
+    k = x.size // 2
+    return float(np.partition(x, k)[k])
+
+
+def _first_true(cond: np.ndarray) -> int:
+    """Index of the first True of a 1-D bool array, or −1."""
+    if cond.size == 0:
+        return -1
+    i = int(np.argmax(cond))
+    return i if cond[i] else -1
 
 
 def tail_length(
@@ -190,11 +190,11 @@ def tail_length(
     """The tail band's top and bottom ends along its line ``u = u_band + slope·(v − v_centre)``.
 
     The profile is the mean of ``2·half_width + 1`` columns around the line, rows v_centre ± ``reach``.
-    The band's level is the median over v_centre ± ``core`` (certainly inside the band: it is centred on
-    the body line); walking out from the centre, each end is first located where the profile rises
-    half-way to the brightest level on that side, then refined to the steepest step within two pixels
-    of it (central differences, parabolic sub-pixel peak), which is where a blurred step edge lies.
-    Nearer clutter beyond the fin cannot pull the end outwards. Returns ``(v_top, v_bottom)`` or None.
+    Walking out from the centre (the band is centred on the body line; ±``core`` rows are surely inside
+    it), each end is the first significant dark→bright step: a local maximum of the central-difference
+    gradient at least 4 × the gradient noise inside the band and a quarter of the strongest step on that
+    side; sub-pixel by a parabola. An outer step (fin membrane to water, a frond beyond the fin) is not
+    taken even when it is the steeper. Returns ``(v_top, v_bottom)`` or None.
     """
     h, w = grey.shape
     r = math.ceil(reach) + 3
@@ -202,29 +202,39 @@ def tail_length(
     if not v0 < v_centre < v1:
         return None
     v = np.arange(v0, v1 + 1)
-    u = np.clip(np.rint(u_band + slope * (v - v_centre)).astype(np.int64), half_width, w - 1 - half_width)
-    prof = np.zeros(v.size, dtype=np.float64)
-    for du in range(-half_width, half_width + 1):
-        prof += grey[v, u + du]
-    prof /= 2 * half_width + 1
-    grad = np.zeros_like(prof)
+    u = np.minimum(np.maximum(np.rint(u_band + slope * (v - v_centre)).astype(np.int64), half_width), w - 1 - half_width)
+    if half_width == 0:
+        prof = grey[v, u].astype(np.float64)
+    else:
+        prof = grey[v[:, None], u[:, None] + np.arange(-half_width, half_width + 1)].sum(axis=1, dtype=np.float64) / (
+            2 * half_width + 1
+        )
+    n = v.size
+    grad = np.zeros(n)
     grad[1:-1] = 0.5 * (prof[2:] - prof[:-2])
     ic = int(round(v_centre)) - v0
     k = max(1, int(core))
-    if ic - k < 2 or ic + k > v.size - 3:
+    if ic - k < 2 or ic + k > n - 3:
         return None
-    inside = float(np.median(prof[ic - k : ic + k + 1]))
+    g_in = grad[ic - k : ic + k + 1]
+    noise = 1.4826 * _median(np.abs(g_in - _median(g_in)))
+    peak = np.zeros(n, dtype=bool)  # local maxima of the rising-outward gradient, per side
     ends = []
-    for step, g in ((-1, -grad), (+1, grad)):
-        stop = 0 if step < 0 else v.size - 1
-        side = prof[: ic + 1] if step < 0 else prof[ic:]
-        level = 0.5 * (inside + float(side.max()))
-        i = _crossing(prof, ic, step, stop, level)
-        if i is None or not level > inside or i in (0, v.size - 1):
+    for step in (-1, 1):
+        g = -grad if step < 0 else grad
+        peak[1:-1] = (g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:])
+        if step < 0:
+            idx = np.arange(ic - k, 0, -1)
+        else:
+            idx = np.arange(ic + k, n - 1)
+        if idx.size == 0:
             return None
-        lo, hi = max(1, min(i, i - step) - 2), min(v.size - 2, max(i, i - step) + 2)
-        j = lo + int(np.argmax(g[lo : hi + 1]))
-        ends.append(v0 + _subpixel_peak(g, j))
+        gs = g[idx]
+        thr = max(4.0 * noise, 0.25 * float(gs.max()))
+        j = _first_true(peak[idx] & (gs >= thr) & (gs > 0))
+        if j < 0:
+            return None
+        ends.append(v0 + _subpixel_peak(g, int(idx[j])))
     return ends[0], ends[1]
 
 
@@ -240,10 +250,9 @@ class WidthTable:
     def width(self, sep: float) -> tuple[float, float]:
         """(w, dw/ds) for a measured separation (w = 0 below the separation of a vanishing bar)."""
         if sep <= self.s[0]:
-            i = 1
-            return 0.0, float((self.w[i] - self.w[0]) / max(self.s[i] - self.s[0], 1e-9))
+            return 0.0, float((self.w[1] - self.w[0]) / max(self.s[1] - self.s[0], 1e-9))
         w = float(np.interp(sep, self.s, self.w))
-        i = int(np.clip(np.searchsorted(self.s, sep), 1, self.s.size - 1))
+        i = min(max(int(np.searchsorted(self.s, sep)), 1), self.s.size - 1)
         return w, float((self.w[i] - self.w[i - 1]) / max(self.s[i] - self.s[i - 1], 1e-9))
 
 
@@ -261,61 +270,77 @@ def width_table(psf_sigma_px: float, w_max: float = 60.0) -> WidthTable:
     return WidthTable(w=ws[keep], s=sep[keep])
 
 
-def _sample_rows(grey: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Linear interpolation of ``grey`` down each column ``u`` (int) at float rows ``v`` (same shape)."""
-    v0 = np.floor(v).astype(np.int64)
-    f = v - v0
-    return (1.0 - f) * grey[v0, u] + f * grey[v0 + 1, u]
+@dataclass(frozen=True, slots=True)
+class LineStrip:
+    """The grey values around a near-horizontal line, one column each: ``values[i, k]`` is the pixel at
+    column ``u[i]``, row ``row0[i] + k``; sampled once and re-read as the line is refined."""
 
+    u: np.ndarray
+    """Columns, float64 (n,)."""
+    row0: np.ndarray
+    """First row of each column's window, int64 (n,)."""
+    values: np.ndarray
+    """float64 (n, m)."""
+    deriv: np.ndarray
+    """Central differences down each column, (I(k+1) − I(k−1))/2 at rows row0 + 1 … row0 + m − 2: (n, m − 2)."""
 
-def band_contrast(grey: np.ndarray, fit: LineFit, u: np.ndarray, r: float) -> np.ndarray:
-    """Darkness of the body line per column ``u`` (int array): ½(I(v − r) + I(v + r)) − I(v) at the line's
-    row v (linear shading cancels). float64, same shape as ``u``."""
-    v = fit.slope * u + fit.intercept
-    mid = _sample_rows(grey, u, v)
-    above = _sample_rows(grey, u, v - r)
-    below = _sample_rows(grey, u, v + r)
-    return 0.5 * (above + below) - mid
+    @staticmethod
+    def sample(grey: np.ndarray, fit: LineFit, u_lo: int, u_hi: int, half: int) -> LineStrip | None:
+        """Columns u_lo…u_hi (clipped to the frame), rows round(v_line(u)) ± half; None if a window would
+        leave the frame or no column is left."""
+        h, w = grey.shape
+        u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1)
+        if u.size == 0:
+            return None
+        r0 = np.rint(fit.slope * u + fit.intercept).astype(np.int64) - half
+        if r0.min() < 0 or r0.max() + 2 * half > h - 1:
+            return None
+        vals = grey[r0[:, None] + np.arange(2 * half + 1), u[:, None]].astype(np.float64)
+        return LineStrip(u=u.astype(np.float64), row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
 
+    def at(self, v: np.ndarray) -> np.ndarray:
+        """Linear interpolation down each column at rows ``v`` (float, one per column); clamped."""
+        vals = self.values
+        k = v - self.row0
+        k0 = np.minimum(np.maximum(k.astype(np.int64), 0), vals.shape[1] - 2)
+        f = np.minimum(np.maximum(k - k0, 0.0), 1.0)
+        i = np.arange(vals.shape[0])
+        a = vals[i, k0]
+        return a + f * (vals[i, k0 + 1] - a)
 
-def pooled_derivative(
-    grey: np.ndarray, fit: LineFit, u_lo: int, u_hi: int, half: int, bin_px: float = 0.25
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """The derivative across the body line, pooled over columns u_lo…u_hi and binned by the sub-pixel
-    offset from the line: ``(y, dI/dy)`` float64 arrays (bin centres, px; grey levels per px).
+    def pooled_derivative(
+        self, fit: LineFit, group: np.ndarray, n_groups: int, reach: float, bin_px: float = 0.25
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The derivative across the line, pooled per group of columns and binned by the sub-pixel offset
+        from ``fit``: ``(y, dI/dy)`` with bin centres y (nb,) in [−reach, reach] px and dI/dy
+        (n_groups, nb) in grey levels per px. ``group`` (n,) int gives each column's group (−1: unused).
 
-    Each column's central differences (I(r+1) − I(r−1))/2 at offsets y = r − v_line(u) are averaged per
-    ``bin_px`` bin; empty bins are filled by linear interpolation. Differencing removes each column's
-    brightness; pooling many sub-pixel phases samples the blurred edge profile finely.
-    """
-    h, w = grey.shape
-    u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1)
-    if u.size == 0:
-        return None
-    vl = fit.slope * u + fit.intercept
-    k = np.arange(-half - 1, half + 2)
-    rows = np.rint(vl).astype(np.int64)[:, None] + k[None, :]
-    if rows.min() < 0 or rows.max() > h - 1:
-        return None
-    p = grey[rows, u[:, None]].astype(np.float64)
-    d = 0.5 * (p[:, 2:] - p[:, :-2])
-    y = rows[:, 1:-1] - vl[:, None]
-    nb = int(round(2 * (half + 0.5) / bin_px))
-    idx = np.clip(np.floor((y + half + 0.5) / bin_px).astype(np.int64), 0, nb - 1).ravel()
-    cnt = np.bincount(idx, minlength=nb)
-    tot = np.bincount(idx, weights=d.ravel(), minlength=nb)
-    yc = -half - 0.5 + (np.arange(nb) + 0.5) * bin_px
-    ok = cnt > 0
-    if ok.sum() < 3:
-        return None
-    dd = np.interp(yc, yc[ok], tot[ok] / cnt[ok])
-    return yc, dd
+        Each column's central differences at offsets y = r − v_line(u) are averaged per ``bin_px`` bin;
+        empty bins are filled by linear interpolation. Differencing removes each column's brightness;
+        pooling many sub-pixel phases samples the blurred edge profile finely.
+        """
+        m = self.deriv.shape[1]
+        y = (self.row0 - (fit.slope * self.u + fit.intercept))[:, None] + np.arange(1, m + 1)
+        nb = int(round(2.0 * reach / bin_px))
+        idx = np.floor((y + reach) * (1.0 / bin_px)).astype(np.int64)
+        ok = (idx >= 0) & (idx < nb) & (group >= 0)[:, None]
+        flat = (idx + (group * nb)[:, None])[ok]
+        cnt = np.bincount(flat, minlength=n_groups * nb).reshape(n_groups, nb)
+        tot = np.bincount(flat, weights=self.deriv[ok], minlength=n_groups * nb).reshape(n_groups, nb)
+        yc = -reach + (np.arange(nb) + 0.5) * bin_px
+        out = np.empty((n_groups, nb))
+        for g in range(n_groups):
+            has = cnt[g] > 0
+            if int(has.sum()) < 3:
+                return None
+            out[g] = np.interp(yc, yc[has], tot[g, has] / cnt[g, has])
+        return yc, out
 
 
 def edge_separation(y: np.ndarray, d: np.ndarray, reach: float) -> tuple[float, float, float] | None:
     """Top and bottom edges of a dark line from its derivative profile: the minimum of dI/dy (bright above
     → dark) in [−reach, 1] and the maximum in [−1, reach] (sub-pixel, parabolic). Returns
-    ``(separation, y_top, slope_contrast)`` or None."""
+    ``(separation, y_top, edge contrast)`` or None."""
     top = np.flatnonzero((y >= -reach) & (y <= 1.0))
     bot = np.flatnonzero((y >= -1.0) & (y <= reach))
     if top.size < 3 or bot.size < 3:
@@ -330,19 +355,86 @@ def edge_separation(y: np.ndarray, d: np.ndarray, reach: float) -> tuple[float, 
     return yb - yt, yt, 0.5 * (float(d[ib]) - float(d[it]))
 
 
-def _walk_end(c: np.ndarray, level: float, start: int, step: int) -> float:
+def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
+    """Offsets of the darkest point of dark lines from their pooled derivative profiles ``d`` (k, nb) on
+    bins ``y`` (nb,): each profile is the running sum of its ``d``, detrended by a straight line through
+    its parts beyond ±``inner``; its minimum within ±``inner`` (parabola over ±1 px). float64 (k,)."""
+    step = float(y[1] - y[0])
+    nb = y.size
+    lo = int(np.searchsorted(y, -inner, side="left"))
+    hi = int(np.searchsorted(y, inner, side="right"))  # inner bins: lo … hi − 1
+    if lo < 2 or nb - hi < 2 or hi - lo < 3:
+        return None
+    prof = np.cumsum(d, axis=1) * step
+    # detrend through the outer parts (two end blocks): a line through their means
+    yl, yr = float(y[:lo].sum()) / lo, float(y[hi:].sum()) / (nb - hi)
+    pl, pr = prof[:, :lo].sum(axis=1) / lo, prof[:, hi:].sum(axis=1) / (nb - hi)
+    slope = (pr - pl) / (yr - yl)
+    det = prof[:, lo:hi] - (pl[:, None] + slope[:, None] * (y[lo:hi] - yl))
+    i_min = np.argmin(det, axis=1)
+    k = max(1, round(1.0 / step))
+    out = np.empty(d.shape[0])
+    for r in range(d.shape[0]):
+        i = int(i_min[r])
+        off = 0.0
+        if i - k >= 0 and i + k < hi - lo:
+            a0, a1, a2 = float(det[r, i - k]), float(det[r, i]), float(det[r, i + k])
+            den = a0 - 2.0 * a1 + a2
+            if den > 0:
+                off = min(1.0, max(-1.0, 0.5 * (a0 - a2) / den))
+        out[r] = float(y[lo + i]) + off * k * step
+    return out
+
+
+def _dark_run_centre(prof: np.ndarray) -> float:
+    """Centre of the darkest run of a 1-D profile: from its minimum, out to where it rises half-way to
+    the brighter of its two sides' maxima (linear interpolation); robust for wide, flat-bottomed runs."""
+    j = int(np.argmin(prof))
+    lo_v = float(prof[j])
+    level = 0.5 * (lo_v + min(float(prof[: j + 1].max()), float(prof[j:].max())))
+    if not level > lo_v:
+        return float(j)
+    i = _first_true(prof[: j + 1][::-1] >= level)  # prof[j − i] is the first sample at/above the level
+    left = 0.0
+    if i > 0:
+        a0, a1 = float(prof[j - i + 1]), float(prof[j - i])  # inside, outside
+        left = (j - i + 1) - (level - a0) / (a1 - a0)
+    k = _first_true(prof[j:] >= level)
+    right = float(prof.size - 1)
+    if k > 0:
+        a0, a1 = float(prof[j + k - 1]), float(prof[j + k])
+        right = (j + k - 1) + (level - a0) / (a1 - a0)
+    return 0.5 * (left + right)
+
+
+def _walk_end(c: np.ndarray, level: float, start: int, step: int, persist: int) -> float:
     """From index ``start`` walking by ``step`` (±1), the fractional index where ``c`` drops below
-    ``level`` for two consecutive samples (linear interpolation at the first); the last index if never."""
-    i = start
-    n = c.size
-    while 0 <= i + step < n:
-        j = i + step
-        if c[j] < level and (not 0 <= j + step < n or c[j + step] < level):
-            a0, a1 = c[i], c[j]
-            t = (a0 - level) / (a0 - a1) if a0 != a1 else 0.5
-            return i + step * float(np.clip(t, 0.0, 1.0))
-        i = j
-    return float(i)
+    ``level`` and stays below for ``persist`` samples (linear interpolation at the drop); gaps shorter
+    than that (a speck of marine snow on the line) are walked over. The last index if it never drops."""
+    seq = c[start::step] if step > 0 else c[start::-1]
+    below = seq < level
+    n = seq.size
+    if n <= 1:
+        return float(start)
+    if n >= persist:
+        run = below[: n - persist + 1].copy()
+        for q in range(1, persist):
+            run &= below[q : n - persist + 1 + q]
+        # a run of ``persist`` below-level samples, or fewer reaching the end of the array
+        j = _first_true(run[1:])
+        j = j + 1 if j >= 0 else -1
+    else:
+        j = -1
+    if j < 0:
+        tail = np.flatnonzero(~below)
+        last = int(tail[-1]) if tail.size else 0
+        if last < n - 1 and bool(below[last + 1 :].all()):
+            j = last + 1
+        else:
+            return float(start + step * (n - 1))
+    a0, a1 = float(seq[j - 1]), float(seq[j])
+    t = (a0 - level) / (a0 - a1) if a0 != a1 else 0.5
+    return float(start + step * ((j - 1) + min(1.0, max(0.0, float(t)))))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -370,145 +462,175 @@ def extract_features(
     config: EstimatorConfig,
     table: WidthTable,
 ) -> Features | Rejection:
-    """Stage 5: the tail and body lines (eq. 9, least squares) on the level-ℓ ``mask`` (H'×W' uint8 0/1)
-    and the lengths l_tail, l_body and the centre point on the full-resolution ``grey`` (H×W uint8)."""
+    """Stage 5: the tail and body lines (eq. 9, least squares) on the level-ℓ ``mask`` (H'×W' uint8 0/1, in
+    the rows' sheared frame) and the lengths l_tail, l_body and the centre point on the full-resolution
+    ``grey`` (H×W uint8; only the fish's neighbourhood is read)."""
     fc = config.features
     fish = config.fish
     s = float(1 << level)
-    # ---- tail line (eq. 9 + least squares), level ℓ → full resolution
+    h, w = grey.shape
+    # ---- eq. 9 + least squares on the binary image, level ℓ → full resolution
     tu, tv = tail_centre_points(mask, cols.tail_rows, cols.tail)
+    tv = np.asarray(rows.unshear_row(tv, tu), dtype=np.float64)
     if tu.size < 2:
         return Rejection("features", "too few tail rows for a line fit")
     tail_fit_l = fit_line(tv, tu)
     tilt_t = math.degrees(math.atan(tail_fit_l.slope))
     if abs(tilt_t) > fc.max_tail_tilt_deg:
         return Rejection("features", f"tail line {tilt_t:.1f}° from vertical (max {fc.max_tail_tilt_deg}°)")
-    # ---- body line
     a, b = rows.core
-    margin = 2
-    brows = (max(0, a - margin), min(mask.shape[0] - 1, b + margin))
+    brows = (max(0, a - 2), min(mask.shape[0] - 1, b + 2))
     bu, bv = body_centre_points(mask, brows, cols.plateau)
+    bv = np.asarray(rows.unshear_row(bv, bu), dtype=np.float64)
     if bu.size < 2:
         return Rejection("features", "too few body-line columns for a line fit")
     body_fit_l = fit_line(bu, bv)
     tilt_b = math.degrees(math.atan(body_fit_l.slope))
     if abs(tilt_b) > fc.max_body_tilt_deg:
         return Rejection("features", f"body line {tilt_b:.1f}° from horizontal (max {fc.max_body_tilt_deg}°)")
-    # full-resolution lines: u_f = s(u + ½) − ½ (same for v), so slopes are unchanged
-    body_fit = _to_full(body_fit_l, s)
+    body_fit = _to_full(body_fit_l, s)  # slopes are unchanged by u_f = s(u + ½) − ½, v likewise
     tail_fit = _to_full(tail_fit_l, s)
-    # ---- body line: width (edge separation, pooled over the plateau's central 60 %) and ends
+
+    # ---- body line on the full-resolution frame: one strip of grey values around it
     p0f = float(level_to_full(float(cols.plateau[0]), level)) - 0.5 * s
     p1f = float(level_to_full(float(cols.plateau[1]), level)) + 0.5 * s
     length_guess = p1f - p0f
     if length_guess < fc.min_body_columns:
         return Rejection("features", "body line too short")
     t_guess = length_guess * fish.body_width_m / fish.body_line_len_m
-    reach = 1.0 * t_guess + 2.0 * fc.psf_sigma_px + 1.5
-    half = min(60, math.ceil(reach) + 2)
-    pooled = pooled_derivative(
-        grey, body_fit, math.ceil(p0f + 0.2 * length_guess), math.floor(p1f - 0.2 * length_guess), half
-    )
-    if pooled is None:
-        return Rejection("features", "body line too close to the image border for its profile")
-    edges = edge_separation(pooled[0], pooled[1], reach)
+    reach = t_guess + 2.0 * fc.psf_sigma_px + 1.5
+    half = min(60, math.ceil(reach) + 2 * (1 << level) + 3)
+    ext = math.ceil(0.15 * length_guess) + 2 * (1 << level)
+    strip = LineStrip.sample(grey, body_fit, math.floor(p0f) - ext, math.ceil(p1f) + ext, half)
+    if strip is None or strip.u.size < fc.min_body_columns:
+        return Rejection("features", "body line too close to the image border")
+    uu = strip.u
+    # re-centre the line on the band in each half of the plateau (the level-ℓ fit is good to a pixel or
+    # two; a small error in its slope would walk it off a thin band)
+    rel = (uu - p0f) / length_guess
+    g0 = (rel >= 0.08) & (rel <= 0.45)
+    g1 = (rel >= 0.55) & (rel <= 0.92)
+    group = g1.astype(np.int64) - (~(g0 | g1)).astype(np.int64)
+    pooled = strip.pooled_derivative(body_fit, group, 2, reach + 2.0)
+    cs = dip_centre(pooled[0], pooled[1], reach) if pooled is not None else None
+    if cs is None:
+        return Rejection("features", "no intensity dip across the body line")
+    n0, n1 = int(g0.sum()), int(g1.sum())
+    if n0 == 0 or n1 == 0:
+        return Rejection("features", "body line too short")
+    ua = float(uu[g0].sum()) / n0
+    ub = float(uu[g1].sum()) / n1
+    va, vb = body_fit.at(ua) + float(cs[0]), body_fit.at(ub) + float(cs[1])
+    slope = (vb - va) / (ub - ua) if ub > ua else body_fit.slope
+    if abs(math.degrees(math.atan(slope))) > fc.max_body_tilt_deg:
+        return Rejection("features", f"body line {math.degrees(math.atan(slope)):.1f}° from horizontal")
+    body_fit = LineFit(slope, va - slope * ua, body_fit.n, body_fit.rms)
+    # width: edge separation of the derivative pooled over the plateau's central 60 %, blur-corrected
+    group = ((rel >= 0.2) & (rel <= 0.8)).astype(np.int64) - 1
+    pooled = strip.pooled_derivative(body_fit, group, 1, reach)
+    edges = edge_separation(pooled[0], pooled[1][0], reach) if pooled is not None else None
     if edges is None:
         return Rejection("features", "no edges across the body line")
-    sep, y_top, _contrast = edges
+    sep = edges[0]
     l_body, dw_ds = table.width(sep)
-    # re-centre the line on the band (the level-ℓ fit is good to about a pixel)
-    body_fit = LineFit(body_fit.slope, body_fit.intercept + y_top + 0.5 * sep, body_fit.n, body_fit.rms)
-    # ends: where the line's darkness falls below half its median over the plateau's centre
+    # ends: where the line's darkness ½(I(v − r) + I(v + r)) − I(v) (linear shading cancels), smoothed
+    # along the line, falls below half its median over the plateau's centre and stays below
     r = max(2.0, 0.5 * max(l_body, sep) + 2.0 * fc.psf_sigma_px)
-    h, w = grey.shape
-    ext = math.ceil(0.15 * length_guess) + 2 * (1 << level)
-    u_all = np.arange(max(0, math.floor(p0f) - ext), min(w - 1, math.ceil(p1f) + ext) + 1)
-    v_all = body_fit.slope * u_all + body_fit.intercept
-    ok = (v_all - r >= 0) & (v_all + r + 1 <= h - 1)
-    if int(ok.sum()) < fc.min_body_columns:
-        return Rejection("features", "body line too close to the image border")
-    u_all = u_all[ok]
-    c = band_contrast(grey, body_fit, u_all, r)
-    centre_sel = (u_all >= p0f + 0.25 * length_guess) & (u_all <= p1f - 0.25 * length_guess)
-    if int(centre_sel.sum()) < 3:
+    vline = body_fit.slope * uu + body_fit.intercept
+    inside = (vline - r - strip.row0 >= 0) & (vline + r - strip.row0 <= strip.values.shape[1] - 1)
+    if int(inside.sum()) < fc.min_body_columns:
+        return Rejection("features", "body line profile out of its strip")
+    c = 0.5 * (strip.at(vline - r) + strip.at(vline + r)) - strip.at(vline)
+    c[~inside] = 0.0
+    k_s = max(3, 2 * round(0.015 * length_guess) + 1)
+    c = np.convolve(c, np.full(k_s, 1.0 / k_s), mode="same")
+    centre_sel = (uu >= p0f + 0.25 * length_guess) & (uu <= p1f - 0.25 * length_guess)
+    n_c = int(centre_sel.sum())
+    if n_c < 3:
         return Rejection("features", "body line too short for its profile")
-    ref = float(np.median(c[centre_sel]))
+    ref = _median(c[centre_sel])
     if not ref > 0:
         return Rejection("features", "no intensity dip along the body line")
-    mid_i = int(np.flatnonzero(centre_sel)[int(centre_sel.sum()) // 2])
-    u_left = float(u_all[0]) + _walk_end(c, 0.5 * ref, mid_i, -1)
-    u_right = float(u_all[0]) + _walk_end(c, 0.5 * ref, mid_i, +1)
+    mid_i = int(np.flatnonzero(centre_sel)[n_c // 2])
+    persist = max(3, round(0.06 * length_guess))
+    u_left = float(uu[0]) + _walk_end(c, 0.5 * ref, mid_i, -1, persist)
+    u_right = float(uu[0]) + _walk_end(c, 0.5 * ref, mid_i, +1, persist)
     if u_right - u_left < fc.min_body_columns:
         return Rejection("features", "body line too short")
-    # centre point: the band's midpoint
-    u_c = 0.5 * (u_left + u_right)
+    u_c = 0.5 * (u_left + u_right)  # the centre point: the band's midpoint
     v_c = body_fit.at(u_c)
-    # ---- tail length on the full-resolution frame
+
+    # ---- tail band on the full-resolution frame
     tail_cols_f = (
         float(level_to_full(float(cols.tail[0]), level)) - 0.5 * s,
         float(level_to_full(float(cols.tail[1]), level)) + 0.5 * s,
     )
     l_guess = s * (cols.tail_rows[1] - cols.tail_rows[0] + 1)
+    l_expect = length_guess * fish.tail_len_m / fish.body_line_len_m
+    l_in = min(l_guess, l_expect)
     # the band's line: in the upper and the lower half of the tail (the band is centred on the body
-    # line's extension), the darkest column of the tail region — the band is the widest and darkest of
-    # the tail's stripes; the line through the two is the band's centre line
+    # line's extension), the centre of the darkest run of columns — the band is the widest and darkest of
+    # the tail's stripes
     c_lo = max(0, math.floor(tail_cols_f[0]) - (1 << level))
     c_hi = min(w - 1, math.ceil(tail_cols_f[1]) + (1 << level))
     v_t = body_fit.at(0.5 * (tail_cols_f[0] + tail_cols_f[1]))
-    l_expect = length_guess * fish.tail_len_m / fish.body_line_len_m
-    l_in = min(l_guess, l_expect)
     pts = []
     for lo_f, hi_f in ((-0.35, -0.08), (0.08, 0.35)):
         r_lo = max(0, round(v_t + lo_f * l_in))
         r_hi = min(h - 1, round(v_t + hi_f * l_in))
         if c_hi - c_lo < 2 or r_hi < r_lo:
             return Rejection("features", "tail region too small")
-        colmean = grey[r_lo : r_hi + 1, c_lo : c_hi + 1].mean(axis=0, dtype=np.float64)
-        j = int(np.argmin(colmean))
-        pts.append((c_lo + _subpixel_peak(colmean, j), 0.5 * (r_lo + r_hi)))
+        colmean = grey[r_lo : r_hi + 1, c_lo : c_hi + 1].sum(axis=0, dtype=np.float64)
+        pts.append((c_lo + _dark_run_centre(colmean), 0.5 * (r_lo + r_hi)))
     (u_up, v_up), (u_dn, v_dn) = pts
     band_slope = (u_dn - u_up) / (v_dn - v_up) if v_dn > v_up else 0.0
+    # the band is vertical in the fish's plane, and so in the image of a camera without roll: the slope
+    # used is the median of 0, the two-block slope and the eq. 9 line's slope (two noisy measurements and
+    # the prior; a tilt both measurements agree on is kept)
+    band_slope = sorted((0.0, band_slope, tail_fit.slope))[1]
     if abs(math.degrees(math.atan(band_slope))) > fc.max_tail_tilt_deg:
         return Rejection("features", f"tail band {math.degrees(math.atan(band_slope)):.1f}° from vertical")
-    u_band = 0.5 * (u_up + u_dn)
-    v_band = 0.5 * (v_up + v_dn)
-    # where the band line meets the body line (the band's centre)
-    for _ in range(2):
+    u_mid, v_mid = 0.5 * (u_up + u_dn), 0.5 * (v_up + v_dn)
+    u_band = u_mid
+    for _ in range(2):  # where the band's line meets the body line's
         v_t = body_fit.at(u_band)
-        u_band = 0.5 * (u_up + u_dn) + band_slope * (v_t - v_band)
+        u_band = u_mid + band_slope * (v_t - v_mid)
     v_t = body_fit.at(u_band)
     tail_fit = LineFit(band_slope, u_band - band_slope * v_t, 2, abs(u_dn - u_up - band_slope * (v_dn - v_up)))
-    w_t = l_guess * fish.tail_band_width_m / fish.tail_len_m
-    hw = max(0, round(w_t / 4.0))
-    reach = 0.5 * max(1.3 * l_guess, 1.8 * l_expect)
-    ends = tail_length(grey, u_band, tail_fit.slope, v_t, reach, hw, 0.25 * l_in)
+    w_t = l_in * fish.tail_band_width_m / fish.tail_len_m
+    ends = tail_length(
+        grey, u_band, band_slope, v_t, 0.5 * max(1.3 * l_guess, 1.8 * l_expect), max(0, round(w_t / 4.0)), 0.25 * l_in
+    )
     if ends is None:
         return Rejection("features", "no tail band ends found (or too close to the image border)")
     v_top, v_bot = ends
-    up, down = v_t - v_top, v_bot - v_t
-    if up <= 0 or down <= 0:
-        return Rejection("features", "tail band does not straddle the body line")
-    symmetric = abs(up - down) <= max(2.5, 0.15 * (up + down))
-    length_v = up + down if symmetric else 2.0 * min(up, down)
-    l_tail = length_v * math.sqrt(1.0 + tail_fit.slope**2)
-    if not symmetric:
-        v_top, v_bot = v_t - 0.5 * length_v, v_t + 0.5 * length_v
-    tail_top = (u_band + tail_fit.slope * (v_top - v_t), v_top)
-    tail_bottom = (u_band + tail_fit.slope * (v_bot - v_t), v_bot)
-    if cols.tail_on_right:
-        front, rear = u_left, u_right
-    else:
-        front, rear = u_right, u_left
+    length_v = v_bot - v_top
+    # the band is centred on the body line: a band whose middle is far from it is not this fish's tail
+    # (or is cut by clutter at one end)
+    off = 0.5 * (v_top + v_bot) - v_t
+    if abs(off) > fc.tail_centre_tol_frac * length_v + 2.0:
+        return Rejection("features", f"tail band centre {off:+.1f} px off the body line (band {length_v:.1f} px tall)")
+    l_tail = length_v * math.sqrt(1.0 + band_slope**2)
+    front, rear = (u_left, u_right) if cols.tail_on_right else (u_right, u_left)
+    # the fish's proportions: tail height against body-line length (both foreshortened alike but for the
+    # aspect's cosine, ≥ 0.94 broadside ± 20°)
+    band_len = (u_right - u_left) * math.sqrt(1.0 + body_fit.slope**2)
+    ratio = l_tail / band_len / (fish.tail_len_m / fish.body_line_len_m)
+    if not fc.tail_ratio_min <= ratio <= fc.tail_ratio_max:
+        return Rejection(
+            "features",
+            f"tail ({l_tail:.1f} px) and body line ({band_len:.1f} px) out of proportion "
+            f"({ratio:.2f} × nominal; allowed {fc.tail_ratio_min}–{fc.tail_ratio_max})",
+        )
     return Features(
         tail_fit=tail_fit,
         body_fit=body_fit,
-        tail_top=tail_top,
-        tail_bottom=tail_bottom,
+        tail_top=(u_band + band_slope * (v_top - v_t), v_top),
+        tail_bottom=(u_band + band_slope * (v_bot - v_t), v_bot),
         body_front=(front, body_fit.at(front)),
         body_rear=(rear, body_fit.at(rear)),
         centre=(u_c, v_c),
         l_tail_px=l_tail,
         l_body_px=l_body,
         l_body_gain=dw_ds,
-        tail_symmetric=symmetric,
     )

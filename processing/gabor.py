@@ -215,12 +215,21 @@ def separable_terms(
     Returns ``(col_i, row_i)`` float32 vector pairs (read-only), for singular values above ``rel_tol``
     times the largest, at most ``max_rank`` of them.
     """
-    u, s, vt = np.linalg.svd(np.asarray(kernel, dtype=np.float64))
+    k = np.asarray(kernel, dtype=np.float64)
+    u, s, vt = np.linalg.svd(k)
     keep = [i for i in range(min(max_rank, s.size)) if s[i] > rel_tol * s[0]]
+    centro = bool(np.allclose(k, k[::-1, ::-1], atol=1e-12 * float(np.abs(k).max())))
     terms = []
     for i in keep:
-        col = (u[:, i] * math.sqrt(s[i])).astype(np.float32)
-        row = (vt[i, :] * math.sqrt(s[i])).astype(np.float32)
+        ci, ri = u[:, i] * math.sqrt(s[i]), vt[i, :] * math.sqrt(s[i])
+        if centro:
+            # a centrosymmetric kernel has even or odd singular vectors: make them exactly so (OpenCV
+            # then takes its faster symmetric/antisymmetric filter path)
+            sg = 1.0 if float(np.dot(ci, ci[::-1])) >= 0 else -1.0
+            ci = 0.5 * (ci + sg * ci[::-1])
+            ri = 0.5 * (ri + sg * ri[::-1])
+        col = ci.astype(np.float32)
+        row = ri.astype(np.float32)
         col.setflags(write=False)
         row.setflags(write=False)
         terms.append((col, row))

@@ -14,9 +14,18 @@ frame (x right, y down, z forward; the observation's conventions, :mod:`processi
       forward = D_k,  right = (u − c_x)/f_x · D_k,  down = (v − c_y)/f_y · D_k
       ρ = √(forward² + right²),  ψ = atan2(right, forward),  Z = down
 
-* Error propagation (eq. 14): ``Σ = ∇f C ∇fᵀ`` with f: (u, v, l_t, l_b, L_t, L_b) ↦ (ρ, ψ°, Z),
-  C = diag(σ_u², σ_v², σ_lt², σ_lb², σ_Lt², σ_Lb²) and the fusion gain K held at its value (it is a
-  weight computed from the variances, not a measurement); :func:`jacobian` gives ∇f analytically.
+* Error propagation (eq. 14): ``Σ = ∇f C ∇fᵀ`` with f: (u, v, l_t, l_b, L_t, L_b, δ_t) ↦ (ρ, ψ°, Z),
+  C = diag(σ_u², σ_v², σ_lt², σ_lb², σ_Lt², σ_Lb², σ_δ²) and the fusion gain K held at its value (it
+  is a weight computed from the variances, not a measurement); :func:`jacobian` gives ∇f analytically.
+
+  Two terms model the fish's unknown aspect α (its body axis off broadside, spread ``aspect_sd_deg``),
+  which the paper's broadside assumption ignores:
+
+  - δ_t, an additive offset of D_t: the tail band lies ``tail_offset_m`` behind the centre point along
+    the body, so its depth differs from the centre's by tail_offset_m·sin α (σ_δ = tail_offset_m ·
+    sin(aspect_sd));
+  - a perspective term in σ_u: the image midpoint of a receding body line is not the image of its 3-D
+    midpoint; the difference is l²·tan α / (4 f) for a line l pixels long.
 """
 
 from __future__ import annotations
@@ -77,10 +86,10 @@ def pinhole_position(u: float, v: float, d: float, camera: CameraModel) -> tuple
 
 
 def forward_model(x: np.ndarray, camera: CameraModel, gain: float) -> np.ndarray:
-    """f(x) of eq. 14: x = (u, v, l_t, l_b, L_t, L_b) (px, px, px, px, m, m) ↦ (ρ m, ψ deg, Z m), with the
-    fusion gain K = ``gain`` held fixed."""
-    u, v, l_t, l_b, big_lt, big_lb = (float(a) for a in x)
-    d_t = depth_from_size(camera.fy, big_lt, l_t)
+    """f(x) of eq. 14: x = (u, v, l_t, l_b, L_t, L_b, δ_t) (px, px, px, px, m, m, m) ↦ (ρ m, ψ deg, Z m),
+    with the fusion gain K = ``gain`` held fixed; δ_t is an additive offset of the tail's depth."""
+    u, v, l_t, l_b, big_lt, big_lb, delta = (float(a) for a in x)
+    d_t = depth_from_size(camera.fy, big_lt, l_t) + delta
     d_b = depth_from_size(camera.fy, big_lb, l_b)
     d = d_t + gain * (d_b - d_t)
     _f, _r, _d, rho, psi, z = pinhole_position(u, v, d, camera)
@@ -88,18 +97,20 @@ def forward_model(x: np.ndarray, camera: CameraModel, gain: float) -> np.ndarray
 
 
 def jacobian(x: np.ndarray, camera: CameraModel, gain: float) -> np.ndarray:
-    """∇f (3×6) of :func:`forward_model` at x, analytically."""
-    u, v, l_t, l_b, big_lt, big_lb = (float(a) for a in x)
+    """∇f (3×7) of :func:`forward_model` at x, analytically."""
+    u, v, l_t, l_b, big_lt, big_lb, delta = (float(a) for a in x)
     f = camera.fy
-    d_t = f * big_lt / l_t
+    d_t = f * big_lt / l_t + delta
     d_b = f * big_lb / l_b
     d = d_t + gain * (d_b - d_t)
     xn = (u - camera.cx) / camera.fx
     yn = (v - camera.cy) / camera.fy
     sq = math.sqrt(1.0 + xn * xn)
-    # ∂D/∂(l_t, l_b, L_t, L_b)
-    dd = np.array([-(1.0 - gain) * d_t / l_t, -gain * d_b / l_b, (1.0 - gain) * f / l_t, gain * f / l_b])
-    jac = np.zeros((3, 6))
+    # ∂D/∂(l_t, l_b, L_t, L_b, δ_t)
+    dd = np.array(
+        [-(1.0 - gain) * f * big_lt / l_t**2, -gain * d_b / l_b, (1.0 - gain) * f / l_t, gain * f / l_b, 1.0 - gain]
+    )
+    jac = np.zeros((3, 7))
     jac[0, 0] = d * xn / sq / camera.fx  # ∂ρ/∂u
     jac[0, 2:] = sq * dd  # ∂ρ/∂D · ∂D/∂·
     jac[1, 0] = _DEG / (1.0 + xn * xn) / camera.fx  # ∂ψ/∂u
@@ -115,17 +126,24 @@ def propagate(jac: np.ndarray, cov_in: np.ndarray) -> np.ndarray:
 
 
 def measurement_covariance(
-    l_t: float, l_b: float, body_len_px: float, config: EstimatorConfig
+    l_t: float, l_b: float, body_len_px: float, camera: CameraModel, config: EstimatorConfig, lb_gain: float = 1.0
 ) -> np.ndarray:
-    """C of eq. 14: diag(σ_u², σ_v², σ_lt², σ_lb², σ_Lt², σ_Lb²) in px² and m²."""
+    """C of eq. 14: diag(σ_u², σ_v², σ_lt², σ_lb², σ_Lt², σ_Lb², σ_δ²) in px² and m².
+
+    ``lb_gain`` (dw/ds of the blur correction) scales the body width's pixel noise: near the blur's
+    size, an error in the measured edge separation is amplified in the width.
+    """
     pc, fish = config.position, config.fish
-    var_u = pc.sigma_u_px**2 + (pc.sigma_u_frac * body_len_px) ** 2
+    tan_a = math.tan(math.radians(pc.aspect_sd_deg))
+    persp = body_len_px**2 * tan_a / (4.0 * camera.fx)
+    var_u = pc.sigma_u_px**2 + (pc.sigma_u_frac * body_len_px) ** 2 + persp**2
     var_v = pc.sigma_v_px**2
     var_lt = pc.sigma_lt_px**2 + (pc.sigma_lt_frac * l_t) ** 2
-    var_lb = pc.sigma_lb_px**2 + (pc.sigma_lb_frac * l_b) ** 2
+    var_lb = (pc.sigma_lb_px * max(lb_gain, 1.0)) ** 2 + (pc.sigma_lb_frac * l_b) ** 2
     var_big_lt = fish.tail_len_var_cm2 * 1e-4
     var_big_lb = fish.body_width_var_cm2 * 1e-4
-    return np.diag([var_u, var_v, var_lt, var_lb, var_big_lt, var_big_lb])
+    var_delta = (pc.tail_offset_m * math.sin(math.radians(pc.aspect_sd_deg))) ** 2
+    return np.diag([var_u, var_v, var_lt, var_lb, var_big_lt, var_big_lb, var_delta])
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,7 +168,14 @@ class PositionEstimate:
 
 
 def estimate_position(
-    u: float, v: float, l_t: float, l_b: float, body_len_px: float, camera: CameraModel, config: EstimatorConfig
+    u: float,
+    v: float,
+    l_t: float,
+    l_b: float,
+    body_len_px: float,
+    camera: CameraModel,
+    config: EstimatorConfig,
+    lb_gain: float = 1.0,
 ) -> PositionEstimate | Rejection:
     """Stage 6 from the centre point (u, v), the tail length l_t and body-line width l_b (px).
 
@@ -160,11 +185,11 @@ def estimate_position(
     if not (l_t > 0 and l_b > 0 and math.isfinite(l_t) and math.isfinite(l_b)):
         return Rejection("position", f"non-positive feature length (l_t={l_t:.3g}, l_b={l_b:.3g} px)")
     fish = config.fish
-    c = measurement_covariance(l_t, l_b, body_len_px, config)
+    c = measurement_covariance(l_t, l_b, body_len_px, camera, config, lb_gain)
     f = camera.fy
     d_t = depth_from_size(f, fish.tail_len_m, l_t)
     d_b = depth_from_size(f, fish.body_width_m, l_b)
-    var_t = depth_variance(f, fish.tail_len_m, c[4, 4], l_t, c[2, 2])
+    var_t = depth_variance(f, fish.tail_len_m, c[4, 4], l_t, c[2, 2]) + c[6, 6]
     var_b = depth_variance(f, fish.body_width_m, c[5, 5], l_b, c[3, 3])
     gate = config.position.gate_sigmas * math.sqrt(var_t + var_b)
     if abs(d_t - d_b) > gate:
@@ -175,7 +200,7 @@ def estimate_position(
         )
     d_k, var_k, gain = fuse_depths(d_t, var_t, d_b, var_b)
     forward, right, down, rho, psi, z = pinhole_position(u, v, d_k, camera)
-    x = np.array([u, v, l_t, l_b, fish.tail_len_m, fish.body_width_m])
+    x = np.array([u, v, l_t, l_b, fish.tail_len_m, fish.body_width_m, 0.0])
     cov = propagate(jacobian(x, camera, gain), c)
     return PositionEstimate(
         d_tail_m=d_t,

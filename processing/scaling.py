@@ -70,8 +70,8 @@ def stretch_table(lo: int, hi: int) -> np.ndarray:
 
     ``s = clip((G − lo)/(hi − lo), 0, 1)``, quantised as ``round(255·s)``.
     """
-    s = np.clip((_LEVELS - lo) / float(hi - lo), 0.0, 1.0)
-    return np.rint(255.0 * s).astype(np.int64)
+    s = np.rint((_LEVELS - lo) * (255.0 / float(hi - lo)))
+    return np.minimum(np.maximum(s, 0.0), 255.0).astype(np.int64)
 
 
 def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
@@ -85,17 +85,17 @@ def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
     n = float(h.sum())
     if n <= 0:
         return _LEVELS / 255.0
+    first = int(np.argmax(h > 0))
     if clip_limit > 0:
         lim = clip_limit * n / 256.0
-        excess = float(np.maximum(h - lim, 0.0).sum())
-        h = np.minimum(h, lim) + excess / 256.0
+        clipped = np.minimum(h, lim)
+        h = clipped + (n - float(clipped.sum())) / 256.0
     cdf = np.cumsum(h)
-    occupied = np.flatnonzero(hist > 0)
-    c0 = cdf[occupied[0]] if occupied.size else 0.0
-    span = cdf[-1] - c0
+    c0 = float(cdf[first])
+    span = float(cdf[-1]) - c0
     if span <= 0:  # a single occupied level: nothing to equalise
-        return np.where(_LEVELS >= occupied[0], 0.5, 0.0) if occupied.size else _LEVELS / 255.0
-    return np.clip((cdf - c0) / span, 0.0, 1.0)
+        return (_LEVELS >= first) * 0.5
+    return np.minimum(np.maximum((cdf - c0) * (1.0 / span), 0.0), 1.0)
 
 
 def scaling_lut(hist: np.ndarray, cfg: ScalingConfig) -> np.ndarray:
@@ -103,10 +103,9 @@ def scaling_lut(hist: np.ndarray, cfg: ScalingConfig) -> np.ndarray:
     lo, hi = stretch_bounds(hist, cfg)
     q = stretch_table(lo, hi)
     if not cfg.equalize:
-        return (q / 255.0).astype(np.float32)
+        return (q * (1.0 / 255.0)).astype(np.float32)
     h_s = np.bincount(q, weights=hist, minlength=256)  # histogram of the stretched image
-    cdf = equalize_table(h_s, cfg.clip_limit)
-    return cdf[q].astype(np.float32)
+    return equalize_table(h_s, cfg.clip_limit)[q].astype(np.float32)
 
 
 def apply_lut(grey: np.ndarray, lut: np.ndarray) -> np.ndarray:

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from processing.config import CameraModel, EstimatorConfig, SegmentConfig
@@ -48,8 +49,13 @@ __all__ = [
     "vertical_histogram",
     "horizontal_histogram",
     "spike_candidates",
+    "spike_prominence",
+    "sheared_histograms",
     "segment_rows",
     "segment_columns",
+    "Segmentation",
+    "shear_image",
+    "shear_angles",
     "segment",
 ]
 
@@ -107,6 +113,16 @@ class RowSegment:
     """The tail interval (eq. 7); rows outside it are removed."""
     prominence: float
     """Spike height above its flanks (3-row sum), pixels."""
+    shear: float = 0.0
+    """tan φ of the projection direction: rows are counted along y − (x − x_ref)·tan φ = const, so a body
+    line tilted by φ (perspective, away from the horizon) projects to a spike. All rows of this segment
+    are in that sheared frame; ``unshear_row`` maps them back."""
+    x_ref: float = 0.0
+    """Column about which the shear is applied."""
+
+    def unshear_row(self, y: float | np.ndarray, x: float | np.ndarray) -> float | np.ndarray:
+        """Image row of the sheared-frame row ``y`` at column ``x``."""
+        return y + (x - self.x_ref) * self.shear
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,59 +156,92 @@ def threshold(response: np.ndarray, tau: float) -> np.ndarray:
 
 
 def vertical_histogram(mask: np.ndarray) -> np.ndarray:
-    """``H_v(y)``: row sums of an H×W 0/1 mask, float64 (H,)."""
-    return mask.sum(axis=1, dtype=np.int64).astype(np.float64)
+    """``H_v(y)``: row sums of an H×W 0/1 uint8 mask, float64 (H,)."""
+    return cv2.reduce(mask, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.float64)
 
 
 def horizontal_histogram(mask: np.ndarray, rows: tuple[int, int]) -> np.ndarray:
-    """``H_h(x)``: column sums of the mask over rows ``rows`` (inclusive), float64 (W,)."""
-    return mask[rows[0] : rows[1] + 1].sum(axis=0, dtype=np.int64).astype(np.float64)
+    """``H_h(x)``: column sums of an H×W 0/1 uint8 mask over rows ``rows`` (inclusive), float64 (W,)."""
+    sub = mask[rows[0] : rows[1] + 1]
+    if sub.shape[0] == 0:
+        return np.zeros(mask.shape[1])
+    return cv2.reduce(sub, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.float64)
 
 
-def _window_mean(cum: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Mean of the underlying array over [lo, hi) given its cumulative sum with a leading 0."""
-    n = cum.size - 1
-    lo = np.clip(lo, 0, n)
-    hi = np.clip(hi, 0, n)
-    cnt = np.maximum(hi - lo, 1)
-    return (cum[hi] - cum[lo]) / cnt
+def sheared_histograms(mask: np.ndarray, shears: tuple[float, ...], x_ref: float) -> np.ndarray:
+    """H_v along each direction ``y − round((x − x_ref)·shear) = const``: float64 (len(shears), H).
+
+    Counts the mask's set pixels (``cv2.findNonZero``) into sheared row bins with one ``bincount``;
+    shear 0 gives the plain row sums.
+    """
+    h, w = mask.shape
+    pts = cv2.findNonZero(mask)
+    n = len(shears)
+    if pts is None:
+        return np.zeros((n, h))
+    xy = pts.reshape(-1, 2)
+    xs = xy[:, 0].astype(np.float64) - x_ref
+    ys = xy[:, 1].astype(np.int64)
+    shift = np.rint(np.outer(np.asarray(shears, dtype=np.float64), xs)).astype(np.int64)
+    yy = ys[None, :] - shift
+    ok = (yy >= 0) & (yy < h)
+    flat = (yy + np.arange(n, dtype=np.int64)[:, None] * h)[ok]
+    return np.bincount(flat, minlength=n * h).reshape(n, h).astype(np.float64)
 
 
 def _core_half(prior: SegmentPrior) -> int:
     return max(1, math.ceil(prior.body_thick_max_px / 2.0)) + 1
 
 
-def spike_candidates(h_v: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> list[tuple[int, float]]:
-    """Body-line spikes of H_v: ``(row, prominence)``, strongest first, at most ``max_candidates``.
-
-    Prominence = 3-row sum minus 3 × the mean of the two flanks (rows r_c+1 … r_c+6 either side, r_c the
-    thickest body line's half-height), kept if ≥ ``spike_min_frac`` × the shortest body line.
-    """
-    n = h_v.size
-    if n < 3:
-        return []
-    s3 = h_v.copy()
-    s3[1:] += h_v[:-1]
-    s3[:-1] += h_v[1:]
-    rc = _core_half(prior)
-    wf = 6
-    cum = np.concatenate(([0.0], np.cumsum(h_v)))
+def spike_prominence(h_v: np.ndarray, prior: SegmentPrior) -> np.ndarray:
+    """Spike prominence of each row of H_v ((H,) or (n, H) rows of histograms), float64, same shape:
+    the 3-row sum minus 3 × the higher of the mean counts of its two flanks (rows r_c+1 … r_c+6 away,
+    r_c = the thickest body line's half-height + 1)."""
+    hv = np.atleast_2d(h_v)
+    n = hv.shape[1]
+    s3 = hv.copy()
+    s3[:, 1:] += hv[:, :-1]
+    s3[:, :-1] += hv[:, 1:]
+    rc, wf = _core_half(prior), 6
+    cum = np.concatenate((np.zeros((hv.shape[0], 1)), np.cumsum(hv, axis=1)), axis=1)
     y = np.arange(n)
-    left = _window_mean(cum, y - rc - wf, y - rc)
-    right = _window_mean(cum, y + rc + 1, y + rc + 1 + wf)
+    lo_l, hi_l = np.maximum(y - rc - wf, 0), np.maximum(y - rc, 0)
+    lo_r, hi_r = np.minimum(y + rc + 1, n), np.minimum(y + rc + 1 + wf, n)
+    left = (cum[:, hi_l] - cum[:, lo_l]) / np.maximum(hi_l - lo_l, 1)
+    right = (cum[:, hi_r] - cum[:, lo_r]) / np.maximum(hi_r - lo_r, 1)
     prom = s3 - 3.0 * np.maximum(left, right)
+    return prom.reshape(np.shape(h_v))
+
+
+def spike_candidates(h_v: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> list[tuple[int, float]]:
+    """Body-line spikes (eq. 8 candidates) of one H_v: ``(row, prominence)``, strongest first, at most
+    ``max_candidates``, at least ``spike_min_frac`` × the shortest body line, 2·r_c rows apart."""
+    return [(y, p) for p, _i, y in _candidates(np.atleast_2d(h_v), prior, cfg)]
+
+
+def _candidates(h_all: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> list[tuple[float, int, int]]:
+    """``(prominence, direction index, row)`` over all directions' histograms, strongest first."""
+    if h_all.shape[1] < 3:
+        return []
+    prom = spike_prominence(h_all, prior)
     need = cfg.spike_min_frac * prior.body_len_min_px
-    order = np.argsort(-prom, kind="stable")
-    out: list[tuple[int, float]] = []
-    taken = np.zeros(n, dtype=bool)
-    for yi in order:
-        p = float(prom[yi])
+    rc = _core_half(prior)
+    flat = prom.ravel()
+    n = prom.shape[1]
+    top = min(flat.size, 8 * cfg.max_candidates + 8)
+    part = np.argpartition(-flat, top - 1)[:top]
+    order = part[np.argsort(-flat[part], kind="stable")]
+    taken = np.zeros(prom.shape, dtype=bool)
+    out: list[tuple[float, int, int]] = []
+    for k in order:
+        p = float(flat[k])
         if p < need or len(out) >= cfg.max_candidates:
             break
-        if taken[yi]:
+        i, y = divmod(int(k), n)
+        if taken[i, y]:
             continue
-        out.append((int(yi), p))
-        taken[max(0, yi - 2 * rc) : yi + 2 * rc + 1] = True
+        out.append((p, i, y))
+        taken[i, max(0, y - 2 * rc) : y + 2 * rc + 1] = True
     return out
 
 
@@ -201,7 +250,25 @@ def _ls_slope(values: np.ndarray) -> float:
     if m < 2:
         return 0.0
     x = np.arange(m, dtype=np.float64) - (m - 1) / 2.0
-    return float((x * (values - values.mean())).sum() / (x * x).sum())
+    return float(np.dot(x, values) / np.dot(x, x))
+
+
+def _extent(occ: np.ndarray, max_miss: int = 2) -> int:
+    """How far a run of True continues from the start of ``occ`` (a 1-D bool array, walked from index 0),
+    bridging gaps of up to ``max_miss`` False entries: the index of its last True + 1 (0 if none)."""
+    n = occ.size
+    if n == 0:
+        return 0
+    if n > max_miss:
+        miss = ~occ
+        gap = miss[: n - max_miss].copy()
+        for k in range(1, max_miss + 1):
+            gap &= miss[k : n - max_miss + k]
+        stop = int(np.argmax(gap)) if gap.any() else n
+    else:
+        stop = n
+    hits = np.flatnonzero(occ[:stop])
+    return int(hits[-1]) + 1 if hits.size else 0
 
 
 # --------------------------------------------------------------------------------------------------
@@ -210,51 +277,36 @@ def _ls_slope(values: np.ndarray) -> float:
 
 
 def segment_rows(
-    h_v: np.ndarray, y_peak: int, prominence: float, prior: SegmentPrior, cfg: SegmentConfig
+    h_v: np.ndarray,
+    y_peak: int,
+    prominence: float,
+    prior: SegmentPrior,
+    cfg: SegmentConfig,
+    shear: float = 0.0,
+    x_ref: float = 0.0,
 ) -> RowSegment | Rejection:
-    """Tail interval (eq. 7), peak (eq. 8) and slope test around the candidate spike at ``y_peak``."""
+    """Peak (eq. 8), its core rows, and the tail interval (eq. 7) around the candidate spike ``y_peak``."""
     n = h_v.size
     lo, hi = max(0, y_peak - 1), min(n, y_peak + 2)
     y_max = lo + int(np.argmax(h_v[lo:hi]))  # eq. 8
-    peak = h_v[y_max]
+    half_peak = 0.5 * h_v[y_max]
     rc = _core_half(prior)
-    a = y_max
-    while a - 1 >= 0 and y_max - (a - 1) <= rc and h_v[a - 1] >= 0.5 * peak:
-        a -= 1
-    b = y_max
-    while b + 1 < n and (b + 1) - y_max <= rc and h_v[b + 1] >= 0.5 * peak:
-        b += 1
-    # eq. 7: rows around the spike whose count above the background exceeds A
-    bg = float(np.median(h_v))
-    big_a = cfg.a_frac * prior.tail_width_min_px
-    above = (h_v - bg) > big_a
+    up = h_v[max(0, y_max - rc) : y_max][::-1] >= half_peak
+    dn = h_v[y_max + 1 : y_max + 1 + rc] >= half_peak
+    a = y_max - (int(np.argmin(up)) if not up.all() else up.size)
+    b = y_max + (int(np.argmin(dn)) if not dn.all() else dn.size)
+    # eq. 7: rows around the spike whose count above the background (the median row) exceeds A
+    median = float(np.partition(h_v, n // 2)[n // 2])
+    above = (h_v - median) > cfg.a_frac * prior.tail_width_min_px
     half_min = math.ceil(prior.tail_half_min_px)
     half_max = math.ceil(prior.tail_half_max_px)
-    y0 = a
-    gap = 0
-    while y0 - 1 >= 0 and y_max - (y0 - 1) <= half_max:
-        if above[y0 - 1]:
-            gap = 0
-        elif gap < 2:
-            gap += 1
-        else:
-            break
-        y0 -= 1
-    y0 += gap
-    y1 = b
-    gap = 0
-    while y1 + 1 < n and (y1 + 1) - y_max <= half_max:
-        if above[y1 + 1]:
-            gap = 0
-        elif gap < 2:
-            gap += 1
-        else:
-            break
-        y1 += 1
-    y1 -= gap
+    y0 = a - _extent(above[max(0, y_max - half_max) : a][::-1])
+    y1 = b + _extent(above[b + 1 : y_max + half_max + 1])
     y0 = max(0, min(y0, y_max - half_min))
     y1 = min(n - 1, max(y1, y_max + half_min))
-    return RowSegment(y_max=y_max, core=(a, b), interval=(y0, y1), prominence=prominence)
+    return RowSegment(
+        y_max=y_max, core=(a, b), interval=(y0, y1), prominence=prominence, shear=shear, x_ref=x_ref
+    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -292,25 +344,27 @@ def _tail_extent(
     rows (gaps of up to two rows bridged)."""
     height = mask.shape[0]
     y_lo, y_hi = max(0, y_max - half_max), min(height - 1, y_max + half_max)
-    occ = mask[y_lo : y_hi + 1, cols[0] : cols[1] + 1].max(axis=1) > 0
-
-    def walk(start: int, step: int) -> int:
-        i, last, miss = start, start, 0
-        while 0 <= i + step < occ.size:
-            i += step
-            if occ[i]:
-                last, miss = i, 0
-            else:
-                miss += 1
-                if miss > 2:
-                    break
-        return last
-
+    occ = cv2.reduce(mask[y_lo : y_hi + 1, cols[0] : cols[1] + 1], 1, cv2.REDUCE_MAX).ravel() > 0
     a = min(max(core[0] - y_lo, 0), occ.size - 1)
     b = min(max(core[1] - y_lo, 0), occ.size - 1)
-    top, bottom = walk(a, -1), walk(b, 1)
+    top = a - _extent(occ[:a][::-1])
+    bottom = b + _extent(occ[b + 1 :])
     i_max = y_max - y_lo
     return i_max - top, bottom - i_max
+
+
+def _strength(weight: np.ndarray, mask: np.ndarray, rows: RowSegment, cols: tuple[int, int], y0: int, y1: int) -> float:
+    """Σ weight over the mask's pixels in sheared-frame rows y0…y1 of columns ``cols`` (the weight is in
+    the unsheared frame: each column is read at its own shift)."""
+    h = weight.shape[0]
+    total = 0.0
+    for x in range(cols[0], cols[1] + 1):
+        d = int(round((x - rows.x_ref) * rows.shear)) if rows.shear else 0
+        lo, hi = max(0, y0 + d), min(h - 1, y1 + d)
+        if hi >= lo:
+            m = mask[y0 + (lo - y0 - d) : y0 + (hi - y0 - d) + 1, x]
+            total += float(np.dot(m.astype(np.float32), weight[lo : hi + 1, x]))
+    return total
 
 
 def segment_columns(
@@ -364,8 +418,10 @@ def segment_columns(
             if not h_lo <= 2 * half + 1 <= h_hi:
                 continue
             y0, y1 = max(0, rows.y_max - half), min(height - 1, rows.y_max + half)
-            sub = mask[y0 : y1 + 1, c0 : c1 + 1]
-            strength = float((sub * weight[y0 : y1 + 1, c0 : c1 + 1]).sum()) if weight is not None else float(sub.sum())
+            if weight is not None:
+                strength = _strength(weight, mask, rows, (c0, c1), y0, y1)
+            else:
+                strength = float(mask[y0 : y1 + 1, c0 : c1 + 1].sum())
             key = (tier, centred, strength)
             if key > best_key:
                 best, best_key = (c0, c1, half, strength, tier), key
@@ -396,17 +452,18 @@ def segment_columns(
     body_len = plateau[1] - plateau[0] + 1
     if body_len < min_len:
         return Rejection("columns", f"no body plateau beside the tail: {body_len} px < {min_len:.1f} px")
-    cover = float(np.mean(h_body[plateau[0] : plateau[1] + 1] >= 1.0))
+    cover = float(np.count_nonzero(h_body[plateau[0] : plateau[1] + 1] >= 1.0)) / body_len
     if cover < 0.5:
         return Rejection("columns", f"body plateau only {100 * cover:.0f} % occupied")
     t0, t1 = rows.y_max - half, rows.y_max + half
     # the slope test: within δ rows either side of the body line, the tail's own histogram (rows of the
     # tail columns) is a flat plateau
-    h_tail = mask[:, c0 : c1 + 1].sum(axis=1, dtype=np.int64).astype(np.float64)
+    h_tail = cv2.reduce(mask[:, c0 : c1 + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.float64)
     delta = max(2, round(cfg.delta_frac * half))
     up_side = h_tail[max(t0, a - 1 - delta) : max(t0, a - 1)]
     down_side = h_tail[min(t1, b + 2) : min(t1, b + 1 + delta) + 1]
-    level = float(np.median(np.concatenate((up_side, down_side)))) if up_side.size + down_side.size else 0.0
+    both = np.concatenate((up_side, down_side))
+    level = float(np.partition(both, both.size // 2)[both.size // 2]) if both.size else 0.0
     s_up, s_down = _ls_slope(up_side), _ls_slope(down_side)
     limit = (cfg.m_min * level + 3.0) / delta
     if abs(s_up) >= limit or abs(s_down) >= limit:
@@ -424,7 +481,8 @@ def segment_columns(
         )
     x0, x1 = min(plateau[0], c0), max(plateau[1], c1)
     m = cfg.border_margin_px
-    if x0 < m or x1 > width - 1 - m or t0 < m or t1 > height - 1 - m:
+    xt = 0.5 * (c0 + c1)
+    if x0 < m or x1 > width - 1 - m or rows.unshear_row(t0, xt) < m or rows.unshear_row(t1, xt) > height - 1 - m:
         return Rejection("columns", "fish touching the image border")
     return ColumnSegment(
         plateau=plateau,
@@ -437,27 +495,72 @@ def segment_columns(
     )
 
 
+def shear_angles(cfg: SegmentConfig) -> tuple[float, ...]:
+    """tan φ of the projection directions tried, 0 first: φ = k·``shear_max_deg``/``shear_steps``."""
+    n = cfg.shear_steps
+    if n <= 0 or cfg.shear_max_deg <= 0:
+        return (0.0,)
+    out = [0.0]
+    for k in range(1, n + 1):
+        t = math.tan(math.radians(cfg.shear_max_deg * k / n))
+        out += [t, -t]
+    return tuple(out)
+
+
+def shear_image(image: np.ndarray, shear: float, x_ref: float) -> np.ndarray:
+    """``out[y, x] = image[y + (x − x_ref)·shear, x]`` (nearest row, zero outside): H×W, same dtype.
+    (Rounding at exact half-rows may differ from :func:`sheared_histograms` by one row.)"""
+    if shear == 0.0:
+        return image
+    h, w = image.shape
+    m = np.array([[1.0, 0.0, 0.0], [shear, 1.0, -x_ref * shear]], dtype=np.float64)
+    return cv2.warpAffine(
+        image, m, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+    )
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """Stage 4's result: rows and columns, and the (sheared) mask they refer to."""
+
+    rows: RowSegment
+    cols: ColumnSegment
+    mask: np.ndarray
+    """The H×W 0/1 mask in the rows' sheared frame (the input mask when the shear is 0)."""
+
+
 def segment(
     mask: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig, weight: np.ndarray | None = None
-) -> tuple[RowSegment, ColumnSegment] | Rejection:
+) -> Segmentation | Rejection:
     """Stage 4 on an H×W 0/1 mask: try the strongest body-line spikes until one yields a fish.
 
-    Returns the first candidate's rows and columns, or the rejection of the strongest candidate.
+    H_v is taken along each direction of :func:`shear_angles` (rows, and slightly tilted rows, so that a
+    body line seen away from the horizon still projects to a spike); candidates of all directions are
+    tried strongest first. Returns the first that passes both projections, or the rejection of the
+    strongest candidate. ``weight`` (H×W float32, unsheared; the Gabor response) ranks tail spikes.
     """
-    h_v = vertical_histogram(mask)
-    cands = spike_candidates(h_v, prior, cfg)
+    x_ref = 0.5 * (mask.shape[1] - 1)
+    shears = shear_angles(cfg)
+    h_all = sheared_histograms(mask, shears, x_ref)
+    cands = _candidates(h_all, prior, cfg)
     if not cands:
         return Rejection("rows", "no body-line spike in the vertical histogram H_v")
     first: Rejection | None = None
-    for y, prom in cands:
-        rows = segment_rows(h_v, y, prom, prior, cfg)
+    sheared: dict[int, np.ndarray] = {}
+    for prom, i, y in cands:
+        t = shears[i]
+        if i not in sheared:
+            sheared[i] = shear_image(mask, t, x_ref)
+        m = sheared[i]
+        h_v = vertical_histogram(m) if t != 0.0 else h_all[i]
+        rows = segment_rows(h_v, y, prom, prior, cfg, t, x_ref)
         if isinstance(rows, Rejection):
             first = first or rows
             continue
-        cols = segment_columns(mask, rows, prior, cfg, weight)
+        cols = segment_columns(m, rows, prior, cfg, weight)
         if isinstance(cols, Rejection):
             first = first or cols
             continue
-        return rows, cols
+        return Segmentation(rows=rows, cols=cols, mask=m)
     assert first is not None
     return first

@@ -106,8 +106,10 @@ def replay(
     with_inputs: bool = False,
     keep_outputs: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    tap: Callable[[lf.LogMessage], None] | None = None,
 ) -> ReplayResult:
-    """Replay one log (or one split series, in order) into ``out``."""
+    """Replay one log (or one split series, in order) into ``out``. ``tap`` sees every input message and
+    every replayed output (``--rerun`` streams them to a viewer)."""
     paths = [Path(p) for p in paths]
     cfg = config or log_config(paths) or RovlogConfig()
     res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg))
@@ -128,7 +130,7 @@ def replay(
 
     def all_messages() -> Iterator[lf.LogMessage]:
         for p, rep in zip(paths, reports, strict=True):
-            yield from lf.iter_log(p, topics=None if with_inputs else INPUT_TOPICS, report=rep)
+            yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep)
 
     state = pipeline.initial_state(cfg)
     camera = None
@@ -157,6 +159,9 @@ def replay(
         for topic, data in output_messages(seq, outp, inputs):
             writer.write(topic, frame.log_time, frame.log_time, seq, data)
             res.outputs += 1
+            if tap is not None:
+                schema = lf.JSON_OUTPUT_TOPICS[topic].schema_name
+                tap(lf.LogMessage(topic, schema, "json", frame.log_time, frame.log_time, seq, data))
             if keep_outputs:
                 res.replayed[(topic, seq)] = data
         c = outp.control
@@ -167,6 +172,8 @@ def replay(
     for m in lf.in_log_order(all_messages()):
         total += 1
         topic = m.topic
+        if tap is not None and topic not in live_topics:
+            tap(m)
         if t_first is None:
             t_first = m.log_time
         if pending is not None and m.log_time > pending.log_time:

@@ -50,11 +50,11 @@ def group_inputs(paths: list[Path]) -> list[list[Path]]:
 
 
 def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None, end_s: float | None,
-             with_inputs: bool, check: bool, progress: bool = False) -> dict[str, Any]:  # fmt: skip
+             with_inputs: bool, check: bool, progress: bool = False, tap: Any = None) -> dict[str, Any]:  # fmt: skip
     t0 = time.perf_counter()
     bar = _ProgressBar(job.inputs[0].name, frame_count(job.inputs)) if progress else None
     res = replay(job.inputs, job.out, config=config, start_s=start_s, end_s=end_s, with_inputs=with_inputs,
-                 keep_outputs=check, progress=bar.update if bar else None)  # fmt: skip
+                 keep_outputs=check, progress=bar.update if bar else None, tap=tap)  # fmt: skip
     if bar:
         bar.close(res.frames)
     div = first_divergence(res) if check and res.had_live_outputs else None
@@ -88,14 +88,17 @@ def run_jobs(
     workers: int = 1,
     engine: str = "local",
     progress: bool = False,
+    tap: Any = None,
 ) -> list[dict[str, Any]]:
     args = [(j, config, start_s, end_s, with_inputs, check) for j in jobs]
     if engine == "ray":
         return _run_ray(args)
     if engine != "local":
         raise ValueError(f"unknown engine {engine!r} (local or ray)")
+    if tap is not None and (len(jobs) > 1 or engine != "local"):
+        raise ValueError("--rerun streams one replay at a time: give one log (or one split series), local engine")
     if workers <= 1 or len(jobs) == 1:
-        return [_run_one(*a, progress=progress) for a in args]
+        return [_run_one(*a, progress=progress, tap=tap) for a in args]
     with ProcessPoolExecutor(max_workers=workers) as pool:
         return list(pool.map(_run_tuple, args))
 

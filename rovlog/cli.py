@@ -15,8 +15,12 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from rovlog.version import git_commit, software_version
+
+if TYPE_CHECKING:
+    from replay.view import LiveView
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -174,7 +178,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_FAILED if result.write_errors else EXIT_OK
 
 
-def _live_view(args: argparse.Namespace, name: str, has_truth: bool) -> object | None:
+def _live_view(args: argparse.Namespace, name: str, has_truth: bool) -> LiveView | None:
     if not (args.rerun or args.rerun_save):
         return None
     from replay.view import LiveView
@@ -240,14 +244,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
     else:
         jobs = [ReplayJob(groups[0], out)]
     show = sys.stderr.isatty() and not args.quiet
+    from recorder.logformat import TOPIC_TRUTH, log_topics
+
+    streaming = args.rerun or args.rerun_save
+    has_truth = bool(streaming) and TOPIC_TRUTH in log_topics(groups[0][0])
+    live_view = _live_view(args, f"replay-{groups[0][0].stem}", has_truth=has_truth)
     try:
         summaries = run_jobs(
             jobs, config=config, start_s=args.start, end_s=args.end, with_inputs=args.with_inputs,
             check=args.check, workers=args.jobs, engine=args.engine, progress=show,
+            tap=live_view.feed if live_view is not None else None,
         )  # fmt: skip
     except (RecorderError, ValueError) as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
+    finally:
+        if live_view is not None:
+            live_view.close()
     status = EXIT_OK
     for s in summaries:
         for problem in s["problems"]:
@@ -384,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_r.add_argument("--engine", choices=("local", "ray"), default="local")
     p_r.add_argument("--with-inputs", action="store_true", help="copy the inputs into the output too")
     p_r.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_rerun_flags(p_r)
     p_r.set_defaults(func=cmd_replay)
 
     p_c = sub.add_parser("compare", help="compare two runs' outputs frame by frame")

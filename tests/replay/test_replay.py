@@ -214,3 +214,14 @@ def test_run_streams_the_views_live(sim: SimProcess, tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     ents = rrd_entities(rrd)
     assert "/world/vehicle/camera/image" in ents and "/plots/range/run/estimate" in ents
+
+
+def test_replay_streams_the_views(run_log: Path, tmp_path: Path) -> None:
+    from tests.replay.test_view import rrd_entities
+
+    rrd = tmp_path / "replay.rrd"
+    r = rovlog("replay", str(run_log), "--out", str(tmp_path / "o.mcap"), "--rerun-save", str(rrd), "--quiet")
+    assert r.returncode == 0, r.stderr
+    ents = rrd_entities(rrd)
+    assert "/world/vehicle/camera/image" in ents and "/plots/range/run/estimate" in ents
+    assert "/world/vehicle/camera/image/features" in ents
