@@ -89,7 +89,7 @@ def main() -> None:
         cam = camera_model(NOMINAL_PRO_CAMERA)
         t0 = time.perf_counter()
         for m in frames:
-            estimate(lf.decode_image(m.schema_name, m.data), cam, cfg.estimator)
+            estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator)
         t_est = time.perf_counter() - t0
         t0 = time.perf_counter()
         res = replay([log], dd / "out.mcap")

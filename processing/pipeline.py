@@ -23,7 +23,7 @@ from processing.observation import Observation
 class FrameInput:
     t_ns: int  # the frame's receive time (its log_time)
     frame_seq: int
-    image: np.ndarray | None  # H×W×3 uint8 BGR; None: the live loop skipped this frame (it was late)
+    image: np.ndarray | None  # H×W uint8 grey (or H×W×3 BGR); None: the live loop skipped this frame
     heading_deg: float | None = None
     depth_m: float | None = None
     manual: controller.ManualCommand | None = None

@@ -37,7 +37,7 @@ Time: dt ≤ 0 (a repeated or backwards timestamp) is treated as 0 — no predic
 goes backwards, and such a measurement is applied at the filter's current time.
 
 :func:`step` is pure and deterministic: the state is an immutable value (its arrays are read-only copies);
-a filterpy ``KalmanFilter`` is built from it for each step and read back.
+filterpy's functional Kalman equations (``filterpy.kalman.predict``, ``update``) are applied to it in each step.
 """
 
 from __future__ import annotations
@@ -49,7 +49,8 @@ from typing import Any, Literal
 
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
-from filterpy.kalman import KalmanFilter
+from filterpy.kalman import predict as kalman_predict
+from filterpy.kalman import update as kalman_update
 
 from processing.observation import Observation
 
@@ -357,10 +358,11 @@ class TrackOutput:
     def to_json_dict(self) -> dict[str, Any]:
         """Plain ``str``/``int``/``float``/``bool``/None values; a non-finite float becomes None."""
         out: dict[str, Any] = {}
-        for key, value in asdict(self).items():
+        for f in fields(self):
+            value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 value = None
-            out[key] = value
+            out[f.name] = value
         return out
 
 
@@ -429,14 +431,6 @@ def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[n
     return x, P
 
 
-def _kalman(x: np.ndarray, P: np.ndarray) -> KalmanFilter:
-    kf = KalmanFilter(dim_x=6, dim_z=3)
-    kf.x = np.array(x, dtype=float).reshape(6, 1)
-    kf.P = np.array(P, dtype=float)
-    kf.H = np.array(_H)
-    return kf
-
-
 def _finite(*arrays: np.ndarray) -> bool:
     return all(bool(np.all(np.isfinite(a))) for a in arrays)
 
@@ -469,18 +463,16 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
                 n_drops += 1
             hits, confirmed = 0, False
 
-    # 2. Predict (one filterpy filter per step, built from the state and read back).
-    kf: KalmanFilter | None = None
-    if hits > 0:
-        kf = _kalman(x, P)
-        if dt > 0.0:
-            kf.predict(F=_transition(dt), Q=_process_noise(dt, cfg.accel_psd_m2ps3))
-            x_pred, P_pred = kf.x.reshape(6), 0.5 * (kf.P + kf.P.T)
-            if _finite(x_pred, P_pred):
-                x, P = x_pred, P_pred
-                kf.P = P.copy()
-            else:  # only on overflow: never let a non-finite value into the state
-                hits, confirmed, kf = 0, False, None
+    # 2. Predict with filterpy's functional Kalman equations (pure: arrays in, arrays out):
+    #    x⁻ = F x,  P⁻ = F P Fᵀ + Q.
+    have_filter = hits > 0
+    if have_filter and dt > 0.0:
+        x_pred, P_pred = kalman_predict(x, P, F=_transition(dt), Q=_process_noise(dt, cfg.accel_psd_m2ps3))
+        x_pred, P_pred = np.asarray(x_pred, dtype=float).reshape(6), 0.5 * (P_pred + P_pred.T)
+        if _finite(x_pred, P_pred):
+            x, P = x_pred, P_pred
+        else:  # only on overflow: never let a non-finite value into the state
+            hits, confirmed, have_filter = 0, False, False
 
     # 3. Measurement.
     meas = _measurement(inputs.observation, cfg)
@@ -488,8 +480,8 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     d2: float | None = None
     if meas is not None:
         z, R = meas
-        start_new = kf is None
-        if kf is not None:
+        start_new = not have_filter
+        if have_filter:
             # Innovation y = z − Hx, S = HPHᵀ + R, d² = yᵀS⁻¹y (H selects the position).
             y = z - x[:3]
             S = P[:3, :3] + R
@@ -499,8 +491,9 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
             except np.linalg.LinAlgError:
                 d2 = math.inf
             if math.isfinite(d2) and d2 <= cfg.gate_chi2:
-                kf.update(z.reshape(3, 1), R=R)
-                x_upd, P_upd = kf.x.reshape(6), 0.5 * (kf.P + kf.P.T)
+                # K = P⁻Hᵀ S⁻¹, x = x⁻ + K y, P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's Joseph form)
+                x_upd, P_upd = kalman_update(x, P, z, R, H=_H)
+                x_upd, P_upd = np.asarray(x_upd, dtype=float).reshape(6), 0.5 * (P_upd + P_upd.T)
                 if _finite(x_upd, P_upd):
                     x, P = x_upd, P_upd
                     hits += 1

@@ -128,7 +128,7 @@ class LiveRunner(Recorder):
         self._camera = camera_model(self.calibration)
         self._state = pipeline.initial_state(rovlog_config)
         # build the estimator's kernels and caches now, not on the first frame of the dive
-        warm = np.zeros((self._camera.height, self._camera.width, 3), np.uint8)
+        warm = np.zeros((self._camera.height, self._camera.width), np.uint8)
         pipeline.step(self._state, pipeline.FrameInput(0, -1, warm), rovlog_config, self._camera)
         self._pending: list[tuple[Frame, bytes | None]] = []
         self._mail_cond = threading.Condition()
@@ -215,7 +215,7 @@ class LiveRunner(Recorder):
         """One step of the fold. Skipped frames (``data`` None) step the tracker and controller without an image."""
         skipped = data is None
         inputs, heading, depth_m, stop, manual = self._inputs_for(frame.t_ns)
-        image = None if data is None else lf.decode_image(self.codec.spec.schema_name, data)
+        image = None if data is None else lf.decode_grey(self.codec.spec.schema_name, data)
         step_in = pipeline.FrameInput(
             t_ns=frame.t_ns, frame_seq=frame.seq, image=image, heading_deg=heading, depth_m=depth_m,
             manual=manual, stop=stop,

@@ -150,7 +150,7 @@ def replay(
         heading, depth_m, manual, stop, inputs = _frame_inputs(frame, group_inputs.pop(seq, None), compass, depth)
         skipped = seq in group_skipped
         group_skipped.discard(seq)
-        image = None if skipped else lf.decode_image(frame.schema_name, frame.data)
+        image = None if skipped else lf.decode_grey(frame.schema_name, frame.data)
         step_in = pipeline.FrameInput(frame.log_time, seq, image, heading, depth_m, manual, stop)
         state, outp = pipeline.step(state, step_in, cfg, camera)
         res.frames += 1
