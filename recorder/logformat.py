@@ -22,7 +22,7 @@ import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, BinaryIO, NamedTuple
 
 import cv2
 import lz4.frame
@@ -34,7 +34,6 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import InvalidMagic
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from hwlink.camera_model import CameraIntrinsics
@@ -530,11 +529,42 @@ def check_version(path: str, metadata: Mapping[str, str]) -> None:
         raise IncompatibleLogVersion(path, str(found), LOG_FORMAT_VERSION)
 
 
-def _stream_offset(reader: StreamReader, fallback: int) -> int:
-    """Bytes the stream reader has consumed so far (its data stream keeps the count)."""
-    stream = getattr(reader, "_stream", None)
-    count = getattr(stream, "count", None)
-    return int(count) if isinstance(count, int) else fallback
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_TOP_LEVEL: Mapping[int, Any] = {0x06: Chunk, 0x03: Schema, 0x04: Channel, 0x0C: Metadata, 0x02: Footer}
+_OP_FOOTER = 0x02
+
+
+def _records(f: BinaryIO, size: int, pos: list[int]) -> Iterator[Any]:
+    """Top-level records in file order: the ones a reader of messages needs (chunks, schemas, channels,
+    messages, metadata, footer) are parsed; indexes and statistics are skipped unread (parsing mcap's
+    message indexes costs as much as the messages themselves). ``pos[0]`` is the end of the last whole
+    record. Raises on the first damaged or missing byte."""
+    if f.read(8) != MCAP_MAGIC:
+        raise InvalidMagic(0)
+    pos[0] = 8
+    while True:
+        head = f.read(9)
+        if len(head) < 9:
+            raise LogFormatError("record", "end of file before the footer" if not head else "record header cut")
+        op, length = _RECORD_HEAD.unpack(head)
+        if length > RECORD_SIZE_LIMIT:
+            raise LogFormatError("record", f"length {length} of opcode 0x{op:02x} is beyond any real record")
+        cls = _TOP_LEVEL.get(op)
+        if cls is None and op != _OP_MESSAGE:
+            if pos[0] + 9 + length > size:
+                raise LogFormatError("record", f"opcode 0x{op:02x} record cut by the end of the file")
+            f.seek(length, io.SEEK_CUR)
+            pos[0] += 9 + length
+            continue
+        body = f.read(length)
+        if len(body) < length:
+            raise LogFormatError("record", f"opcode 0x{op:02x} record cut by the end of the file")
+        stream = ReadDataStream(io.BytesIO(body))
+        record = Message.read(stream, length) if op == _OP_MESSAGE else cls.read(stream)
+        pos[0] += 9 + length
+        yield record
+        if op == _OP_FOOTER:
+            return
 
 
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
@@ -599,8 +629,8 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
     heads: dict[int, tuple[str, str, str]] = {}  # channel id → (topic, schema name, encoding)
     with open(path, "rb") as f:
         size = os.fstat(f.fileno()).st_size
-        reader = StreamReader(f, emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT)
-        records = reader.records
+        pos = [0]
+        records = _records(f, size, pos)
         good_offset = 0
         first = True
         while True:
@@ -618,7 +648,7 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
                 )
                 break
             first = False
-            good_offset = _stream_offset(reader, good_offset)
+            good_offset = pos[0]
             if isinstance(record, Chunk):
                 try:
                     inner = _chunk_records(record)
