@@ -234,6 +234,9 @@ class SegmentConfig:
     tail_max_height_frac: float = 2.2
     """Largest tail spike (rows) as a fraction of the tail height expected from the plateau length
     (the plateau can be fragmented, so it may be much shorter than the body line)."""
+    tail_rank_by_tier: bool = True
+    """Rank tail candidates first by how well they end above and below the body line, then by strength
+    (False: by strength first)."""
     second_tail_ratio: float = 0.7
     """A spike of plausible height at the other plateau end at least this fraction of the tail spike's
     strength (Gabor response summed over its pixels) is a second tail: the frame is rejected."""
@@ -249,6 +252,12 @@ class FeatureConfig:
     """A tail line farther than this from vertical is rejected."""
     max_body_tilt_deg: float = 20.0
     """A body line farther than this from horizontal is rejected."""
+    tail_search_frac: float = 0.15
+    """The tail band is looked for within this fraction of the body line's length past its rear end (the
+    band is 5–10 % of it past the end on a bass); where that misses the tail spike, the spike's columns."""
+    tilt_deadband_deg: float = 3.0
+    """The tail band is taken as vertical (a camera without roll) unless both of its slope estimates tilt
+    it the same way by more than this, degrees."""
     tail_centre_tol_frac: float = 0.1
     """A tail band whose mid-height is farther than this fraction of its height (+2 px) from the body
     line's extension is rejected (the band is centred on the body line)."""
@@ -259,6 +268,8 @@ class FeatureConfig:
     psf_sigma_px: float = 0.9
     """Standard deviation of the optics' point-spread function (Gaussian), used to correct the measured
     thickness of thin lines (the simulator: 0.8 px blur plus texture resampling)."""
+    body_columns: int = 120
+    """Columns sampled along the body line at most (every k-th column of a longer line)."""
     min_body_columns: int = 8
     """Fewest full-resolution columns with a valid band profile for a thickness measurement."""
 
@@ -267,22 +278,24 @@ class FeatureConfig:
 class PositionConfig:
     """Stage 6 (§5, eqs. 10–14): feature scaling, fusion, pinhole geometry and error propagation."""
 
-    sigma_u_px: float = 0.6
+    sigma_u_px: float = 0.45
     """Standard deviation of the centre point's u, px."""
     sigma_u_frac: float = 0.004
-    """Further standard deviation of u per pixel of body-line length (end-point and perspective
-    errors grow with the line's image length); combined in quadrature with ``sigma_u_px``."""
-    sigma_v_px: float = 0.5
+    """Further standard deviation of u per pixel of body-line length (end-point errors grow with the
+    line's image length); combined in quadrature with ``sigma_u_px`` and the aspect's perspective term
+    (see :mod:`processing.position`)."""
+    sigma_v_px: float = 0.35
     """Standard deviation of the centre point's v, px."""
     sigma_lt_px: float = 0.5
     """Standard deviation of the measured tail length l_t, px."""
-    sigma_lt_frac: float = 0.02
+    sigma_lt_frac: float = 0.01
     """Further relative standard deviation of l_t (quadrature)."""
     sigma_lb_px: float = 0.35
-    """Standard deviation of the measured body-line width l_b, px."""
+    """Standard deviation of the body line's measured edge separation, px; multiplied by the blur
+    correction's gain dw/ds (≥ 1, large for lines near the blur's size) for the width l_b."""
     sigma_lb_frac: float = 0.08
     """Further relative standard deviation of l_b (quadrature)."""
-    aspect_sd_deg: float = 12.0
+    aspect_sd_deg: float = 10.0
     """Spread of the fish's aspect (body axis from broadside) the covariance allows for, degrees
     (uniform within ±20° has an rms of 11.5°)."""
     tail_offset_m: float = 0.12

@@ -201,6 +201,10 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
     rows, cols, smask = seg.rows, seg.cols, seg.mask
     # stage 5 — features
     feats = feat.extract_features(grey, smask, level, rows, cols, cfg, plan.width_table)
+    if isinstance(feats, segment.Rejection) and cols.alternative is not None:
+        alt = feat.extract_features(grey, smask, level, rows, cols.alternative, cfg, plan.width_table)
+        if isinstance(alt, feat.Features):
+            feats, cols = alt, cols.alternative
     if trace is not None and tr is not None:
         tu, tv = feat.tail_centre_points(smask, cols.tail_rows, cols.tail)
         a, b = rows.core

@@ -11,13 +11,15 @@ Two steps:
    (eq. 10), to sub-pixel precision — the binary image at level ℓ quantises them to 2^ℓ pixels, which
    at 2 m is 8 % of the tail and 100 % of the body line's width:
 
-   * ``l_tail``: the tail band's height along the tail line, between the steepest intensity steps at its
-     top and bottom ends of the profile down the band's darkest column;
-   * ``l_body``: the body line's *width* (thickness), from the second moment of its intensity dip across
-     the line, corrected for the optics' blur: a bar of width w blurred by a Gaussian of σ has variance
-     w²/12 + σ², so w = √(12·(m₂/m₀ − σ²)), with m₀, m₂ the dip's zeroth and central second moments;
-   * the body line's two ends, where the dip's area falls to half its median, give the centre point
-     (the band's midpoint, the fish's centre point).
+   * the body line, re-centred on its intensity dip in each half (its slope and offset), its two ends
+     (where the line's darkness falls to half its median and stays there) and so the centre point, the
+     band's midpoint;
+   * ``l_body``, the body line's *width* (thickness): the distance between the extrema of the intensity
+     derivative across it, pooled over the central 60 % of the line at every sub-pixel phase the line's
+     slope offers, corrected for the optics' blur by :class:`WidthTable` (a thin line's edges merge);
+   * ``l_tail``, the tail band's height: the band's column is the centre of the darkest run of columns
+     just past the body line's rear end, in the upper and in the lower half of the tail; walking out
+     from the body line down that column, each end is the first significant dark→bright step.
 
 All coordinates returned are full-resolution pixels (u right, v down, pixel centres at integers).
 """
@@ -242,32 +244,53 @@ def tail_length(
 class WidthTable:
     """Edge separation s(w) of a dark bar of width w blurred by the optics (Gaussian σ) and measured as
     the distance between the extrema of its central-difference derivative: s ≈ w for w ≫ σ, and
-    s → 2·√(σ² + 1/3) as w → 0. Inverted by interpolation (:meth:`width`)."""
+    s → about 2.3σ as w → 0. Inverted by interpolation (:meth:`width`)."""
 
     w: np.ndarray
     s: np.ndarray
 
     def width(self, sep: float) -> tuple[float, float]:
-        """(w, dw/ds) for a measured separation (w = 0 below the separation of a vanishing bar)."""
-        if sep <= self.s[0]:
-            return 0.0, float((self.w[1] - self.w[0]) / max(self.s[1] - self.s[0], 1e-9))
+        """(w, dw/ds) for a measured separation; the gain dw/ds is a central difference over ±0.5 px of
+        separation. Below the separation of a vanishing bar the width is not resolved: w is floored at
+        half a pixel and the gain made large (the fusion then ignores the body line)."""
+        if sep <= float(self.s[0]) + 0.05:
+            return 0.5, 10.0
         w = float(np.interp(sep, self.s, self.w))
-        i = min(max(int(np.searchsorted(self.s, sep)), 1), self.s.size - 1)
-        return w, float((self.w[i] - self.w[i - 1]) / max(self.s[i] - self.s[i - 1], 1e-9))
+        w_lo = float(np.interp(sep - 0.5, self.s, self.w, left=0.0))
+        w_hi = float(np.interp(sep + 0.5, self.s, self.w))
+        return max(w, 0.5), max(w_hi - w_lo, 1.0)
 
 
 def width_table(psf_sigma_px: float, w_max: float = 60.0) -> WidthTable:
-    """The :class:`WidthTable` for a Gaussian point-spread function of ``psf_sigma_px``."""
-    sig = math.sqrt(psf_sigma_px**2 + 1.0 / 3.0)  # + the central difference over ±1 px (a 2-px box)
-    ws = np.linspace(0.0, w_max, 601)
-    x = np.linspace(0.0, w_max / 2.0 + 6.0 * sig, 4001)
-    d = np.exp(-((x[None, :] - ws[:, None] / 2.0) ** 2) / (2 * sig**2)) - np.exp(
-        -((x[None, :] + ws[:, None] / 2.0) ** 2) / (2 * sig**2)
+    """The :class:`WidthTable` for a Gaussian point-spread function of ``psf_sigma_px``.
+
+    Exact to the grid: the blurred bar is P(x) = Φ((x + w/2)/σ) − Φ((x − w/2)/σ) (the running sum of
+    its derivative on a 0.02-px grid), the measured derivative is the central difference
+    (P(x + 1) − P(x − 1))/2, and s(w) the distance between its extrema. Beyond 12 px (≥ 6σ for the
+    defaults) s = w to within the grid, so the table continues linearly up to ``w_max``.
+    """
+    sig = psf_sigma_px
+    dx = 0.02
+    half = 6.0 + 8.0 * sig + 2.0
+    x = np.arange(-half, half + dx / 2, dx)
+    ws = np.arange(0.05, 12.0 + 1e-9, 0.05)
+    g = np.exp(-((x[None, :] + ws[:, None] / 2.0) ** 2) / (2 * sig**2)) - np.exp(
+        -((x[None, :] - ws[:, None] / 2.0) ** 2) / (2 * sig**2)
     )
-    sep = 2.0 * x[np.argmax(d, axis=1)]
-    sep = np.maximum.accumulate(sep)  # monotonic for the inversion
-    keep = np.concatenate(([True], np.diff(sep) > 1e-9))
-    return WidthTable(w=ws[keep], s=sep[keep])
+    prof = np.cumsum(g, axis=1) * (dx / (sig * math.sqrt(2.0 * math.pi)))
+    k = round(1.0 / dx)
+    d = np.zeros_like(prof)
+    d[:, k:-k] = 0.5 * (prof[:, 2 * k :] - prof[:, : -2 * k])
+    centre = x.size // 2
+    # P rises into the bar and falls out of it: the derivative's maximum is the leading edge, its
+    # minimum the trailing one
+    left = np.argmax(d[:, : centre + 1], axis=1)
+    right = centre + np.argmin(d[:, centre:], axis=1)
+    sep = np.maximum.accumulate((right - left) * dx)
+    ws_all = np.concatenate((ws, [w_max]))
+    sep_all = np.concatenate((sep, [sep[-1] + (w_max - ws[-1])]))
+    keep = np.concatenate(([True], np.diff(sep_all) > 1e-9))
+    return WidthTable(w=ws_all[keep], s=sep_all[keep])
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,11 +308,11 @@ class LineStrip:
     """Central differences down each column, (I(k+1) − I(k−1))/2 at rows row0 + 1 … row0 + m − 2: (n, m − 2)."""
 
     @staticmethod
-    def sample(grey: np.ndarray, fit: LineFit, u_lo: int, u_hi: int, half: int) -> LineStrip | None:
-        """Columns u_lo…u_hi (clipped to the frame), rows round(v_line(u)) ± half; None if a window would
-        leave the frame or no column is left."""
+    def sample(grey: np.ndarray, fit: LineFit, u_lo: int, u_hi: int, half: int, step: int = 1) -> LineStrip | None:
+        """Every ``step``-th column of u_lo…u_hi (clipped to the frame), rows round(v_line(u)) ± half; None
+        if a window would leave the frame or no column is left."""
         h, w = grey.shape
-        u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1)
+        u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1, step)
         if u.size == 0:
             return None
         r0 = np.rint(fit.slope * u + fit.intercept).astype(np.int64) - half
@@ -310,10 +333,11 @@ class LineStrip:
 
     def pooled_derivative(
         self, fit: LineFit, group: np.ndarray, n_groups: int, reach: float, bin_px: float = 0.25
-    ) -> tuple[np.ndarray, np.ndarray] | None:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """The derivative across the line, pooled per group of columns and binned by the sub-pixel offset
-        from ``fit``: ``(y, dI/dy)`` with bin centres y (nb,) in [−reach, reach] px and dI/dy
-        (n_groups, nb) in grey levels per px. ``group`` (n,) int gives each column's group (−1: unused).
+        from ``fit``: ``(y, dI/dy, filled)`` with bin centres y (nb,) in [−reach, reach] px, dI/dy
+        (n_groups, nb) in grey levels per px and ``filled`` (n_groups, nb) bool, the bins that received
+        samples. ``group`` (n,) int gives each column's group (−1: unused).
 
         Each column's central differences at offsets y = r − v_line(u) are averaged per ``bin_px`` bin;
         empty bins are filled by linear interpolation. Differencing removes each column's brightness;
@@ -334,31 +358,57 @@ class LineStrip:
             if int(has.sum()) < 3:
                 return None
             out[g] = np.interp(yc, yc[has], tot[g, has] / cnt[g, has])
-        return yc, out
+        return yc, out, cnt > 0
 
 
-def edge_separation(y: np.ndarray, d: np.ndarray, reach: float) -> tuple[float, float, float] | None:
+def _vertex(x: np.ndarray, y: np.ndarray) -> float:
+    """Abscissa of the vertex of the parabola through three points (any spacing); the middle x if flat."""
+    x0, x1, x2 = (float(v) for v in x)
+    y0, y1, y2 = (float(v) for v in y)
+    den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+    a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+    b = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / den
+    if a == 0.0:
+        return x1
+    return min(max(-b / (2.0 * a), x0), x2)
+
+
+def edge_separation(
+    y: np.ndarray, d: np.ndarray, reach: float, filled: np.ndarray | None = None
+) -> tuple[float, float, float] | None:
     """Top and bottom edges of a dark line from its derivative profile: the minimum of dI/dy (bright above
-    → dark) in [−reach, 1] and the maximum in [−1, reach] (sub-pixel, parabolic). Returns
-    ``(separation, y_top, edge contrast)`` or None."""
-    top = np.flatnonzero((y >= -reach) & (y <= 1.0))
-    bot = np.flatnonzero((y >= -1.0) & (y <= reach))
+    → dark) in [−reach, 1] and the maximum in [−1, reach], each refined by the parabola through it and its
+    nearest sampled neighbours (``filled`` bins only, so that a line sampled at a single sub-pixel phase
+    is not biased by the interpolation between its samples). Returns ``(separation, y_top, edge
+    contrast)`` or None."""
+    idx = np.flatnonzero(filled) if filled is not None else np.arange(y.size)
+    if idx.size < 5:
+        return None
+    yy, dd = y[idx], d[idx]
+    top = np.flatnonzero((yy >= -reach) & (yy <= 1.0))
+    bot = np.flatnonzero((yy >= -1.0) & (yy <= reach))
     if top.size < 3 or bot.size < 3:
         return None
-    it = int(top[np.argmin(d[top])])
-    ib = int(bot[np.argmax(d[bot])])
-    step = float(y[1] - y[0])
-    yt = float(y[0]) + step * _subpixel_peak(d, it)
-    yb = float(y[0]) + step * _subpixel_peak(d, ib)
+    it = int(top[np.argmin(dd[top])])
+    ib = int(bot[np.argmax(dd[bot])])
+    if it < 1 or ib < 1 or it > yy.size - 2 or ib > yy.size - 2:
+        return None
+    # the lobes of a blurred edge's derivative are near-Gaussian: the parabola through log|dI/dy| has its
+    # vertex at the peak with far less bias than the parabola through dI/dy when samples are 1 px apart
+    lt, lb = -dd[it - 1 : it + 2], dd[ib - 1 : ib + 2]
+    yt = _vertex(yy[it - 1 : it + 2], np.log(np.maximum(lt, 1e-6 * max(float(lt.max()), 1e-12))))
+    yb = _vertex(yy[ib - 1 : ib + 2], np.log(np.maximum(lb, 1e-6 * max(float(lb.max()), 1e-12))))
     if not yb > yt:
         return None
-    return yb - yt, yt, 0.5 * (float(d[ib]) - float(d[it]))
+    return yb - yt, yt, 0.5 * (float(dd[ib]) - float(dd[it]))
 
 
 def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
-    """Offsets of the darkest point of dark lines from their pooled derivative profiles ``d`` (k, nb) on
-    bins ``y`` (nb,): each profile is the running sum of its ``d``, detrended by a straight line through
-    its parts beyond ±``inner``; its minimum within ±``inner`` (parabola over ±1 px). float64 (k,)."""
+    """Offsets of the centre of dark lines from their pooled derivative profiles ``d`` (k, nb) on bins
+    ``y`` (nb,): each profile is the running sum of its ``d`` (the intensity, up to a constant),
+    detrended by the straight line through the mean levels of its parts beyond ±``inner``; the centre is
+    the centroid of the dip (detrended darkness) where it is deeper than half its maximum, around the
+    maximum within ±``inner`` — the middle of a wide flat-bottomed band as of a thin one. float64 (k,)."""
     step = float(y[1] - y[0])
     nb = y.size
     lo = int(np.searchsorted(y, -inner, side="left"))
@@ -366,23 +416,25 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
     if lo < 2 or nb - hi < 2 or hi - lo < 3:
         return None
     prof = np.cumsum(d, axis=1) * step
-    # detrend through the outer parts (two end blocks): a line through their means
     yl, yr = float(y[:lo].sum()) / lo, float(y[hi:].sum()) / (nb - hi)
     pl, pr = prof[:, :lo].sum(axis=1) / lo, prof[:, hi:].sum(axis=1) / (nb - hi)
     slope = (pr - pl) / (yr - yl)
-    det = prof[:, lo:hi] - (pl[:, None] + slope[:, None] * (y[lo:hi] - yl))
-    i_min = np.argmin(det, axis=1)
-    k = max(1, round(1.0 / step))
+    dip = (pl[:, None] + slope[:, None] * (y[lo:hi] - yl)) - prof[:, lo:hi]
+    yi = y[lo:hi]
     out = np.empty(d.shape[0])
     for r in range(d.shape[0]):
-        i = int(i_min[r])
-        off = 0.0
-        if i - k >= 0 and i + k < hi - lo:
-            a0, a1, a2 = float(det[r, i - k]), float(det[r, i]), float(det[r, i + k])
-            den = a0 - 2.0 * a1 + a2
-            if den > 0:
-                off = min(1.0, max(-1.0, 0.5 * (a0 - a2) / den))
-        out[r] = float(y[lo + i]) + off * k * step
+        row = dip[r]
+        i = int(np.argmax(row))
+        half = 0.5 * float(row[i])
+        if not half > 0:
+            return None
+        below = row < half
+        t = _first_true(below[:i][::-1])  # walking left from i − 1
+        a = 0 if t < 0 else i - t
+        t = _first_true(below[i:])
+        b = row.size if t < 0 else i + t
+        seg = row[a:b]
+        out[r] = float(np.dot(yi[a:b], seg) / seg.sum())
     return out
 
 
@@ -475,9 +527,10 @@ def extract_features(
     if tu.size < 2:
         return Rejection("features", "too few tail rows for a line fit")
     tail_fit_l = fit_line(tv, tu)
-    tilt_t = math.degrees(math.atan(tail_fit_l.slope))
-    if abs(tilt_t) > fc.max_tail_tilt_deg:
-        return Rejection("features", f"tail line {tilt_t:.1f}° from vertical (max {fc.max_tail_tilt_deg}°)")
+    # a steep eq. 9 line is clutter in the tail's columns, not a tilted tail: it then gives no slope (the
+    # band's own line, below, decides, and is rejected if it is far from vertical)
+    if abs(math.degrees(math.atan(tail_fit_l.slope))) > fc.max_tail_tilt_deg:
+        tail_fit_l = LineFit(0.0, float(tu.sum()) / tu.size, tail_fit_l.n, tail_fit_l.rms)
     a, b = rows.core
     brows = (max(0, a - 2), min(mask.shape[0] - 1, b + 2))
     bu, bv = body_centre_points(mask, brows, cols.plateau)
@@ -499,10 +552,11 @@ def extract_features(
         return Rejection("features", "body line too short")
     t_guess = length_guess * fish.body_width_m / fish.body_line_len_m
     reach = t_guess + 2.0 * fc.psf_sigma_px + 1.5
-    half = min(60, math.ceil(reach) + 2 * (1 << level) + 3)
+    half = min(60, math.ceil(reach) + (1 << level) + 2)
     ext = math.ceil(0.15 * length_guess) + 2 * (1 << level)
-    strip = LineStrip.sample(grey, body_fit, math.floor(p0f) - ext, math.ceil(p1f) + ext, half)
-    if strip is None or strip.u.size < fc.min_body_columns:
+    col_step = max(1, int(length_guess // fc.body_columns))
+    strip = LineStrip.sample(grey, body_fit, math.floor(p0f) - ext, math.ceil(p1f) + ext, half, col_step)
+    if strip is None or strip.u.size * col_step < fc.min_body_columns:
         return Rejection("features", "body line too close to the image border")
     uu = strip.u
     # re-centre the line on the band in each half of the plateau (the level-ℓ fit is good to a pixel or
@@ -528,21 +582,20 @@ def extract_features(
     # width: edge separation of the derivative pooled over the plateau's central 60 %, blur-corrected
     group = ((rel >= 0.2) & (rel <= 0.8)).astype(np.int64) - 1
     pooled = strip.pooled_derivative(body_fit, group, 1, reach)
-    edges = edge_separation(pooled[0], pooled[1][0], reach) if pooled is not None else None
+    edges = edge_separation(pooled[0], pooled[1][0], reach, pooled[2][0]) if pooled is not None else None
     if edges is None:
         return Rejection("features", "no edges across the body line")
-    sep = edges[0]
-    l_body, dw_ds = table.width(sep)
+    l_body, dw_ds = table.width(edges[0])
     # ends: where the line's darkness ½(I(v − r) + I(v + r)) − I(v) (linear shading cancels), smoothed
     # along the line, falls below half its median over the plateau's centre and stays below
-    r = max(2.0, 0.5 * max(l_body, sep) + 2.0 * fc.psf_sigma_px)
+    r = max(2.0, 0.5 * l_body + 2.0 * fc.psf_sigma_px)
     vline = body_fit.slope * uu + body_fit.intercept
     inside = (vline - r - strip.row0 >= 0) & (vline + r - strip.row0 <= strip.values.shape[1] - 1)
     if int(inside.sum()) < fc.min_body_columns:
         return Rejection("features", "body line profile out of its strip")
     c = 0.5 * (strip.at(vline - r) + strip.at(vline + r)) - strip.at(vline)
     c[~inside] = 0.0
-    k_s = max(3, 2 * round(0.015 * length_guess) + 1)
+    k_s = max(3, 2 * round(0.015 * length_guess / col_step) + 1)
     c = np.convolve(c, np.full(k_s, 1.0 / k_s), mode="same")
     centre_sel = (uu >= p0f + 0.25 * length_guess) & (uu <= p1f - 0.25 * length_guess)
     n_c = int(centre_sel.sum())
@@ -552,9 +605,9 @@ def extract_features(
     if not ref > 0:
         return Rejection("features", "no intensity dip along the body line")
     mid_i = int(np.flatnonzero(centre_sel)[n_c // 2])
-    persist = max(3, round(0.06 * length_guess))
-    u_left = float(uu[0]) + _walk_end(c, 0.5 * ref, mid_i, -1, persist)
-    u_right = float(uu[0]) + _walk_end(c, 0.5 * ref, mid_i, +1, persist)
+    persist = max(3, round(0.06 * length_guess / col_step))
+    u_left = float(uu[0]) + col_step * _walk_end(c, 0.5 * ref, mid_i, -1, persist)
+    u_right = float(uu[0]) + col_step * _walk_end(c, 0.5 * ref, mid_i, +1, persist)
     if u_right - u_left < fc.min_body_columns:
         return Rejection("features", "body line too short")
     u_c = 0.5 * (u_left + u_right)  # the centre point: the band's midpoint
@@ -571,9 +624,20 @@ def extract_features(
     # the band's line: in the upper and the lower half of the tail (the band is centred on the body
     # line's extension), the centre of the darkest run of columns — the band is the widest and darkest of
     # the tail's stripes
-    c_lo = max(0, math.floor(tail_cols_f[0]) - (1 << level))
-    c_hi = min(w - 1, math.ceil(tail_cols_f[1]) + (1 << level))
-    v_t = body_fit.at(0.5 * (tail_cols_f[0] + tail_cols_f[1]))
+    # the tail's stripes — searched where the band lies, just past the body line's rear end (within
+    # ``tail_search_frac`` of its length), inside the tail spike's columns (weed fronds beside the tail
+    # are no band)
+    c_lo = math.floor(tail_cols_f[0]) - (1 << level)
+    c_hi = math.ceil(tail_cols_f[1]) + (1 << level)
+    band_len0 = u_right - u_left
+    if cols.tail_on_right:
+        g_lo, g_hi = u_right - 0.02 * band_len0 - 2, u_right + fc.tail_search_frac * band_len0 + 2
+    else:
+        g_lo, g_hi = u_left - fc.tail_search_frac * band_len0 - 2, u_left + 0.02 * band_len0 + 2
+    if min(c_hi, g_hi) - max(c_lo, g_lo) >= 3:
+        c_lo, c_hi = max(c_lo, math.floor(g_lo)), min(c_hi, math.ceil(g_hi))
+    c_lo, c_hi = max(0, c_lo), min(w - 1, c_hi)
+    v_t = body_fit.at(0.5 * (c_lo + c_hi))
     pts = []
     for lo_f, hi_f in ((-0.35, -0.08), (0.08, 0.35)):
         r_lo = max(0, round(v_t + lo_f * l_in))
@@ -584,10 +648,14 @@ def extract_features(
         pts.append((c_lo + _dark_run_centre(colmean), 0.5 * (r_lo + r_hi)))
     (u_up, v_up), (u_dn, v_dn) = pts
     band_slope = (u_dn - u_up) / (v_dn - v_up) if v_dn > v_up else 0.0
-    # the band is vertical in the fish's plane, and so in the image of a camera without roll: the slope
-    # used is the median of 0, the two-block slope and the eq. 9 line's slope (two noisy measurements and
-    # the prior; a tilt both measurements agree on is kept)
-    band_slope = sorted((0.0, band_slope, tail_fit.slope))[1]
+    # the band is vertical in the fish's plane, and so in the image of a camera without roll: a tilt is
+    # used only when the two-block slope and the eq. 9 line's slope agree on it (same sign, both beyond
+    # ``tilt_deadband_deg``; the smaller of the two), else the band is taken as vertical
+    dead = math.tan(math.radians(fc.tilt_deadband_deg))
+    if band_slope * tail_fit.slope > 0 and min(abs(band_slope), abs(tail_fit.slope)) > dead:
+        band_slope = math.copysign(min(abs(band_slope), abs(tail_fit.slope)), band_slope)
+    else:
+        band_slope = 0.0
     if abs(math.degrees(math.atan(band_slope))) > fc.max_tail_tilt_deg:
         return Rejection("features", f"tail band {math.degrees(math.atan(band_slope)):.1f}° from vertical")
     u_mid, v_mid = 0.5 * (u_up + u_dn), 0.5 * (v_up + v_dn)

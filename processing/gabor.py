@@ -237,7 +237,7 @@ def separable_terms(
 
 
 def downsample(grey: np.ndarray, level: int) -> np.ndarray:
-    """H×W uint8 → (H >> ℓ)×(W >> ℓ) uint8 by 2^ℓ × 2^ℓ box averaging (``INTER_AREA``).
+    """H×W(×C) uint8 → (H >> ℓ)×(W >> ℓ)(×C) uint8 by 2^ℓ × 2^ℓ box averaging (``INTER_AREA``).
 
     Level-ℓ pixel (i, j) covers full-resolution pixels [2^ℓ i, 2^ℓ (i+1)) × [2^ℓ j, 2^ℓ (j+1)): its centre
     is at full-resolution coordinate 2^ℓ (i + ½) − ½ (:func:`level_to_full`).

@@ -8,31 +8,36 @@ Stage 3, :func:`threshold`: ``B = [R > τ]`` — H×W uint8 0/1 from the H×W fl
 Stage 4, rows (:func:`segment_rows`). The vertical histogram ``H_v(y) = Σ_x B(x, y)`` (row sums) of a
 broadside fish is a narrow spike — the horizontal body line — standing on a low plateau — the vertical
 tail band, which is centred on the body line and adds about its width to every row it spans —, itself on
-the smooth background curve (snow, weeds). The paper's steps, as implemented:
+the smooth background curve (snow, weeds, the fish's own outline). As implemented:
 
-* the peak (eq. 8): ``y_max`` = a row where H_v, summed over 3 rows, stands out from the mean of its
-  flanks by at least ``spike_min_frac`` of the shortest expected body line (the strongest few such
-  spikes are candidates, tried in turn);
+* the peak (eq. 8): ``y_max`` = a row where H_v, summed over 3 rows, stands out from the higher of the
+  mean counts of its two flanks by at least ``spike_min_frac`` of the shortest expected body line; the
+  strongest few such spikes are candidates, tried in turn. H_v is taken along five directions (rows, and
+  rows tilted by ±4°, ±8°, :func:`sheared_histograms`): a body line seen away from the horizon at an
+  aspect is tilted by perspective and would not project to a spike along the rows;
 * the tail interval (eq. 7): the rows around the spike whose count above the background (the median of
-  H_v) exceeds A = ``a_frac`` × the tail band's width at ``range_max_m`` — at least as tall as the
-  shortest expected tail, at most as tall as the tallest;
-* the slope test: on both flanks of the spike, over δ rows, the least-squares slope of H_v has magnitude
-  below ``m_min`` (a flat tail plateau, not a ramp of clutter);
-* rows outside the tail interval are removed.
+  H_v) exceeds A = ``a_frac`` × the tail band's width at ``range_max_m`` (gaps of two rows bridged) — at
+  least as tall as the shortest expected tail, at most as tall as the tallest; rows outside are removed;
+* the slope test (the paper's "tail found" test, on the tail's own rows, :func:`segment_columns`): over
+  δ rows either side of the body line, the least-squares slope of the tail columns' row counts is below
+  a limit set by ``m_min`` — the tail is a flat plateau, not a ramp of clutter.
 
 Stage 4, columns (:func:`segment_columns`). The horizontal histogram ``H_h(x) = Σ_{y ∈ interval} B(x, y)``
 (column sums over the tail interval) shows the tail as a spike (its height is the tail's in rows) and the
 body line as a plateau of constant small amplitude (its thickness) beside it. The body plateau is the
 longest run of columns occupied in the spike's core rows; the tail spike is searched at both of its ends
-(a fish swims left or right), the end with the stronger spike is the tail, and columns outside
-plateau ∪ spike are removed. Rejections: no plateau, no spike, a comparable spike at both ends (two
-tails), a tail height inconsistent with the plateau's length, a fish touching the image border.
+(a fish swims left or right): column groups whose count exceeds the plateau's by a third of the
+expected tail height, ranked by how well they end above and below the body line at equal distances
+(a tail band is centred on the body line and ends; a weed frond runs on) and then by their summed Gabor
+response. Columns outside plateau ∪ spike are removed. Rejections: no plateau, no spike, a comparable
+spike at both ends (two tails), a tail height inconsistent with the plateau's length, the slope test, a
+fish touching the image border (then no other interpretation of the same columns is accepted).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -76,6 +81,11 @@ class SegmentPrior:
     """Thickest expected body line (1.6 × ``body_width_m`` at ``range_min_m``)."""
     tail_per_body: float
     """Nominal tail height over body line length."""
+    flank_index: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
+        default=None, repr=False, compare=False
+    )
+    """Precomputed flank windows of :func:`spike_prominence` for the level's row count (read-only):
+    (lo_left, hi_left, lo_right, hi_right, 1/n_left, 1/n_right)."""
 
 
 def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> SegmentPrior:
@@ -83,7 +93,16 @@ def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> S
     fish = config.fish
     px = camera.fy / float(1 << level)
     sd_t = math.sqrt(fish.tail_len_var_cm2) / 100.0
+    rc, wf = max(1, math.ceil(1.6 * px * fish.body_width_m / fish.range_min_m / 2.0)) + 1, 6
+    n = camera.height >> level
+    y = np.arange(n)
+    lo_l, hi_l = np.maximum(y - rc - wf, 0), np.maximum(y - rc, 0)
+    lo_r, hi_r = np.minimum(y + rc + 1, n), np.minimum(y + rc + 1 + wf, n)
+    idx = (lo_l, hi_l, lo_r, hi_r, 1.0 / np.maximum(hi_l - lo_l, 1), 1.0 / np.maximum(hi_r - lo_r, 1))
+    for a in idx:
+        a.setflags(write=False)
     return SegmentPrior(
+        flank_index=idx,
         tail_width_min_px=px * fish.tail_band_width_m / fish.range_max_m,
         tail_half_min_px=0.5 * px * max(fish.tail_len_m - 3.0 * sd_t, 0.5 * fish.tail_len_m) / fish.range_max_m,
         tail_half_max_px=0.5 * px * (fish.tail_len_m + 3.0 * sd_t) / fish.range_min_m + 2.0,
@@ -95,10 +114,15 @@ def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> S
 
 @dataclass(frozen=True, slots=True)
 class Rejection:
-    """Why a frame has no fish: the stage (one of ``processing.observation.STAGES``) and a reason."""
+    """Why a frame has no fish: the stage (one of ``processing.observation.STAGES``) and a reason.
+
+    ``region`` (columns at level ℓ) is set when the rejection is about a fish that was found whole (it
+    touches the image border): any other interpretation of the same columns is rejected too.
+    """
 
     stage: str
     reason: str
+    region: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,9 +164,12 @@ class ColumnSegment:
     interval: tuple[int, int]
     """Columns kept: plateau ∪ tail spike; columns outside are removed."""
     tail_mass: float
-    """Σ H_h over the tail spike's columns."""
+    """The tail spike's strength (Gabor response summed over its pixels)."""
     other_mass: float
     """The same at the plateau's other end (0 if there is no spike there)."""
+    alternative: ColumnSegment | None = None
+    """The same plateau with the tail at its other end, when a weaker spike there also passes: stage 5
+    tries it if this one fails."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -202,13 +229,18 @@ def spike_prominence(h_v: np.ndarray, prior: SegmentPrior) -> np.ndarray:
     s3 = hv.copy()
     s3[:, 1:] += hv[:, :-1]
     s3[:, :-1] += hv[:, 1:]
-    rc, wf = _core_half(prior), 6
-    cum = np.concatenate((np.zeros((hv.shape[0], 1)), np.cumsum(hv, axis=1)), axis=1)
-    y = np.arange(n)
-    lo_l, hi_l = np.maximum(y - rc - wf, 0), np.maximum(y - rc, 0)
-    lo_r, hi_r = np.minimum(y + rc + 1, n), np.minimum(y + rc + 1 + wf, n)
-    left = (cum[:, hi_l] - cum[:, lo_l]) / np.maximum(hi_l - lo_l, 1)
-    right = (cum[:, hi_r] - cum[:, lo_r]) / np.maximum(hi_r - lo_r, 1)
+    cum = np.zeros((hv.shape[0], n + 1))
+    np.cumsum(hv, axis=1, out=cum[:, 1:])
+    fi = prior.flank_index
+    if fi is None or fi[0].size != n:
+        rc, wf = _core_half(prior), 6
+        y = np.arange(n)
+        lo_l, hi_l = np.maximum(y - rc - wf, 0), np.maximum(y - rc, 0)
+        lo_r, hi_r = np.minimum(y + rc + 1, n), np.minimum(y + rc + 1 + wf, n)
+        fi = (lo_l, hi_l, lo_r, hi_r, 1.0 / np.maximum(hi_l - lo_l, 1), 1.0 / np.maximum(hi_r - lo_r, 1))
+    lo_l, hi_l, lo_r, hi_r, inv_l, inv_r = fi
+    left = (cum[:, hi_l] - cum[:, lo_l]) * inv_l
+    right = (cum[:, hi_r] - cum[:, lo_r]) * inv_r
     prom = s3 - 3.0 * np.maximum(left, right)
     return prom.reshape(np.shape(h_v))
 
@@ -355,16 +387,13 @@ def _tail_extent(
 
 def _strength(weight: np.ndarray, mask: np.ndarray, rows: RowSegment, cols: tuple[int, int], y0: int, y1: int) -> float:
     """Σ weight over the mask's pixels in sheared-frame rows y0…y1 of columns ``cols`` (the weight is in
-    the unsheared frame: each column is read at its own shift)."""
+    the unsheared frame: each column is read at its own shift, clamped to the frame)."""
     h = weight.shape[0]
-    total = 0.0
-    for x in range(cols[0], cols[1] + 1):
-        d = int(round((x - rows.x_ref) * rows.shear)) if rows.shear else 0
-        lo, hi = max(0, y0 + d), min(h - 1, y1 + d)
-        if hi >= lo:
-            m = mask[y0 + (lo - y0 - d) : y0 + (hi - y0 - d) + 1, x]
-            total += float(np.dot(m.astype(np.float32), weight[lo : hi + 1, x]))
-    return total
+    xs = np.arange(cols[0], cols[1] + 1)
+    d = np.rint((xs - rows.x_ref) * rows.shear).astype(np.int64) if rows.shear else np.zeros(xs.size, np.int64)
+    ys = np.arange(y0, y1 + 1)[:, None]
+    src = np.minimum(np.maximum(ys + d[None, :], 0), h - 1)
+    return float((mask[ys, xs[None, :]] * weight[src, xs[None, :]]).sum())
 
 
 def segment_columns(
@@ -422,7 +451,9 @@ def segment_columns(
                 strength = _strength(weight, mask, rows, (c0, c1), y0, y1)
             else:
                 strength = float(mask[y0 : y1 + 1, c0 : c1 + 1].sum())
-            key = (tier, centred, strength)
+            if strength <= 0.0:
+                continue
+            key = (tier, centred, strength) if cfg.tail_rank_by_tier else (strength, tier, centred)
             if key > best_key:
                 best, best_key = (c0, c1, half, strength, tier), key
         return best
@@ -433,8 +464,10 @@ def segment_columns(
     if right is None and left is None:
         return Rejection("columns", f"no tail spike at either end of the body plateau ({p0}…{p1})")
 
-    def rank(t: tuple[int, int, int, float, int] | None) -> tuple[int, float]:
-        return (-1, -1.0) if t is None else (t[4], t[3])
+    def rank(t: tuple[int, int, int, float, int] | None) -> tuple[float, float]:
+        if t is None:
+            return (-1.0, -1.0)
+        return (float(t[4]), t[3]) if cfg.tail_rank_by_tier else (t[3], float(t[4]))
 
     on_right = rank(right) >= rank(left)
     tail = right if on_right else left
@@ -447,6 +480,34 @@ def segment_columns(
             "columns",
             f"two tail spikes (strengths {tail[3]:.0f} and {other_mass:.0f}) at both ends of the body",
         )
+    first = _finish(mask, rows, prior, cfg, (p0, p1), h_body, tail, on_right, other_mass)
+    if isinstance(first, Rejection) or other is None or other[4] < 1:
+        return first
+    # the other end, bounded at least on one side, as an alternative for stage 5 (weeds beside the tail
+    # can make the wrong end look the better one)
+    alt = _finish(mask, rows, prior, cfg, (p0, p1), h_body, other, not on_right, tail[3])
+    if isinstance(alt, Rejection):
+        return first
+    return replace(first, alternative=alt)
+
+
+def _finish(
+    mask: np.ndarray,
+    rows: RowSegment,
+    prior: SegmentPrior,
+    cfg: SegmentConfig,
+    run: tuple[int, int],
+    h_body: np.ndarray,
+    tail: tuple[int, int, int, float, int],
+    on_right: bool,
+    other_mass: float,
+) -> ColumnSegment | Rejection:
+    """The column segment for the tail spike ``tail`` at one end of the plateau run: the plateau beside
+    it, the slope test, the tail height check, the border check."""
+    height, width = mask.shape
+    a, b = rows.core
+    p0, p1 = run
+    min_len = cfg.plateau_min_frac * prior.body_len_min_px
     c0, c1, half = tail[0], tail[1], tail[2]
     plateau = (p0, min(p1, c0 - 1)) if on_right else (max(p0, c1 + 1), p1)
     body_len = plateau[1] - plateau[0] + 1
@@ -481,9 +542,11 @@ def segment_columns(
         )
     x0, x1 = min(plateau[0], c0), max(plateau[1], c1)
     m = cfg.border_margin_px
-    xt = 0.5 * (c0 + c1)
-    if x0 < m or x1 > width - 1 - m or rows.unshear_row(t0, xt) < m or rows.unshear_row(t1, xt) > height - 1 - m:
-        return Rejection("columns", "fish touching the image border")
+    # the frame's rows, seen in the sheared frame at the tail's columns (the shear moves them)
+    d = [round((x - rows.x_ref) * rows.shear) for x in (c0, c1)]
+    top, bottom = max(0, -min(d)), min(height, height - max(d)) - 1
+    if x0 < m or x1 > width - 1 - m or t0 < top + m or t1 > bottom - m:
+        return Rejection("columns", "fish touching the image border", (x0, x1))
     return ColumnSegment(
         plateau=plateau,
         tail=(c0, c1),
@@ -546,6 +609,7 @@ def segment(
     if not cands:
         return Rejection("rows", "no body-line spike in the vertical histogram H_v")
     first: Rejection | None = None
+    vetoes: list[Rejection] = []
     sheared: dict[int, np.ndarray] = {}
     for prom, i, y in cands:
         t = shears[i]
@@ -560,6 +624,11 @@ def segment(
         cols = segment_columns(m, rows, prior, cfg, weight)
         if isinstance(cols, Rejection):
             first = first or cols
+            if cols.region is not None:
+                vetoes.append(cols)
+            continue
+        veto = next((v for v in vetoes if v.region and v.region[0] <= cols.interval[1] and cols.interval[0] <= v.region[1]), None)
+        if veto is not None:  # the same fish, seen along another direction: still rejected
             continue
         return Segmentation(rows=rows, cols=cols, mask=m)
     assert first is not None
