@@ -238,6 +238,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
     if isinstance(pos, segment.Rejection):
         return _reject(pos)
     s = 1 << level
+    x_mid = 0.5 * (cols.interval[0] + cols.interval[1])  # the kept rows, as image rows at the fish's middle
     return Observation(
         found=True,
         tail_line=Line(feats.tail_top[0], feats.tail_top[1], feats.tail_bottom[0], feats.tail_bottom[1]),
@@ -251,7 +252,10 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
         bearing_deg=pos.bearing_deg,
         z_m=pos.z_m,
         cov=pos.cov,
-        row_interval=(rows.interval[0] * s, (rows.interval[1] + 1) * s - 1),
+        row_interval=(
+            round(s * float(rows.unshear_row(float(rows.interval[0]), x_mid))),
+            round(s * (float(rows.unshear_row(float(rows.interval[1]), x_mid)) + 1.0)) - 1,
+        ),
         col_interval=(cols.interval[0] * s, (cols.interval[1] + 1) * s - 1),
         centre_uv=feats.centre,
         d_tail_sd_m=math.sqrt(pos.var_tail_m2),
