@@ -93,6 +93,7 @@ class _Viewer:
         self.cal: Any = None
         self.vehicle = (0.0, 0.0, 0.0, 0.0)  # x, y, depth, heading
         self.truth_xyz: list[list[float]] = []
+        self.vehicle_xyz: list[list[float]] = []
         self.est_xyz: dict[str, list[list[float]]] = {}
 
     def log(self, path: str, item: Any, static: bool = False) -> None:
@@ -155,6 +156,8 @@ class _Viewer:
         if "x_m" in v:
             self.vehicle = (v["x_m"], v["y_m"], v["depth_m"], v["heading_deg"])
             self._vehicle_transform()
+            self.vehicle_xyz.append([v["x_m"], v["y_m"], v["depth_m"]])
+            self.log("world/vehicle_path", self.rr.LineStrips3D([self.vehicle_xyz[-1200:]], colors=[[90, 160, 255]]))
         rel = t.get("relative") or {}
         self.scalar("plots/range/truth", rel.get("range_m"))
         self.scalar("plots/bearing/truth", rel.get("bearing_deg"))

@@ -41,7 +41,7 @@ def test_view_of_a_recorded_log(tmp_path: Path) -> None:
     assert "Pinhole" in ents["/world/vehicle/camera"]
     assert "Transform3D" in ents["/world/vehicle"]
     for path in ("/plots/vehicle/heading", "/plots/vehicle/depth", "/plots/range/truth", "/plots/bearing/truth",
-                 "/plots/commands/run/port", "/plots/link/frames_ok", "/world/fish/truth",
+                 "/plots/commands/run/port", "/plots/link/frames_ok", "/world/fish/truth", "/world/vehicle_path",
                  "/world/vehicle/camera/image/truth"):  # fmt: skip
         assert path in ents, path
     assert "Scalars" in ents["/plots/range/truth"]
