@@ -252,23 +252,68 @@ def paper_worked_numbers(config: EstimatorConfig) -> None:
             print(f"      {item}")
 
 
-def swim(seed: int, duration_s: float = 60.0, rate_hz: float = 20.0) -> tuple[list[Any], list[RelativeTruth | None]]:
-    """A seeded swim: the simulator's wandering fish seen from a vehicle that holds still (no controller),
-    one frame per 1/rate_hz; returns the estimator's observations and the truths (None when the fish is
-    out of view). The lead feeds the observations to the tracker and passes its output to
-    :func:`evaluate`."""
+def swim(
+    seed: int, duration_s: float = 60.0, rate_hz: float = 20.0
+) -> tuple[list[Any], list[RelativeTruth | None], list[int], list[float]]:
+    """A seeded swim: the simulator's wandering fish, one frame per 1/rate_hz, seen from a vehicle that
+    follows it with the visual-servo controller fed the *true* relative position (so the fish stays in
+    view and what is measured is the estimator and the tracker, not the loop). Returns the estimator's
+    observations, the truths (None when the fish is out of view) and the frame times in ns."""
+    from processing import controller as ctl
+
     world = World(WorldConfig(seed=seed))
     renderer = Renderer(NOMINAL_PRO_CAMERA, seed=seed)
     plan = make_plan(EstimatorConfig(), CAMERA)
     obs: list[Any] = []
     truths: list[RelativeTruth | None] = []
-    stop = ThrusterCommand(0.0, 0.0, 0.0, 0.5)
-    for _ in range(int(duration_s * rate_hz)):
-        world.step(1.0 / rate_hz, stop)
+    times: list[int] = []
+    headings: list[float] = []
+    cstate = ctl.initial_state()
+    ccfg = ctl.ControllerConfig()
+    for k in range(int(duration_s * rate_hz)):
+        t_ns = k * round(1e9 / rate_hz)
         truth = relative_truth(world)
         obs.append(plan.estimate(renderer.render(world)))
         truths.append(truth if truth.fish_in_view else None)
-    return obs, truths
+        times.append(t_ns)
+        headings.append(world.vehicle.heading_deg)
+        target = ctl.Target("tracking", truth.range_m, truth.bearing_deg, truth.z_m) if truth.fish_in_view else None
+        cstate, out = ctl.step(cstate, ctl.ControlInput(t_ns, k, target, world.vehicle.heading_deg,
+                                                        world.vehicle.depth_m), ccfg)  # fmt: skip
+        world.step(1.0 / rate_hz, ThrusterCommand(out.port, out.starboard, out.vertical, 0.5))
+    return obs, truths, times, headings
+
+
+@dataclass(frozen=True)
+class _TrackAsObservation:
+    """A tracker output seen through :func:`evaluate`'s eyes: found while it has an estimate."""
+
+    found: bool
+    range_m: float
+    bearing_deg: float
+    z_m: float
+    cov: np.ndarray
+
+
+def track(observations: list[Any], times: list[int], headings: list[float]) -> list[_TrackAsObservation]:
+    """Stage 7 over a swim: the Kalman tracker fed each frame's observation at its timestamp, with the
+    vehicle's own turn (compass) taken out as the live pipeline does."""
+    from processing import tracker
+    from processing.controller import wrap_deg
+
+    state = tracker.initial_state()
+    out = []
+    for k, (o, t_ns) in enumerate(zip(observations, times, strict=True)):
+        if k:
+            state = tracker.ego_rotate(state, wrap_deg(headings[k] - headings[k - 1]))
+        state, r = tracker.step(state, tracker.TrackInput(t_ns, k, o))
+        has = r.status in ("tracking", "coasting") and r.range_m is not None
+        if has:
+            cov = np.diag([r.range_sd_m**2, r.bearing_sd_deg**2, r.z_sd_m**2])
+            out.append(_TrackAsObservation(True, r.range_m, r.bearing_deg, r.z_m, cov))
+        else:
+            out.append(_TrackAsObservation(False, math.nan, math.nan, math.nan, np.full((3, 3), np.nan)))
+    return out
 
 
 def main() -> None:
@@ -276,7 +321,7 @@ def main() -> None:
     ap.add_argument("--fish-frames", type=int, default=1000)
     ap.add_argument("--empty-frames", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--swims", type=int, default=0, help="also run N seeded 60 s swims (estimator only)")
+    ap.add_argument("--swims", type=int, default=3, help="seeded 60 s swims: estimator alone and after the tracker")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     config = EstimatorConfig()
@@ -316,11 +361,18 @@ def main() -> None:
     for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]):
         print(f"  {v:4d}  {k}")
     paper_worked_numbers(config)
-    # HOOK: the tracker's results on seeded 60 s swims. The lead adds, per swim, the tracker run over
-    # ``obs`` and evaluate(tracker_outputs_as_observations, truths, f"tracker, swim {seed}").
+    # the same after the Kalman filter (stage 7), on seeded 60 s swims
+    all_obs: list[Any] = []
+    all_trk: list[Any] = []
+    all_truths: list[RelativeTruth | None] = []
     for seed in range(args.swims):
-        s_obs, s_truths = swim(seed)
-        evaluate(s_obs, s_truths, f"estimator alone, seeded 60 s swim {seed}")
+        s_obs, s_truths, s_times, s_headings = swim(100 + seed)
+        all_obs += s_obs
+        all_trk += track(s_obs, s_times, s_headings)
+        all_truths += s_truths
+    if args.swims:
+        evaluate(all_obs, all_truths, f"estimator alone, {args.swims} seeded 60 s swims")
+        evaluate(all_trk, all_truths, f"after the Kalman tracker, the same {args.swims} swims")
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ class FrameInput:
 class PipelineState:
     track: tracker.TrackState
     control: controller.ControllerState
+    heading_deg: float | None = None  # the compass heading at the previous frame (ego-motion)
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,7 +61,11 @@ def step(
     state: PipelineState, inputs: FrameInput, config: RovlogConfig, camera: CameraModel
 ) -> tuple[PipelineState, FrameOutput]:
     obs = estimate(inputs.image, camera, config.estimator) if inputs.image is not None else None
-    track_state, track_out = tracker.step(state.track, tracker.TrackInput(inputs.t_ns, inputs.frame_seq, obs))
+    track_prior = state.track
+    if state.heading_deg is not None and inputs.heading_deg is not None:
+        # the vehicle's own turn since the last frame, from the compass, taken out of the relative track
+        track_prior = tracker.ego_rotate(track_prior, controller.wrap_deg(inputs.heading_deg - state.heading_deg))
+    track_state, track_out = tracker.step(track_prior, tracker.TrackInput(inputs.t_ns, inputs.frame_seq, obs))
     control_in = controller.ControlInput(
         t_ns=inputs.t_ns,
         frame_seq=inputs.frame_seq,
@@ -71,4 +76,5 @@ def step(
         stop=inputs.stop,
     )
     control_state, control_out = controller.step(state.control, control_in, config.controller)
-    return PipelineState(track_state, control_state), FrameOutput(obs, track_out, control_out)
+    heading = inputs.heading_deg if inputs.heading_deg is not None else state.heading_deg
+    return PipelineState(track_state, control_state, heading), FrameOutput(obs, track_out, control_out)

@@ -366,6 +366,24 @@ class TrackOutput:
         return out
 
 
+def ego_rotate(state: TrackState, yaw_change_deg: float) -> TrackState:
+    """The track seen from a vehicle that turned by ``yaw_change_deg`` (compass heading change, positive
+    clockwise from above) since the last frame: a fixed point's (forward, right) rotate by −Δψ,
+
+        f' =  f cos Δψ + r sin Δψ,   r' = −f sin Δψ + r cos Δψ,
+
+    and so do the velocities; P' = T P Tᵀ. The constant-velocity model alone cannot know that the
+    vehicle turned, and a turning follower would otherwise look like a fish accelerating sideways."""
+    if state.hits == 0 or yaw_change_deg == 0.0 or not math.isfinite(yaw_change_deg):
+        return state
+    c, s_ = math.cos(math.radians(yaw_change_deg)), math.sin(math.radians(yaw_change_deg))
+    rot = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
+    T = np.zeros((6, 6))
+    T[:3, :3] = rot
+    T[3:, 3:] = rot
+    return replace(state, x=T @ state.x, P=T @ state.P @ T.T)
+
+
 def initial_state(config: TrackerConfig | None = None) -> TrackState:
     """The state before the first frame: no track (status ``none``), carrying ``config``."""
     return TrackState(config=TrackerConfig() if config is None else config)

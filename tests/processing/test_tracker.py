@@ -605,3 +605,19 @@ def test_random_sequences_never_nan_never_raise(
         assert np.all(np.isfinite(s.x)) and np.all(np.isfinite(s.P))
         assert out.time_since_update_s is None or out.time_since_update_s >= 0.0
         json.dumps(out.to_json_dict(), allow_nan=False)
+
+
+def test_ego_rotation_takes_out_the_vehicles_own_turn() -> None:
+    """A fish dead ahead, the vehicle turns right by 10°: the fish is now 10° to the left, same range."""
+    from processing.observation import Observation
+    from processing.tracker import ego_rotate
+
+    cov = np.diag([0.01, 0.25, 0.0004])
+    obs = Observation(found=True, range_m=1.0, bearing_deg=0.0, z_m=0.0, cov=cov)
+    state, _ = step(initial_state(), TrackInput(0, 0, obs))
+    turned = ego_rotate(state, 10.0)
+    f, r = turned.x[0], turned.x[1]
+    assert math.hypot(f, r) == pytest.approx(math.hypot(state.x[0], state.x[1]))
+    assert math.degrees(math.atan2(r, f)) == pytest.approx(-10.0, abs=1e-9)
+    assert np.allclose(turned.P, turned.P.T) and np.trace(turned.P) == pytest.approx(np.trace(state.P))
+    assert ego_rotate(initial_state(), 10.0) is not None and ego_rotate(state, 0.0) is state
