@@ -299,9 +299,10 @@ def track(observations: list[Any], times: list[int], headings: list[float]) -> l
     """Stage 7 over a swim: the Kalman tracker fed each frame's observation at its timestamp, with the
     vehicle's own turn (compass) taken out as the live pipeline does."""
     from processing import tracker
+    from processing.config import RovlogConfig
     from processing.controller import wrap_deg
 
-    state = tracker.initial_state()
+    state = tracker.initial_state(RovlogConfig().tracker)
     out = []
     for k, (o, t_ns) in enumerate(zip(observations, times, strict=True)):
         if k:

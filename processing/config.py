@@ -329,12 +329,19 @@ class EstimatorConfig:
             raise ValueError("estimator.gabor.level must be -1 (derived) or >= 0")
 
 
+DEFAULT_TRACKER = TrackerConfig(init_hits=2)
+"""The tracker as rovlog runs it: a track starts from two consistent measurements, not one. Measured on
+seeded 60 s swims (bench/estimator_accuracy.py): range RMS of the track 26.7 % → 12.2 % (99th percentile
+of |error| 164 % → 44 %), frames with an estimate 80 % → 78 %: a single bad measurement no longer starts a
+track far from the fish."""
+
+
 @dataclass(frozen=True, slots=True)
 class RovlogConfig:
     """The processing configuration stored with a log: the estimator's, the tracker's and the controller's."""
 
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
-    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    tracker: TrackerConfig = field(default_factory=lambda: DEFAULT_TRACKER)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
 
     def to_dict(self) -> dict[str, Any]:
@@ -442,7 +449,7 @@ def config_from_dict(data: Mapping[str, Any]) -> RovlogConfig:
     if not isinstance(trk_data, Mapping):
         raise ValueError(f"tracker must be a table, got {trk_data!r}")
     try:
-        trk = TrackerConfig.from_dict(dict(trk_data))
+        trk = TrackerConfig.from_dict({**DEFAULT_TRACKER.to_dict(), **dict(trk_data)})
     except ValueError as exc:
         raise ValueError(f"tracker: {exc}") from exc
     ctl_data = data.get("controller", {})
