@@ -40,10 +40,7 @@ from processing.controller import ControllerConfig, PidGains  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
 
 FPS = 20
-CAMERA = CameraModel(
-    width=NOMINAL_PRO_CAMERA.width, height=NOMINAL_PRO_CAMERA.height, fx=NOMINAL_PRO_CAMERA.fx,
-    fy=NOMINAL_PRO_CAMERA.fy, cx=NOMINAL_PRO_CAMERA.cx, cy=NOMINAL_PRO_CAMERA.cy,
-)  # fmt: skip
+CAMERA = CameraModel.from_intrinsics(NOMINAL_PRO_CAMERA)
 
 
 def baseline_config(base: RovlogConfig) -> RovlogConfig:

@@ -27,10 +27,9 @@ from hwlink.camera_model import NOMINAL_PRO_CAMERA  # noqa: E402
 from hwlink.messages import STOP, Telemetry  # noqa: E402
 from hwlink.sim.render import Renderer  # noqa: E402
 from hwlink.sim.world import World, WorldConfig, relative_truth, sensors  # noqa: E402
-from processing.config import RovlogConfig  # noqa: E402
+from processing.config import CameraModel, RovlogConfig  # noqa: E402
 from processing.estimator import estimate  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
-from recorder.live import camera_model  # noqa: E402
 from recorder.writer import LogWriter, WriterConfig  # noqa: E402
 from replay.engine import replay  # noqa: E402
 from replay.jobs import ReplayJob, run_jobs  # noqa: E402
@@ -86,7 +85,7 @@ def main() -> None:
 
         # the estimator alone, on the same decoded frames, in the same process
         frames = [m for m in lf.iter_log(log, topics={lf.TOPIC_IMAGE})]
-        cam = camera_model(NOMINAL_PRO_CAMERA)
+        cam = CameraModel.from_intrinsics(NOMINAL_PRO_CAMERA)
         t0 = time.perf_counter()
         for m in frames:
             estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator)

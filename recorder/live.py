@@ -41,10 +41,6 @@ TELEMETRY_STALE_S = 1.0  # older compass/depth readings are not servoed against
 FRAME_STALE_S = 0.5  # no camera frame for this long: the loop stops the thrusters
 
 
-def camera_model(cal: Any) -> CameraModel:
-    return CameraModel(width=cal.width, height=cal.height, fx=cal.fx, fy=cal.fy, cx=cal.cx, cy=cal.cy)
-
-
 @dataclass
 class Operator:
     """What the operator at the topside asks for; the CLI's key handler writes it, the loop reads it."""
@@ -125,7 +121,7 @@ class LiveRunner(Recorder):
         cfg_json = canonical_json(rovlog_config).encode()
         self.writer.metadata.update(mode="run", config_sha256=config_hash(rovlog_config))
         self._config_json = cfg_json
-        self._camera = camera_model(self.calibration)
+        self._camera = CameraModel.from_intrinsics(self.calibration)
         self._state = pipeline.initial_state(rovlog_config)
         # build the estimator's kernels and caches now, not on the first frame of the dive
         warm = np.zeros((self._camera.height, self._camera.width), np.uint8)

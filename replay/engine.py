@@ -21,10 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from processing import pipeline
-from processing.config import RovlogConfig, canonical_json, config_from_dict, config_hash
+from processing.config import CameraModel, RovlogConfig, canonical_json, config_from_dict, config_hash
 from processing.controller import ManualCommand
 from recorder import logformat as lf
-from recorder.live import camera_model, output_messages
+from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
 from rovlog.version import software_version
 
@@ -196,7 +196,7 @@ def replay(
             elif m.topic == lf.TOPIC_OBSERVATION and body.get("skipped"):
                 group_skipped.add(m.sequence)
         elif topic == lf.TOPIC_CALIBRATION:
-            camera = camera_model(lf.decode_calibration(m.data))
+            camera = CameraModel.from_intrinsics(lf.decode_calibration(m.data))
         elif topic == lf.TOPIC_IMAGE and (start_s is None or m.log_time - t_first >= start_s * 1e9):
             if camera is None:
                 res.problems.append(f"frame {m.sequence} at {m.log_time} before any /camera/calibration: skipped")
