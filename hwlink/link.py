@@ -213,13 +213,14 @@ class RovLink:
                     last_wake_ns = now
                 driven = last_wake_ns is not None and now - last_wake_ns < 2 * period_ns
                 aux_due = bool(aux_period_ns) and now - last_aux_ns >= aux_period_ns
+                idle_aux = aux_due and not driven and not woken  # idle: the read replaces a command cycle
                 try:
                     if woken or not driven:
-                        self._cycle(aux_due and not driven and not woken)
-                        if aux_due and not driven and not woken:
-                            last_aux_ns = now
-                    if aux_due and (woken or driven) and not self._wake.is_set():
-                        self._cycle(True)
+                        self._cycle(idle_aux)
+                    after_command = aux_due and not idle_aux and not self._wake.is_set()
+                    if after_command:
+                        self._cycle(True)  # driven: the read goes right after the command
+                    if idle_aux or after_command:
                         last_aux_ns = now
                 except PORT_ERRORS as exc:
                     self._close(f"port lost: {exc}")
