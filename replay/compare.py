@@ -51,6 +51,8 @@ class Comparison:
     mode_mismatches: int = 0
     truth: dict[str, dict[str, float]] | None = None
     within_tolerance: bool = True
+    # the two runs' outputs and frame times as loaded, kept for the report (not serialised)
+    loaded: tuple[Any, ...] = field(default=(), repr=False)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -102,7 +104,7 @@ def compare(
     tol = dict(tolerances or {})
     out_a, times_a = load_outputs(a)
     out_b, times_b = load_outputs(b)
-    cmp = Comparison(str(a), str(b))
+    cmp = Comparison(str(a), str(b), loaded=(out_a, times_a, out_b, times_b))
     for topic in lf.LIVE_OUTPUT_TOPICS:
         ra, rb = out_a[topic], out_b[topic]
         cmp.frames_a[topic], cmp.frames_b[topic] = len(ra), len(rb)
@@ -203,8 +205,7 @@ def write_report(c: Comparison, a: Path, b: Path, report_dir: Path) -> list[Path
     import matplotlib.pyplot as plt
 
     report_dir.mkdir(parents=True, exist_ok=True)
-    out_a, times_a = load_outputs(a)
-    out_b, times_b = load_outputs(b)
+    out_a, times_a, out_b, times_b = c.loaded or (*load_outputs(a), *load_outputs(b))
     written = []
     panels = [
         ("range", lf.TOPIC_TRACK, "range_m", "range (m)"),
