@@ -398,6 +398,19 @@ IMAGE_CODECS: Mapping[str, ImageCodec] = {
 }
 
 
+def spec_for(topic: str, schema_name: str) -> TopicSpec | None:
+    """The spec of a rovlog topic as found in a log (images: by the schema they were written with)."""
+    if topic in JSON_TOPICS:
+        return JSON_TOPICS[topic]
+    if topic in JSON_OUTPUT_TOPICS:
+        return JSON_OUTPUT_TOPICS[topic]
+    if topic == TOPIC_IMAGE:
+        return RAW_IMAGE if schema_name == RAW_IMAGE.schema_name else COMPRESSED_IMAGE
+    if topic == TOPIC_CALIBRATION:
+        return CALIBRATION
+    return None
+
+
 def get_image_codec(name: str) -> ImageCodec:
     try:
         return IMAGE_CODECS[name]

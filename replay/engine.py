@@ -218,12 +218,8 @@ def replay(
 
 def _copy_input(writer: LogWriter, m: lf.LogMessage) -> None:
     if m.topic not in writer.topics:
-        spec: lf.TopicSpec | None = lf.JSON_TOPICS.get(m.topic)
-        if spec is None and m.topic == lf.TOPIC_IMAGE:
-            spec = lf.RAW_IMAGE if m.schema_name == lf.RAW_IMAGE.schema_name else lf.COMPRESSED_IMAGE
-        if spec is None and m.topic == lf.TOPIC_CALIBRATION:
-            spec = lf.CALIBRATION
-        if spec is None:
+        spec = lf.spec_for(m.topic, m.schema_name)
+        if spec is None:  # not a rovlog topic: nothing to write it with
             return
         writer.set_topic(m.topic, spec)
     writer.write(m.topic, m.log_time, m.publish_time, m.sequence, m.data)
