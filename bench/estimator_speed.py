@@ -2,8 +2,10 @@
 
 Prints figures; asserts nothing. ``.venv/bin/python bench/estimator_speed.py [--frames 80] [--repeat 5]``.
 
-* the median time per frame of stages 1–6 (``EstimatorPlan.estimate``), ``cv2.setNumThreads(1)``;
-* each stage's share (the stages timed one by one, as the estimator calls them);
+* the median time per frame of stages 1–6 (``EstimatorPlan.estimate``), ``cv2.setNumThreads(1)``, on
+  grey uint8 frames — as the live loop and replay feed them: grey, decoded from the log's JPEG — and,
+  on the next line, on the same frames as BGR (which adds the ``cv2.cvtColor`` to grey);
+* each stage's share (the stages timed one by one, as the estimator calls them, on the grey frames);
 * the ratio to the paper's 20 Hz frame rate (a 50 ms budget);
 * a baseline in the same process: a straightforward OpenCV version of stages 1–3 — full-resolution
   float greyscale, ``cv2.normalize`` stretch, ``cv2.equalizeHist``, the same Gabor design as a 31×31
@@ -75,7 +77,8 @@ def staged(plan: EstimatorPlan, image: np.ndarray, times: list[float]) -> None:
     grey = scaling.to_grey_u8(img)
     small = gabor.downsample(grey, plan.level)
     hist = scaling.grey_histogram(small)
-    scaled = scaling.apply_lut(small, scaling.scaling_lut(hist, cfg.scaling))
+    bounds = scaling.stretch_bounds(hist, cfg.scaling)
+    scaled = scaling.apply_lut(small, scaling.scaling_lut(hist, cfg.scaling, bounds))
     t1 = time.perf_counter()
     response = gabor.response_separable(scaled, plan.terms)
     t2 = time.perf_counter()
@@ -128,26 +131,41 @@ def main() -> None:
     cv2.setNumThreads(1)
     plan = make_plan(EstimatorConfig(), CAMERA)
     imgs = frames(args.frames)
-    for im in imgs:  # warm-up
+    greys = [cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) for im in imgs]
+    for im, g in zip(imgs, greys, strict=True):  # warm-up
         plan.estimate(im)
+        plan.estimate(g)
     per_frame: list[float] = []
+    per_frame_bgr: list[float] = []
     base: list[float] = []
     stage_t = [0.0] * 6
     for _ in range(args.repeat):
-        for im in imgs:
+        for im, g in zip(imgs, greys, strict=True):
             t0 = time.perf_counter()
+            plan.estimate(g)
+            t1 = time.perf_counter()
             plan.estimate(im)
-            per_frame.append(time.perf_counter() - t0)
-            staged(plan, im, stage_t)
+            per_frame_bgr.append(time.perf_counter() - t1)
+            per_frame.append(t1 - t0)
+            staged(plan, g, stage_t)
         for im in imgs[: max(1, len(imgs) // 4)]:
             base.append(baseline(plan, im))
     med = statistics.median(per_frame)
     p90 = float(np.percentile(per_frame, 90))
-    print(f"{len(imgs)} frames × {args.repeat}, 640×480 BGR, cv2.setNumThreads(1), pyramid level {plan.level}")
-    print(f"estimator (stages 1–6): median {1e3 * med:.2f} ms/frame (p90 {1e3 * p90:.2f} ms), {1.0 / med:.0f} frames/s")
+    med_bgr = statistics.median(per_frame_bgr)
+    p90_bgr = float(np.percentile(per_frame_bgr, 90))
+    print(f"{len(imgs)} frames × {args.repeat}, 640×480, cv2.setNumThreads(1), pyramid level {plan.level}")
+    print(
+        f"estimator (stages 1–6), grey uint8 input (as the live loop and replay feed them: grey, decoded from "
+        f"the log's JPEG): median {1e3 * med:.2f} ms/frame (p90 {1e3 * p90:.2f} ms), {1.0 / med:.0f} frames/s"
+    )
+    print(
+        f"  BGR uint8 input (includes cv2.cvtColor to grey): median {1e3 * med_bgr:.2f} ms/frame "
+        f"(p90 {1e3 * p90_bgr:.2f} ms), {1.0 / med_bgr:.0f} frames/s"
+    )
     print(f"  target ≤ 2 ms (≥ 500 frames/s); the paper's 20 Hz leaves 50 ms: {0.05 / med:.0f}× real time")
     total = sum(stage_t)
-    print("  stage shares (stages timed one by one):")
+    print("  stage shares (grey input, stages timed one by one):")
     for name, t in zip(STAGE_NAMES, stage_t, strict=True):
         print(f"    {name:16s} {100 * t / total:5.1f} %  ({1e3 * t / (args.repeat * len(imgs)):.3f} ms/frame)")
     bmed = statistics.median(base)

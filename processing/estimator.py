@@ -33,6 +33,7 @@ import functools
 import math
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from processing import features as feat
@@ -181,15 +182,14 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
             z = np.zeros(small.shape, np.float32)
             trace.append(Trace(level, grey, small, z, z, z.astype(np.uint8), np.zeros(small.shape[0])))
         return Observation.not_found("scaling", f"no contrast: grey levels {lo}…{hi}")
-    scaled = scaling.apply_lut(small, scaling.scaling_lut(hist, cfg.scaling))
+    scaled = scaling.apply_lut(small, scaling.scaling_lut(hist, cfg.scaling, (lo, hi)))
     # stage 2 — Gabor response (real part, separable fast path)
     response = gabor.response_separable(scaled, plan.terms)
     # stage 3 — threshold
     mask = segment.threshold(response, cfg.threshold.tau)
     # stage 4 — projection curve segmentation
-    h_v = segment.vertical_histogram(mask)
-    tr = Trace(level, grey, small, scaled, response, mask, h_v) if trace is not None else None
-    if not mask.any():
+    tr = Trace(level, grey, small, scaled, response, mask, segment.vertical_histogram(mask)) if trace is not None else None
+    if not cv2.hasNonZero(mask):
         if trace is not None and tr is not None:
             trace.append(tr)
         return Observation.not_found("threshold", "no pixel of the Gabor response above the threshold")
@@ -219,7 +219,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
                 scaled,
                 response,
                 mask,
-                h_v,
+                tr.h_v,
                 rows=rows,
                 cols=cols,
                 h_h=segment.horizontal_histogram(smask, rows.interval),

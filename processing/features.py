@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from processing.config import EstimatorConfig
@@ -99,9 +100,13 @@ class Features:
 # --------------------------------------------------------------------------------------------------
 
 
+def _as_bool(sub: np.ndarray) -> np.ndarray:
+    return sub.view(np.bool_) if sub.dtype == np.uint8 else sub.astype(bool, copy=False)
+
+
 def row_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each row of an h×w 0/1 array: (has pixels, leftmost column, rightmost column), (h,) each."""
-    b = sub.astype(bool, copy=False)
+    b = _as_bool(sub)
     has = b.any(axis=1)
     left = np.argmax(b, axis=1)
     right = b.shape[1] - 1 - np.argmax(b[:, ::-1], axis=1)
@@ -110,7 +115,10 @@ def row_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def column_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each column of an h×w 0/1 array: (has pixels, topmost row, bottommost row), (w,) each."""
-    has, top, bottom = row_extremes(sub.T)
+    b = _as_bool(sub)
+    has = b.any(axis=0)
+    top = np.argmax(b, axis=0)
+    bottom = b.shape[0] - 1 - np.argmax(b[::-1], axis=0)
     return has, top, bottom
 
 
@@ -128,7 +136,7 @@ def fit_line(ind: np.ndarray, dep: np.ndarray) -> LineFit:
     n = x.size
     if n == 0:
         raise ValueError("fit_line needs at least one point")
-    mx, my = float(x.sum()) / n, float(y.sum()) / n
+    mx, my = float(np.add.reduce(x)) / n, float(np.add.reduce(y)) / n
     dx, dy = x - mx, y - my
     sxx = float(np.dot(dx, dx))
     slope = float(np.dot(dx, dy)) / sxx if sxx > 0 else 0.0
@@ -141,8 +149,9 @@ def tail_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int,
     leftmost and rightmost pixels within ``cols`` (eq. 9); rows without pixels are skipped."""
     sub = mask[rows[0] : rows[1] + 1, cols[0] : cols[1] + 1]
     has, left, right = row_extremes(sub)
-    v = np.arange(rows[0], rows[1] + 1, dtype=np.float64)[has]
-    u0, v0 = centre_points(cols[0] + left[has].astype(np.float64), v, cols[0] + right[has].astype(np.float64), v)
+    # eq. 9, U0 = (U1 + U2)/2 with U1 = c0 + left, U2 = c0 + right, V0 = V1 = V2 = the row (exact: integers)
+    u0 = ((left + right)[has] + 2 * cols[0]) * 0.5
+    v0 = np.flatnonzero(has) + float(rows[0])
     return u0, v0
 
 
@@ -151,8 +160,9 @@ def body_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int,
     the topmost and bottommost pixels within ``rows`` (eq. 9); empty columns are skipped."""
     sub = mask[rows[0] : rows[1] + 1, cols[0] : cols[1] + 1]
     has, top, bottom = column_extremes(sub)
-    u = np.arange(cols[0], cols[1] + 1, dtype=np.float64)[has]
-    u0, v0 = centre_points(u, rows[0] + top[has].astype(np.float64), u, rows[0] + bottom[has].astype(np.float64))
+    # eq. 9, V0 = (V1 + V2)/2 with V1 = r0 + top, V2 = r0 + bottom, U0 = U1 = U2 = the column (exact)
+    u0 = np.flatnonzero(has) + float(cols[0])
+    v0 = ((top + bottom)[has] + 2 * rows[0]) * 0.5
     return u0, v0
 
 
@@ -161,9 +171,9 @@ def body_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int,
 # --------------------------------------------------------------------------------------------------
 
 
-def _subpixel_peak(y: np.ndarray, i: int) -> float:
+def _subpixel_peak(y: np.ndarray | list[float], i: int) -> float:
     """Parabolic interpolation of the extremum of ``y`` at index ``i`` (0 < i < len − 1)."""
-    if i <= 0 or i >= y.size - 1:
+    if i <= 0 or i >= len(y) - 1:
         return float(i)
     a, b, c = float(y[i - 1]), float(y[i]), float(y[i + 1])
     den = a - 2.0 * b + c
@@ -203,40 +213,37 @@ def tail_length(
     v0, v1 = max(0, math.floor(v_centre) - r), min(h - 1, math.ceil(v_centre) + r)
     if not v0 < v_centre < v1:
         return None
-    v = np.arange(v0, v1 + 1)
-    u = np.minimum(np.maximum(np.rint(u_band + slope * (v - v_centre)).astype(np.int64), half_width), w - 1 - half_width)
-    if half_width == 0:
-        prof = grey[v, u].astype(np.float64)
+    n = v1 - v0 + 1
+    if slope == 0.0:  # one column (block) of the frame
+        u = min(max(round(u_band), half_width), w - 1 - half_width)
+        block = grey[v0 : v1 + 1, u - half_width : u + half_width + 1]
+        prof = cv2.reduce(block, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() / (2 * half_width + 1)
     else:
+        v = np.arange(v0, v1 + 1)
+        u = np.minimum(np.maximum(np.rint(u_band + slope * (v - v_centre)).astype(np.int64), half_width), w - 1 - half_width)
         prof = grey[v[:, None], u[:, None] + np.arange(-half_width, half_width + 1)].sum(axis=1, dtype=np.float64) / (
             2 * half_width + 1
         )
-    n = v.size
-    grad = np.zeros(n)
-    grad[1:-1] = 0.5 * (prof[2:] - prof[:-2])
+    grad = [0.0, *(0.5 * (prof[2:] - prof[:-2])).tolist(), 0.0]  # central differences, 0 at both ends
     ic = int(round(v_centre)) - v0
     k = max(1, int(core))
     if ic - k < 2 or ic + k > n - 3:
         return None
-    g_in = grad[ic - k : ic + k + 1]
-    noise = 1.4826 * _median(np.abs(g_in - _median(g_in)))
-    peak = np.zeros(n, dtype=bool)  # local maxima of the rising-outward gradient, per side
+    g_in = sorted(grad[ic - k : ic + k + 1])
+    med = g_in[len(g_in) // 2]
+    noise = 1.4826 * sorted(abs(x - med) for x in g_in)[len(g_in) // 2]
     ends = []
     for step in (-1, 1):
-        g = -grad if step < 0 else grad
-        peak[1:-1] = (g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:])
-        if step < 0:
-            idx = np.arange(ic - k, 0, -1)
-        else:
-            idx = np.arange(ic + k, n - 1)
-        if idx.size == 0:
+        # local maxima of the rising-outward gradient g, walking out from the band's core
+        g = [-x for x in grad] if step < 0 else grad
+        idx = range(ic - k, 0, -1) if step < 0 else range(ic + k, n - 1)
+        if len(idx) == 0:
             return None
-        gs = g[idx]
-        thr = max(4.0 * noise, 0.25 * float(gs.max()))
-        j = _first_true(peak[idx] & (gs >= thr) & (gs > 0))
+        thr = max(4.0 * noise, 0.25 * max(g[i] for i in idx))
+        j = next((i for i in idx if g[i] >= g[i - 1] and g[i] >= g[i + 1] and g[i] >= thr and g[i] > 0), -1)
         if j < 0:
             return None
-        ends.append(v0 + _subpixel_peak(g, int(idx[j])))
+        ends.append(v0 + _subpixel_peak(g, j))
     return ends[0], ends[1]
 
 
@@ -318,18 +325,24 @@ class LineStrip:
         r0 = np.rint(fit.slope * u + fit.intercept).astype(np.int64) - half
         if r0.min() < 0 or r0.max() + 2 * half > h - 1:
             return None
-        vals = grey[r0[:, None] + np.arange(2 * half + 1), u[:, None]].astype(np.float64)
+        flat = (r0 * w + u)[:, None] + np.arange(0, (2 * half + 1) * w, w)  # pixel (row0 + k, u)
+        vals = np.take(grey.ravel(), flat).astype(np.float64)
         return LineStrip(u=u.astype(np.float64), row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
 
     def at(self, v: np.ndarray) -> np.ndarray:
-        """Linear interpolation down each column at rows ``v`` (float, one per column); clamped."""
-        vals = self.values
-        k = v - self.row0
-        k0 = np.minimum(np.maximum(k.astype(np.int64), 0), vals.shape[1] - 2)
+        """Linear interpolation down each column at rows ``v`` (float, one per column, or (k, n) for k
+        rows per column); clamped."""
+        return self._at_offset(v - self.row0)
+
+    def _at_offset(self, k: np.ndarray) -> np.ndarray:
+        """:meth:`at` for offsets ``k = v − row0`` from each column's first row."""
+        n, m = self.values.shape
+        k0 = np.minimum(np.maximum(k.astype(np.int64), 0), m - 2)
         f = np.minimum(np.maximum(k - k0, 0.0), 1.0)
-        i = np.arange(vals.shape[0])
-        a = vals[i, k0]
-        return a + f * (vals[i, k0 + 1] - a)
+        k0 += np.arange(0, n * m, m)  # flat index of (column, k0)
+        flat = self.values.ravel()
+        a = np.take(flat, k0)
+        return a + f * (np.take(flat, k0 + 1) - a)
 
     def pooled_derivative(
         self, fit: LineFit, group: np.ndarray, n_groups: int, reach: float, bin_px: float = 0.25
@@ -360,11 +373,45 @@ class LineStrip:
             out[g] = np.interp(yc, yc[has], tot[g, has] / cnt[g, has])
         return yc, out, cnt > 0
 
+    def _pooled(
+        self, fit: LineFit, ranges: list[tuple[int, int]], reach: float, bin_px: float = 0.25
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """:meth:`pooled_derivative` for groups of consecutive columns, ``ranges[g] = (first, last + 1)``
+        in increasing order: only their columns are read, and samples outside [−reach, reach] go to an
+        overflow bin at each end of their group's bins instead of being selected out (the same samples
+        reach each bin in the same order, so the result is the same)."""
+        lo, hi = ranges[0][0], ranges[-1][1]
+        n_groups = len(ranges)
+        m = self.deriv.shape[1]
+        nb = int(round(2.0 * reach / bin_px))
+        span = nb + 2
+        y = (self.row0[lo:hi] - (fit.slope * self.u[lo:hi] + fit.intercept))[:, None] + np.arange(1, m + 1)
+        b = np.floor((y + reach) * (1.0 / bin_px))
+        np.maximum(b, -1.0, out=b)
+        np.minimum(b, float(nb), out=b)
+        base = np.full(max(hi - lo, 0), n_groups * span + 1, dtype=np.int64)  # columns between groups: dropped
+        for g, (a, e) in enumerate(ranges):
+            base[a - lo : e - lo] = g * span + 1
+        flat = (b.astype(np.int64) + base[:, None]).ravel()
+        size = (n_groups + 1) * span
+        cnt = np.bincount(flat, minlength=size).reshape(n_groups + 1, span)[:n_groups, 1 : nb + 1]
+        tot = np.bincount(flat, weights=self.deriv[lo:hi].ravel(), minlength=size).reshape(n_groups + 1, span)
+        tot = tot[:n_groups, 1 : nb + 1]
+        yc = -reach + (np.arange(nb) + 0.5) * bin_px
+        filled = cnt > 0
+        out = np.empty((n_groups, nb))
+        for g in range(n_groups):
+            has = filled[g]
+            if np.count_nonzero(has) < 3:
+                return None
+            out[g] = np.interp(yc, yc[has], tot[g, has] / cnt[g, has])
+        return yc, out, filled
+
 
 def _vertex(x: np.ndarray, y: np.ndarray) -> float:
     """Abscissa of the vertex of the parabola through three points (any spacing); the middle x if flat."""
-    x0, x1, x2 = (float(v) for v in x)
-    y0, y1, y2 = (float(v) for v in y)
+    x0, x1, x2 = x.tolist()
+    y0, y1, y2 = y.tolist()
     den = (x0 - x1) * (x0 - x2) * (x1 - x2)
     a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
     b = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / den
@@ -381,23 +428,27 @@ def edge_separation(
     nearest sampled neighbours (``filled`` bins only, so that a line sampled at a single sub-pixel phase
     is not biased by the interpolation between its samples). Returns ``(separation, y_top, edge
     contrast)`` or None."""
-    idx = np.flatnonzero(filled) if filled is not None else np.arange(y.size)
-    if idx.size < 5:
+    if filled is not None:
+        idx = np.flatnonzero(filled)
+        yy, dd = y[idx], d[idx]
+    else:
+        yy, dd = y, d
+    if yy.size < 5:
         return None
-    yy, dd = y[idx], d[idx]
-    top = np.flatnonzero((yy >= -reach) & (yy <= 1.0))
-    bot = np.flatnonzero((yy >= -1.0) & (yy <= reach))
-    if top.size < 3 or bot.size < 3:
+    # y is increasing: the windows [−reach, 1] and [−1, reach] are index ranges
+    (t0, b0), (t1, b1) = np.searchsorted(yy, (-reach, -1.0), "left"), np.searchsorted(yy, (1.0, reach), "right")
+    t0, b0, t1, b1 = int(t0), int(b0), int(t1), int(b1)
+    if t1 - t0 < 3 or b1 - b0 < 3:
         return None
-    it = int(top[np.argmin(dd[top])])
-    ib = int(bot[np.argmax(dd[bot])])
+    it = t0 + int(np.argmin(dd[t0:t1]))
+    ib = b0 + int(np.argmax(dd[b0:b1]))
     if it < 1 or ib < 1 or it > yy.size - 2 or ib > yy.size - 2:
         return None
     # the lobes of a blurred edge's derivative are near-Gaussian: the parabola through log|dI/dy| has its
     # vertex at the peak with far less bias than the parabola through dI/dy when samples are 1 px apart
     lt, lb = -dd[it - 1 : it + 2], dd[ib - 1 : ib + 2]
-    yt = _vertex(yy[it - 1 : it + 2], np.log(np.maximum(lt, 1e-6 * max(float(lt.max()), 1e-12))))
-    yb = _vertex(yy[ib - 1 : ib + 2], np.log(np.maximum(lb, 1e-6 * max(float(lb.max()), 1e-12))))
+    yt = _vertex(yy[it - 1 : it + 2], np.log(np.maximum(lt, 1e-6 * max(max(lt.tolist()), 1e-12))))
+    yb = _vertex(yy[ib - 1 : ib + 2], np.log(np.maximum(lb, 1e-6 * max(max(lb.tolist()), 1e-12))))
     if not yb > yt:
         return None
     return yb - yt, yt, 0.5 * (float(dd[ib]) - float(dd[it]))
@@ -422,40 +473,42 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
     dip = (pl[:, None] + slope[:, None] * (y[lo:hi] - yl)) - prof[:, lo:hi]
     yi = y[lo:hi]
     out = np.empty(d.shape[0])
-    for r in range(d.shape[0]):
-        row = dip[r]
-        i = int(np.argmax(row))
-        half = 0.5 * float(row[i])
+    for r, row in enumerate(dip.tolist()):
+        i = row.index(max(row))
+        half = 0.5 * row[i]
         if not half > 0:
             return None
-        below = row < half
-        t = _first_true(below[:i][::-1])  # walking left from i − 1
-        a = 0 if t < 0 else i - t
-        t = _first_true(below[i:])
-        b = row.size if t < 0 else i + t
-        seg = row[a:b]
+        a = i  # walking left from i − 1 to the first bin below half (exclusive)
+        while a > 0 and not row[a - 1] < half:
+            a -= 1
+        b = i  # and right from i
+        while b < len(row) and not row[b] < half:
+            b += 1
+        seg = dip[r, a:b]
         out[r] = float(np.dot(yi[a:b], seg) / seg.sum())
     return out
 
 
-def _dark_run_centre(prof: np.ndarray) -> float:
+def _dark_run_centre(prof: np.ndarray | list[float]) -> float:
     """Centre of the darkest run of a 1-D profile: from its minimum, out to where it rises half-way to
     the brighter of its two sides' maxima (linear interpolation); robust for wide, flat-bottomed runs."""
-    j = int(np.argmin(prof))
-    lo_v = float(prof[j])
-    level = 0.5 * (lo_v + min(float(prof[: j + 1].max()), float(prof[j:].max())))
+    p = prof.tolist() if isinstance(prof, np.ndarray) else prof
+    n = len(p)
+    j = p.index(min(p))
+    lo_v = float(p[j])
+    level = 0.5 * (lo_v + min(float(max(p[: j + 1])), float(max(p[j:]))))
     if not level > lo_v:
         return float(j)
-    i = _first_true(prof[: j + 1][::-1] >= level)  # prof[j − i] is the first sample at/above the level
+    i = next((t for t in range(j, -1, -1) if p[t] >= level), -1)  # the first sample at/above the level
     left = 0.0
-    if i > 0:
-        a0, a1 = float(prof[j - i + 1]), float(prof[j - i])  # inside, outside
-        left = (j - i + 1) - (level - a0) / (a1 - a0)
-    k = _first_true(prof[j:] >= level)
-    right = float(prof.size - 1)
-    if k > 0:
-        a0, a1 = float(prof[j + k - 1]), float(prof[j + k])
-        right = (j + k - 1) + (level - a0) / (a1 - a0)
+    if 0 <= i < j:
+        a0, a1 = float(p[i + 1]), float(p[i])  # inside, outside
+        left = (i + 1) - (level - a0) / (a1 - a0)
+    k = next((t for t in range(j, n) if p[t] >= level), -1)
+    right = float(n - 1)
+    if k > j:
+        a0, a1 = float(p[k - 1]), float(p[k])
+        right = (k - 1) + (level - a0) / (a1 - a0)
     return 0.5 * (left + right)
 
 
@@ -463,24 +516,24 @@ def _walk_end(c: np.ndarray, level: float, start: int, step: int, persist: int) 
     """From index ``start`` walking by ``step`` (±1), the fractional index where ``c`` drops below
     ``level`` and stays below for ``persist`` samples (linear interpolation at the drop); gaps shorter
     than that (a speck of marine snow on the line) are walked over. The last index if it never drops."""
-    seq = c[start::step] if step > 0 else c[start::-1]
-    below = seq < level
-    n = seq.size
+    seq = (c[start::step] if step > 0 else c[start::-1]).tolist()
+    n = len(seq)
     if n <= 1:
         return float(start)
+    # the first j ≥ 1 that starts ``persist`` below-level samples, or fewer reaching the end of the array
+    j, run = -1, 0
     if n >= persist:
-        run = below[: n - persist + 1].copy()
-        for q in range(1, persist):
-            run &= below[q : n - persist + 1 + q]
-        # a run of ``persist`` below-level samples, or fewer reaching the end of the array
-        j = _first_true(run[1:])
-        j = j + 1 if j >= 0 else -1
-    else:
-        j = -1
+        for q in range(1, n):
+            if seq[q] < level:
+                run += 1
+                if run == persist:
+                    j = q - persist + 1
+                    break
+            else:
+                run = 0
     if j < 0:
-        tail = np.flatnonzero(~below)
-        last = int(tail[-1]) if tail.size else 0
-        if last < n - 1 and bool(below[last + 1 :].all()):
+        last = next((q for q in range(n - 1, -1, -1) if not seq[q] < level), 0)
+        if last < n - 1:
             j = last + 1
         else:
             return float(start + step * (n - 1))
@@ -523,7 +576,8 @@ def extract_features(
     h, w = grey.shape
     # ---- eq. 9 + least squares on the binary image, level ℓ → full resolution
     tu, tv = tail_centre_points(mask, cols.tail_rows, cols.tail)
-    tv = np.asarray(rows.unshear_row(tv, tu), dtype=np.float64)
+    if rows.shear:  # (unshearing by 0 changes no value)
+        tv = np.asarray(rows.unshear_row(tv, tu), dtype=np.float64)
     if tu.size < 2:
         return Rejection("features", "too few tail rows for a line fit")
     tail_fit_l = fit_line(tv, tu)
@@ -534,7 +588,8 @@ def extract_features(
     a, b = rows.core
     brows = (max(0, a - 2), min(mask.shape[0] - 1, b + 2))
     bu, bv = body_centre_points(mask, brows, cols.plateau)
-    bv = np.asarray(rows.unshear_row(bv, bu), dtype=np.float64)
+    if rows.shear:
+        bv = np.asarray(rows.unshear_row(bv, bu), dtype=np.float64)
     if bu.size < 2:
         return Rejection("features", "too few body-line columns for a line fit")
     body_fit_l = fit_line(bu, bv)
@@ -561,27 +616,28 @@ def extract_features(
     uu = strip.u
     # re-centre the line on the band in each half of the plateau (the level-ℓ fit is good to a pixel or
     # two; a small error in its slope would walk it off a thin band)
+    # (rel increases along the strip, so each group of columns — rel in [0.08, 0.45], [0.55, 0.92] and
+    # [0.2, 0.8] — is an index range)
     rel = (uu - p0f) / length_guess
-    g0 = (rel >= 0.08) & (rel <= 0.45)
-    g1 = (rel >= 0.55) & (rel <= 0.92)
-    group = g1.astype(np.int64) - (~(g0 | g1)).astype(np.int64)
-    pooled = strip.pooled_derivative(body_fit, group, 2, reach + 2.0)
+    i08, i55, i20 = np.searchsorted(rel, (0.08, 0.55, 0.2), "left").tolist()
+    i45, i92, i80 = np.searchsorted(rel, (0.45, 0.92, 0.8), "right").tolist()
+    g0, g1 = (i08, max(i08, i45)), (i55, max(i55, i92))
+    pooled = strip._pooled(body_fit, [g0, g1], reach + 2.0)
     cs = dip_centre(pooled[0], pooled[1], reach) if pooled is not None else None
     if cs is None:
         return Rejection("features", "no intensity dip across the body line")
-    n0, n1 = int(g0.sum()), int(g1.sum())
+    n0, n1 = g0[1] - g0[0], g1[1] - g1[0]
     if n0 == 0 or n1 == 0:
         return Rejection("features", "body line too short")
-    ua = float(uu[g0].sum()) / n0
-    ub = float(uu[g1].sum()) / n1
+    ua = float(uu[g0[0] : g0[1]].sum()) / n0
+    ub = float(uu[g1[0] : g1[1]].sum()) / n1
     va, vb = body_fit.at(ua) + float(cs[0]), body_fit.at(ub) + float(cs[1])
     slope = (vb - va) / (ub - ua) if ub > ua else body_fit.slope
     if abs(math.degrees(math.atan(slope))) > fc.max_body_tilt_deg:
         return Rejection("features", f"body line {math.degrees(math.atan(slope)):.1f}° from horizontal")
     body_fit = LineFit(slope, va - slope * ua, body_fit.n, body_fit.rms)
     # width: edge separation of the derivative pooled over the plateau's central 60 %, blur-corrected
-    group = ((rel >= 0.2) & (rel <= 0.8)).astype(np.int64) - 1
-    pooled = strip.pooled_derivative(body_fit, group, 1, reach)
+    pooled = strip._pooled(body_fit, [(i20, max(i20, i80))], reach)
     edges = edge_separation(pooled[0], pooled[1][0], reach, pooled[2][0]) if pooled is not None else None
     if edges is None:
         return Rejection("features", "no edges across the body line")
@@ -590,21 +646,29 @@ def extract_features(
     # along the line, falls below half its median over the plateau's centre and stays below
     r = max(2.0, 0.5 * l_body + 2.0 * fc.psf_sigma_px)
     vline = body_fit.slope * uu + body_fit.intercept
-    inside = (vline - r - strip.row0 >= 0) & (vline + r - strip.row0 <= strip.values.shape[1] - 1)
-    if int(inside.sum()) < fc.min_body_columns:
+    vq = np.empty((3, uu.size))  # rows v − r, v + r, v of each column, as offsets from its first row
+    np.subtract(vline, r, out=vq[0])
+    np.add(vline, r, out=vq[1])
+    vq[2] = vline
+    vq -= strip.row0
+    inside = (vq[0] >= 0) & (vq[1] <= strip.values.shape[1] - 1)
+    if np.count_nonzero(inside) < fc.min_body_columns:
         return Rejection("features", "body line profile out of its strip")
-    c = 0.5 * (strip.at(vline - r) + strip.at(vline + r)) - strip.at(vline)
+    iq = strip._at_offset(vq)
+    c = 0.5 * (iq[0] + iq[1]) - iq[2]
     c[~inside] = 0.0
     k_s = max(3, 2 * round(0.015 * length_guess / col_step) + 1)
     c = np.convolve(c, np.full(k_s, 1.0 / k_s), mode="same")
-    centre_sel = (uu >= p0f + 0.25 * length_guess) & (uu <= p1f - 0.25 * length_guess)
-    n_c = int(centre_sel.sum())
+    # the plateau's centre, u in [p0f + L/4, p1f − L/4]: an index range of the increasing u
+    c0_i = int(np.searchsorted(uu, p0f + 0.25 * length_guess, "left"))
+    c1_i = int(np.searchsorted(uu, p1f - 0.25 * length_guess, "right"))
+    n_c = max(0, c1_i - c0_i)
     if n_c < 3:
         return Rejection("features", "body line too short for its profile")
-    ref = _median(c[centre_sel])
+    ref = _median(c[c0_i:c1_i])
     if not ref > 0:
         return Rejection("features", "no intensity dip along the body line")
-    mid_i = int(np.flatnonzero(centre_sel)[n_c // 2])
+    mid_i = c0_i + n_c // 2
     persist = max(3, round(0.06 * length_guess / col_step))
     u_left = float(uu[0]) + col_step * _walk_end(c, 0.5 * ref, mid_i, -1, persist)
     u_right = float(uu[0]) + col_step * _walk_end(c, 0.5 * ref, mid_i, +1, persist)
@@ -644,8 +708,8 @@ def extract_features(
         r_hi = min(h - 1, round(v_t + hi_f * l_in))
         if c_hi - c_lo < 2 or r_hi < r_lo:
             return Rejection("features", "tail region too small")
-        colmean = grey[r_lo : r_hi + 1, c_lo : c_hi + 1].sum(axis=0, dtype=np.float64)
-        pts.append((c_lo + _dark_run_centre(colmean), 0.5 * (r_lo + r_hi)))
+        colsum = cv2.reduce(grey[r_lo : r_hi + 1, c_lo : c_hi + 1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
+        pts.append((c_lo + _dark_run_centre(colsum.ravel().tolist()), 0.5 * (r_lo + r_hi)))
     (u_up, v_up), (u_dn, v_dn) = pts
     band_slope = (u_dn - u_up) / (v_dn - v_up) if v_dn > v_up else 0.0
     # the band is vertical in the fish's plane, and so in the image of a camera without roll: a tilt is

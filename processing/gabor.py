@@ -264,7 +264,7 @@ def response_separable(image: np.ndarray, terms: tuple[tuple[np.ndarray, np.ndar
     out: np.ndarray | None = None
     for col, row in terms:
         r = cv2.sepFilter2D(image, cv2.CV_32F, row, col, borderType=cv2.BORDER_REFLECT_101)
-        out = r if out is None else cv2.add(out, r)
+        out = r if out is None else cv2.add(out, r, dst=out)
     if out is None:
         return np.zeros_like(image, dtype=np.float32)
     return out

@@ -81,7 +81,7 @@ def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
     256 bins (contrast-limited equalisation); 0: plain equalisation. The CDF is shifted so the lowest
     occupied level maps to 0 and scaled so the highest maps to 1.
     """
-    h = hist.astype(np.float64)
+    h = np.asarray(hist, dtype=np.float64)
     n = float(h.sum())
     if n <= 0:
         return _LEVELS / 255.0
@@ -98,9 +98,11 @@ def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
     return np.minimum(np.maximum((cdf - c0) * (1.0 / span), 0.0), 1.0)
 
 
-def scaling_lut(hist: np.ndarray, cfg: ScalingConfig) -> np.ndarray:
-    """Steps 1–3 fused: float32 (256,) table from original 8-bit level to the scaled intensity in [0, 1]."""
-    lo, hi = stretch_bounds(hist, cfg)
+def scaling_lut(hist: np.ndarray, cfg: ScalingConfig, bounds: tuple[int, int] | None = None) -> np.ndarray:
+    """Steps 1–3 fused: float32 (256,) table from original 8-bit level to the scaled intensity in [0, 1].
+
+    ``bounds``: ``stretch_bounds(hist, cfg)`` when the caller has it already."""
+    lo, hi = stretch_bounds(hist, cfg) if bounds is None else bounds
     q = stretch_table(lo, hi)
     if not cfg.equalize:
         return (q * (1.0 / 255.0)).astype(np.float32)

@@ -81,11 +81,44 @@ class SegmentPrior:
     """Thickest expected body line (1.6 × ``body_width_m`` at ``range_min_m``)."""
     tail_per_body: float
     """Nominal tail height over body line length."""
-    flank_index: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
-        default=None, repr=False, compare=False
-    )
-    """Precomputed flank windows of :func:`spike_prominence` for the level's row count (read-only):
-    (lo_left, hi_left, lo_right, hi_right, 1/n_left, 1/n_right)."""
+    flank_index: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    """Precomputed flank weights of :func:`spike_prominence` for the level's row count (read-only):
+    (1/n_left, 1/n_right), (H, 1) each (:func:`_flank_weights`)."""
+    shear_table: ShearTable | None = field(default=None, repr=False, compare=False)
+    """Precomputed column shifts of the projection directions (:func:`shear_angles` of the configuration)
+    for the level's image size."""
+
+
+@dataclass(frozen=True, slots=True)
+class ShearTable:
+    """The row shift ``round((x − x_ref)·tan φ)`` of every column x for each projection direction φ, and
+    each pixel's histogram bin, for an H×W image; read-only arrays."""
+
+    shears: tuple[float, ...]
+    """tan φ of the directions (:func:`shear_angles`)."""
+    height: int
+    pad: int
+    """Largest |shift|: the sheared row bins are padded by this many rows at each end."""
+    shift: np.ndarray
+    """int64 (len(shears), W): the shift of each column."""
+    pixel_bin: np.ndarray
+    """int32 (H·W, len(shears)): for the pixel at flat index y·W + x, its padded bin
+    ``(pad + y − shift[i, x])·len(shears) + i`` along each direction i."""
+
+
+def shear_table(shears: tuple[float, ...], height: int, width: int, x_ref: float | None = None) -> ShearTable:
+    """The :class:`ShearTable` of ``shears`` for an H×W image (x_ref: the middle column by default)."""
+    if x_ref is None:
+        x_ref = 0.5 * (width - 1)
+    n = len(shears)
+    xs = np.arange(width).astype(np.float64) - x_ref
+    shift = np.rint(np.outer(np.asarray(shears, dtype=np.float64), xs)).astype(np.int64)
+    pad = int(np.abs(shift).max()) if shift.size else 0
+    rows = (pad + np.arange(height, dtype=np.int64))[:, None, None] - shift.T[None, :, :]  # (H, W, n)
+    pixel_bin = (rows * n + np.arange(n, dtype=np.int64)).reshape(height * width, n).astype(np.int32)
+    shift.setflags(write=False)
+    pixel_bin.setflags(write=False)
+    return ShearTable(shears=tuple(shears), height=height, pad=pad, shift=shift, pixel_bin=pixel_bin)
 
 
 def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> SegmentPrior:
@@ -93,16 +126,14 @@ def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> S
     fish = config.fish
     px = camera.fy / float(1 << level)
     sd_t = math.sqrt(fish.tail_len_var_cm2) / 100.0
-    rc, wf = max(1, math.ceil(1.6 * px * fish.body_width_m / fish.range_min_m / 2.0)) + 1, 6
+    rc = max(1, math.ceil(1.6 * px * fish.body_width_m / fish.range_min_m / 2.0)) + 1  # = _core_half
     n = camera.height >> level
-    y = np.arange(n)
-    lo_l, hi_l = np.maximum(y - rc - wf, 0), np.maximum(y - rc, 0)
-    lo_r, hi_r = np.minimum(y + rc + 1, n), np.minimum(y + rc + 1 + wf, n)
-    idx = (lo_l, hi_l, lo_r, hi_r, 1.0 / np.maximum(hi_l - lo_l, 1), 1.0 / np.maximum(hi_r - lo_r, 1))
+    idx = _flank_weights(n, rc)
     for a in idx:
         a.setflags(write=False)
     return SegmentPrior(
         flank_index=idx,
+        shear_table=shear_table(shear_angles(config.segment), n, camera.width >> level),
         tail_width_min_px=px * fish.tail_band_width_m / fish.range_max_m,
         tail_half_min_px=0.5 * px * max(fish.tail_len_m - 3.0 * sd_t, 0.5 * fish.tail_len_m) / fish.range_max_m,
         tail_half_max_px=0.5 * px * (fish.tail_len_m + 3.0 * sd_t) / fish.range_min_m + 2.0,
@@ -198,109 +229,139 @@ def horizontal_histogram(mask: np.ndarray, rows: tuple[int, int]) -> np.ndarray:
 def sheared_histograms(mask: np.ndarray, shears: tuple[float, ...], x_ref: float) -> np.ndarray:
     """H_v along each direction ``y − round((x − x_ref)·shear) = const``: float64 (len(shears), H).
 
-    Counts the mask's set pixels (``cv2.findNonZero``) into sheared row bins with one ``bincount``;
+    Counts the mask's set pixels into sheared row bins with one ``bincount`` (:func:`_sheared_counts`);
     shear 0 gives the plain row sums.
     """
     h, w = mask.shape
-    pts = cv2.findNonZero(mask)
-    n = len(shears)
-    if pts is None:
-        return np.zeros((n, h))
-    xy = pts.reshape(-1, 2)
-    xs = xy[:, 0].astype(np.float64) - x_ref
-    ys = xy[:, 1].astype(np.int64)
-    shift = np.rint(np.outer(np.asarray(shears, dtype=np.float64), xs)).astype(np.int64)
-    yy = ys[None, :] - shift
-    ok = (yy >= 0) & (yy < h)
-    flat = (yy + np.arange(n, dtype=np.int64)[:, None] * h)[ok]
-    return np.bincount(flat, minlength=n * h).reshape(n, h).astype(np.float64)
+    return _sheared_counts(mask, shear_table(tuple(shears), h, w, x_ref)).T.astype(np.float64)
+
+
+def _sheared_counts(mask: np.ndarray, table: ShearTable) -> np.ndarray:
+    """:func:`sheared_histograms` with a precomputed table, transposed: int64 (H, len(shears)), column i
+    the histogram along direction i. Each set pixel goes to its padded bin; the padding bins (rows that
+    leave the frame) are dropped."""
+    h, pad = table.height, table.pad
+    n = len(table.shears)
+    flat = np.flatnonzero(mask.view(np.bool_))
+    bins = np.take(table.pixel_bin, flat, axis=0).ravel()
+    return np.bincount(bins, minlength=(h + 2 * pad) * n).reshape(h + 2 * pad, n)[pad : pad + h]
 
 
 def _core_half(prior: SegmentPrior) -> int:
     return max(1, math.ceil(prior.body_thick_max_px / 2.0)) + 1
 
 
+def _flank_weights(n: int, rc: int, wf: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """1/(rows in the left flank), 1/(rows in the right flank) of each of n rows (flanks: rows rc+1 …
+    rc+wf away, clipped to the histogram): float64 (n, 1) each."""
+    y = np.arange(n)
+    n_l = np.maximum(y - rc, 0) - np.maximum(y - rc - wf, 0)
+    n_r = np.minimum(y + rc + 1 + wf, n) - np.minimum(y + rc + 1, n)
+    return (1.0 / np.maximum(n_l, 1))[:, None], (1.0 / np.maximum(n_r, 1))[:, None]
+
+
 def spike_prominence(h_v: np.ndarray, prior: SegmentPrior) -> np.ndarray:
     """Spike prominence of each row of H_v ((H,) or (n, H) rows of histograms), float64, same shape:
     the 3-row sum minus 3 × the higher of the mean counts of its two flanks (rows r_c+1 … r_c+6 away,
     r_c = the thickest body line's half-height + 1)."""
-    hv = np.atleast_2d(h_v)
-    n = hv.shape[1]
-    s3 = hv.copy()
-    s3[:, 1:] += hv[:, :-1]
-    s3[:, :-1] += hv[:, 1:]
-    cum = np.zeros((hv.shape[0], n + 1))
-    np.cumsum(hv, axis=1, out=cum[:, 1:])
+    return _prominence(np.atleast_2d(h_v).T, prior).T.reshape(np.shape(h_v))
+
+
+def _prominence(counts: np.ndarray, prior: SegmentPrior) -> np.ndarray:
+    """:func:`spike_prominence` of each column of ``counts`` (H, k) (integer or float64 counts): (H, k).
+
+    All window sums are differences of one cumulative sum, padded so that every window is a slice of it
+    (exact: the counts are integers)."""
+    h, k = counts.shape
+    rc, wf = _core_half(prior), 6
     fi = prior.flank_index
-    if fi is None or fi[0].size != n:
-        rc, wf = _core_half(prior), 6
-        y = np.arange(n)
-        lo_l, hi_l = np.maximum(y - rc - wf, 0), np.maximum(y - rc, 0)
-        lo_r, hi_r = np.minimum(y + rc + 1, n), np.minimum(y + rc + 1 + wf, n)
-        fi = (lo_l, hi_l, lo_r, hi_r, 1.0 / np.maximum(hi_l - lo_l, 1), 1.0 / np.maximum(hi_r - lo_r, 1))
-    lo_l, hi_l, lo_r, hi_r, inv_l, inv_r = fi
-    left = (cum[:, hi_l] - cum[:, lo_l]) * inv_l
-    right = (cum[:, hi_r] - cum[:, lo_r]) * inv_r
-    prom = s3 - 3.0 * np.maximum(left, right)
-    return prom.reshape(np.shape(h_v))
+    if fi is None or fi[0].shape[0] != h:
+        fi = _flank_weights(h, rc, wf)
+    inv_l, inv_r = fi
+    p = rc + wf + 1
+    ext = np.empty((h + 1 + 2 * p, k))  # ext[p + j] = Σ counts[0 : clip(j, 0, h)]
+    ext[: p + 1] = 0.0
+    np.cumsum(counts, axis=0, dtype=np.float64, out=ext[p + 1 : p + h + 1])
+    ext[p + h + 1 :] = ext[p + h]
+    s3 = ext[p + 2 : p + h + 2] - ext[p - 1 : p + h - 1]  # rows y − 1 … y + 1
+    left = ext[p - rc : p + h - rc] - ext[p - rc - wf : p + h - rc - wf]  # rows y − rc − wf … y − rc − 1
+    right = ext[p + rc + 1 + wf : p + h + rc + 1 + wf] - ext[p + rc + 1 : p + h + rc + 1]  # y + rc + 1 … y + rc + wf
+    left *= inv_l
+    right *= inv_r
+    np.maximum(left, right, out=left)
+    left *= 3.0
+    s3 -= left
+    return s3
 
 
 def spike_candidates(h_v: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> list[tuple[int, float]]:
     """Body-line spikes (eq. 8 candidates) of one H_v: ``(row, prominence)``, strongest first, at most
     ``max_candidates``, at least ``spike_min_frac`` × the shortest body line, 2·r_c rows apart."""
-    return [(y, p) for p, _i, y in _candidates(np.atleast_2d(h_v), prior, cfg)]
+    return [(y, p) for p, _i, y in _candidates(np.atleast_2d(h_v).T, prior, cfg)]
 
 
-def _candidates(h_all: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> list[tuple[float, int, int]]:
-    """``(prominence, direction index, row)`` over all directions' histograms, strongest first."""
-    if h_all.shape[1] < 3:
+def _candidates(counts: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> list[tuple[float, int, int]]:
+    """``(prominence, direction index, row)`` over all directions' histograms (the columns of ``counts``,
+    (H, n)), strongest first."""
+    if counts.shape[0] < 3:
         return []
-    prom = spike_prominence(h_all, prior)
+    prom = _prominence(counts, prior).T  # (n, H): rows ranked in the order direction, row
     need = cfg.spike_min_frac * prior.body_len_min_px
     rc = _core_half(prior)
-    flat = prom.ravel()
+    neg = -prom.ravel()  # a copy in (direction, row) order
     n = prom.shape[1]
-    top = min(flat.size, 8 * cfg.max_candidates + 8)
-    part = np.argpartition(-flat, top - 1)[:top]
-    order = part[np.argsort(-flat[part], kind="stable")]
-    taken = np.zeros(prom.shape, dtype=bool)
+    top = min(neg.size, 8 * cfg.max_candidates + 8)
+    part = np.argpartition(neg, top - 1)[:top]
+    order = part[np.argsort(neg[part], kind="stable")]
+    taken: list[tuple[int, int, int]] = []  # (direction, first row, last row + 1) blocked around each pick
     out: list[tuple[float, int, int]] = []
-    for k in order:
-        p = float(flat[k])
-        if p < need or len(out) >= cfg.max_candidates:
+    for q, k in zip((-neg[order]).tolist(), order.tolist(), strict=True):
+        if q < need or len(out) >= cfg.max_candidates:
             break
-        i, y = divmod(int(k), n)
-        if taken[i, y]:
+        i, y = divmod(k, n)
+        if any(ti == i and t0 <= y < t1 for ti, t0, t1 in taken):
             continue
-        out.append((p, i, y))
-        taken[i, max(0, y - 2 * rc) : y + 2 * rc + 1] = True
+        out.append((q, i, y))
+        taken.append((i, max(0, y - 2 * rc), y + 2 * rc + 1))
     return out
 
 
-def _ls_slope(values: np.ndarray) -> float:
-    m = values.size
+def _ls_slope(values: list[int] | np.ndarray) -> float:
+    """Least-squares slope of integer counts over their index (exact: the products are multiples of ½)."""
+    m = len(values)
     if m < 2:
         return 0.0
-    x = np.arange(m, dtype=np.float64) - (m - 1) / 2.0
-    return float(np.dot(x, values) / np.dot(x, x))
+    c = (m - 1) / 2.0
+    num = den = 0.0
+    for k, v in enumerate(values):
+        x = k - c
+        num += x * v
+        den += x * x
+    return float(num / den)
 
 
-def _extent(occ: np.ndarray, max_miss: int = 2) -> int:
+def _leading(values: list[float], level: float) -> int:
+    """How many of ``values``, from the first, are ≥ ``level`` before the first that is not."""
+    k = 0
+    for v in values:
+        if not v >= level:
+            break
+        k += 1
+    return k
+
+
+def _extent(occ: np.ndarray | list[bool], max_miss: int = 2) -> int:
     """How far a run of True continues from the start of ``occ`` (a 1-D bool array, walked from index 0),
     bridging gaps of up to ``max_miss`` False entries: the index of its last True + 1 (0 if none)."""
-    n = occ.size
-    if n == 0:
-        return 0
-    if n > max_miss:
-        miss = ~occ
-        gap = miss[: n - max_miss].copy()
-        for k in range(1, max_miss + 1):
-            gap &= miss[k : n - max_miss + k]
-        stop = int(np.argmax(gap)) if gap.any() else n
-    else:
-        stop = n
-    hits = np.flatnonzero(occ[:stop])
-    return int(hits[-1]) + 1 if hits.size else 0
+    last, miss = -1, 0
+    for i, v in enumerate(occ.tolist() if isinstance(occ, np.ndarray) else occ):
+        if v:
+            last, miss = i, 0
+        else:
+            miss += 1
+            if miss > max_miss:  # a gap of max_miss + 1 False: the run ended before it
+                break
+    return last + 1
 
 
 # --------------------------------------------------------------------------------------------------
@@ -320,20 +381,19 @@ def segment_rows(
     """Peak (eq. 8), its core rows, and the tail interval (eq. 7) around the candidate spike ``y_peak``."""
     n = h_v.size
     lo, hi = max(0, y_peak - 1), min(n, y_peak + 2)
-    y_max = lo + int(np.argmax(h_v[lo:hi]))  # eq. 8
-    half_peak = 0.5 * h_v[y_max]
+    win = h_v[lo:hi].tolist()
+    y_max = lo + win.index(max(win))  # eq. 8
+    half_peak = 0.5 * win[y_max - lo]
     rc = _core_half(prior)
-    up = h_v[max(0, y_max - rc) : y_max][::-1] >= half_peak
-    dn = h_v[y_max + 1 : y_max + 1 + rc] >= half_peak
-    a = y_max - (int(np.argmin(up)) if not up.all() else up.size)
-    b = y_max + (int(np.argmin(dn)) if not dn.all() else dn.size)
+    a = y_max - _leading(h_v[max(0, y_max - rc) : y_max][::-1].tolist(), half_peak)
+    b = y_max + _leading(h_v[y_max + 1 : y_max + 1 + rc].tolist(), half_peak)
     # eq. 7: rows around the spike whose count above the background (the median row) exceeds A
     median = float(np.partition(h_v, n // 2)[n // 2])
-    above = (h_v - median) > cfg.a_frac * prior.tail_width_min_px
+    big_a = cfg.a_frac * prior.tail_width_min_px
     half_min = math.ceil(prior.tail_half_min_px)
     half_max = math.ceil(prior.tail_half_max_px)
-    y0 = a - _extent(above[max(0, y_max - half_max) : a][::-1])
-    y1 = b + _extent(above[b + 1 : y_max + half_max + 1])
+    y0 = a - _extent([(v - median) > big_a for v in h_v[max(0, y_max - half_max) : a][::-1].tolist()])
+    y1 = b + _extent([(v - median) > big_a for v in h_v[b + 1 : y_max + half_max + 1].tolist()])
     y0 = max(0, min(y0, y_max - half_min))
     y1 = min(n - 1, max(y1, y_max + half_min))
     return RowSegment(
@@ -351,10 +411,21 @@ def _runs(occupied: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
     idx = np.flatnonzero(occupied)
     if idx.size == 0:
         return []
-    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1)
-    starts = np.concatenate(([idx[0]], idx[breaks + 1]))
-    ends = np.concatenate((idx[breaks], [idx[-1]]))
-    return [(int(s), int(e)) for s, e in zip(starts, ends, strict=True)]
+    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1).tolist()
+    il = idx.tolist()
+    starts = [il[0]] + [il[k + 1] for k in breaks]
+    ends = [il[k] for k in breaks] + [il[-1]]
+    return list(zip(starts, ends, strict=True))
+
+
+def _column_sums(mask: np.ndarray, r0: int, r1: int) -> np.ndarray:
+    """Column sums of rows r0…r1 (inclusive, non-empty) of an H×W 0/1 uint8 mask: int32 (W,)."""
+    return cv2.reduce(mask[r0 : r1 + 1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+
+
+def _row_sums(mask: np.ndarray, c0: int, c1: int) -> list[int]:
+    """Row sums of columns c0…c1 (inclusive) of an H×W 0/1 uint8 mask, all H rows."""
+    return cv2.reduce(mask[:, c0 : c1 + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
 
 
 def _tail_groups(
@@ -369,31 +440,49 @@ def _tail_groups(
     return [(lo + g0, lo + g1) for g0, g1 in _runs(excess >= need, max_gap)]
 
 
-def _tail_extent(
-    mask: np.ndarray, cols: tuple[int, int], core: tuple[int, int], y_max: int, half_max: int
-) -> tuple[int, int]:
-    """Rows up and down from ``y_max`` occupied in the tail columns, walking out from the spike's core
-    rows (gaps of up to two rows bridged)."""
-    height = mask.shape[0]
-    y_lo, y_hi = max(0, y_max - half_max), min(height - 1, y_max + half_max)
-    occ = cv2.reduce(mask[y_lo : y_hi + 1, cols[0] : cols[1] + 1], 1, cv2.REDUCE_MAX).ravel() > 0
-    a = min(max(core[0] - y_lo, 0), occ.size - 1)
-    b = min(max(core[1] - y_lo, 0), occ.size - 1)
+def _tail_extent(row_sums: list[int], core: tuple[int, int], y_max: int, half_max: int) -> tuple[int, int]:
+    """Rows up and down from ``y_max`` occupied in the tail columns (their ``row_sums``), walking out from
+    the spike's core rows (gaps of up to two rows bridged)."""
+    y_lo, y_hi = max(0, y_max - half_max), min(len(row_sums) - 1, y_max + half_max)
+    occ = [v > 0 for v in row_sums[y_lo : y_hi + 1]]
+    a = min(max(core[0] - y_lo, 0), len(occ) - 1)
+    b = min(max(core[1] - y_lo, 0), len(occ) - 1)
     top = a - _extent(occ[:a][::-1])
     bottom = b + _extent(occ[b + 1 :])
     i_max = y_max - y_lo
     return i_max - top, bottom - i_max
 
 
-def _strength(weight: np.ndarray, mask: np.ndarray, rows: RowSegment, cols: tuple[int, int], y0: int, y1: int) -> float:
-    """Σ weight over the mask's pixels in sheared-frame rows y0…y1 of columns ``cols`` (the weight is in
-    the unsheared frame: each column is read at its own shift, clamped to the frame)."""
-    h = weight.shape[0]
-    xs = np.arange(cols[0], cols[1] + 1)
-    d = np.rint((xs - rows.x_ref) * rows.shear).astype(np.int64) if rows.shear else np.zeros(xs.size, np.int64)
-    ys = np.arange(y0, y1 + 1)[:, None]
-    src = np.minimum(np.maximum(ys + d[None, :], 0), h - 1)
-    return float((mask[ys, xs[None, :]] * weight[src, xs[None, :]]).sum())
+def _column_shifts(rows: RowSegment, prior: SegmentPrior, height: int, width: int) -> np.ndarray | None:
+    """The row shift round((x − x_ref)·shear) of every column for the rows' shear, from the prior's
+    table when it has this shear; None for shear 0."""
+    if not rows.shear:
+        return None
+    st = prior.shear_table
+    if (
+        st is not None
+        and rows.shear in st.shears
+        and rows.x_ref == 0.5 * (width - 1)
+        and st.height == height
+        and st.shift.shape[1] == width
+    ):
+        return st.shift[st.shears.index(rows.shear)]
+    return np.rint((np.arange(width) - rows.x_ref) * rows.shear).astype(np.int64)
+
+
+def _strength(
+    weight: np.ndarray, mask: np.ndarray, cols: tuple[int, int], y0: int, y1: int, shift: np.ndarray | None
+) -> float:
+    """Σ weight over the mask's pixels in sheared-frame rows y0…y1 (within the frame) of columns ``cols``
+    (the weight is in the unsheared frame: each column is read at its own ``shift``, clamped to the
+    frame; None: no shear)."""
+    c0, c1 = cols
+    sub = mask[y0 : y1 + 1, c0 : c1 + 1]
+    if shift is None:
+        return float((sub * weight[y0 : y1 + 1, c0 : c1 + 1]).sum())
+    xs = np.arange(c0, c1 + 1)
+    src = np.minimum(np.maximum(np.arange(y0, y1 + 1)[:, None] + shift[c0 : c1 + 1], 0), weight.shape[0] - 1)
+    return float((sub * weight[src, xs]).sum())
 
 
 def segment_columns(
@@ -409,9 +498,8 @@ def segment_columns(
     their pixels instead of their pixel count."""
     height, width = mask.shape
     a, b = rows.core
-    h_body = horizontal_histogram(mask, (a, b))
-    h_h = horizontal_histogram(mask, rows.interval)
-    runs = _runs(h_body >= 1.0, cfg.plateau_gap_px)
+    h_body = _column_sums(mask, a, b)
+    runs = _runs(h_body >= 1, cfg.plateau_gap_px)
     min_len = cfg.plateau_min_frac * prior.body_len_min_px
     if not runs:
         return Rejection("columns", f"no body plateau in row {rows.y_max}")
@@ -419,10 +507,13 @@ def segment_columns(
     lp = p1 - p0 + 1
     if lp < min_len:
         return Rejection("columns", f"no body plateau: longest run {lp} px < {min_len:.1f} px")
+    h_h = _column_sums(mask, rows.interval[0], rows.interval[1])
     need = cfg.tail_min_height_frac * prior.tail_per_body * lp
     win = max(2, round(cfg.tail_window_frac * lp))
     gap = max(1, round(0.06 * lp))
     half_max = math.ceil(prior.tail_half_max_px)
+    shift = _column_shifts(rows, prior, height, width) if weight is not None else None
+    row_sums: dict[tuple[int, int], list[int]] = {}  # per tail group, shared with _finish
 
     expect_lp = prior.tail_per_body * lp
     h_lo, h_hi = cfg.tail_min_height_frac * expect_lp, cfg.tail_max_height_frac * expect_lp
@@ -435,7 +526,10 @@ def segment_columns(
         # Within a tier the strongest group (Gabor response summed over its pixels) wins.
         best, best_key = None, (-1, False, 0.0)
         for c0, c1 in _tail_groups(h_h, h_body, lo, hi, need, gap):
-            up, down = _tail_extent(mask, (c0, c1), rows.core, rows.y_max, half_max)
+            rs = row_sums.get((c0, c1))
+            if rs is None:
+                rs = row_sums[c0, c1] = _row_sums(mask, c0, c1)
+            up, down = _tail_extent(rs, rows.core, rows.y_max, half_max)
             ends_up, ends_down = up < half_max - 1, down < half_max - 1
             if ends_up and ends_down:
                 half, tier = min(up, down), 2
@@ -448,7 +542,7 @@ def segment_columns(
                 continue
             y0, y1 = max(0, rows.y_max - half), min(height - 1, rows.y_max + half)
             if weight is not None:
-                strength = _strength(weight, mask, rows, (c0, c1), y0, y1)
+                strength = _strength(weight, mask, (c0, c1), y0, y1, shift)
             else:
                 strength = float(mask[y0 : y1 + 1, c0 : c1 + 1].sum())
             if strength <= 0.0:
@@ -480,12 +574,12 @@ def segment_columns(
             "columns",
             f"two tail spikes (strengths {tail[3]:.0f} and {other_mass:.0f}) at both ends of the body",
         )
-    first = _finish(mask, rows, prior, cfg, (p0, p1), h_body, tail, on_right, other_mass)
+    first = _finish(mask, rows, prior, cfg, (p0, p1), h_body, tail, on_right, other_mass, row_sums[tail[0], tail[1]])
     if isinstance(first, Rejection) or other is None or other[4] < 1:
         return first
     # the other end, bounded at least on one side, as an alternative for stage 5 (weeds beside the tail
     # can make the wrong end look the better one)
-    alt = _finish(mask, rows, prior, cfg, (p0, p1), h_body, other, not on_right, tail[3])
+    alt = _finish(mask, rows, prior, cfg, (p0, p1), h_body, other, not on_right, tail[3], row_sums[other[0], other[1]])
     if isinstance(alt, Rejection):
         return first
     return replace(first, alternative=alt)
@@ -501,9 +595,11 @@ def _finish(
     tail: tuple[int, int, int, float, int],
     on_right: bool,
     other_mass: float,
+    h_tail: list[int],
 ) -> ColumnSegment | Rejection:
     """The column segment for the tail spike ``tail`` at one end of the plateau run: the plateau beside
-    it, the slope test, the tail height check, the border check."""
+    it, the slope test, the tail height check, the border check. ``h_tail``: the row sums of the tail's
+    columns (all rows)."""
     height, width = mask.shape
     a, b = rows.core
     p0, p1 = run
@@ -513,18 +609,17 @@ def _finish(
     body_len = plateau[1] - plateau[0] + 1
     if body_len < min_len:
         return Rejection("columns", f"no body plateau beside the tail: {body_len} px < {min_len:.1f} px")
-    cover = float(np.count_nonzero(h_body[plateau[0] : plateau[1] + 1] >= 1.0)) / body_len
+    cover = float(np.count_nonzero(h_body[plateau[0] : plateau[1] + 1])) / body_len
     if cover < 0.5:
         return Rejection("columns", f"body plateau only {100 * cover:.0f} % occupied")
     t0, t1 = rows.y_max - half, rows.y_max + half
     # the slope test: within δ rows either side of the body line, the tail's own histogram (rows of the
     # tail columns) is a flat plateau
-    h_tail = cv2.reduce(mask[:, c0 : c1 + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.float64)
     delta = max(2, round(cfg.delta_frac * half))
     up_side = h_tail[max(t0, a - 1 - delta) : max(t0, a - 1)]
     down_side = h_tail[min(t1, b + 2) : min(t1, b + 1 + delta) + 1]
-    both = np.concatenate((up_side, down_side))
-    level = float(np.partition(both, both.size // 2)[both.size // 2]) if both.size else 0.0
+    both = up_side + down_side
+    level = float(sorted(both)[len(both) // 2]) if both else 0.0
     s_up, s_down = _ls_slope(up_side), _ls_slope(down_side)
     limit = (cfg.m_min * level + 3.0) / delta
     if abs(s_up) >= limit or abs(s_down) >= limit:
@@ -602,9 +697,13 @@ def segment(
     tried strongest first. Returns the first that passes both projections, or the rejection of the
     strongest candidate. ``weight`` (H×W float32, unsheared; the Gabor response) ranks tail spikes.
     """
-    x_ref = 0.5 * (mask.shape[1] - 1)
+    height, width = mask.shape
+    x_ref = 0.5 * (width - 1)
     shears = shear_angles(cfg)
-    h_all = sheared_histograms(mask, shears, x_ref)
+    table = prior.shear_table
+    if table is None or table.shears != shears or table.height != height or table.shift.shape[1] != width:
+        table = shear_table(shears, height, width)
+    h_all = _sheared_counts(mask, table)  # (H, directions): H_v along each direction, integer counts
     cands = _candidates(h_all, prior, cfg)
     if not cands:
         return Rejection("rows", "no body-line spike in the vertical histogram H_v")
@@ -616,7 +715,7 @@ def segment(
         if i not in sheared:
             sheared[i] = shear_image(mask, t, x_ref)
         m = sheared[i]
-        h_v = vertical_histogram(m) if t != 0.0 else h_all[i]
+        h_v = vertical_histogram(m) if t != 0.0 else h_all[:, i]
         rows = segment_rows(h_v, y, prom, prior, cfg, t, x_ref)
         if isinstance(rows, Rejection):
             first = first or rows
