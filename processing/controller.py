@@ -14,7 +14,10 @@ centred in the image at a desired range.
   turns the vehicle to starboard, heading increasing), giving yaw priority when the sum saturates.
 - Slew-rate limits on every thruster; never more than ``max_thrust``.
 - Target lost: the last command decays to zero within ``lost_decay_s``; then an optional bounded search
-  (a slow turn towards where the fish was last seen, for at most ``search_duration_s``), then stop.
+  for at most ``search_duration_s`` (:func:`search_command`): the compass heading on which the fish was
+  last seen, swept either side by a growing triangle wave (first towards the side it was last seen on),
+  with a slow surge along it for the first ``search_surge_s`` — a fish that swam out of the broadside view
+  is usually ahead, further away —, the sweep widening to all round by the end; then stop. Without a compass the search is a slow turn in place.
 - Manual override always wins; ``stop`` stops everything.
 
 Same shape as the estimator and tracker: ``step(state, inputs) -> (state, outputs)``, pure.
@@ -56,8 +59,13 @@ class ControllerConfig:
     range_deadband_m: float = 0.03
     lost_decay_s: float = 1.0  # after the target is lost, the last command reaches zero within this time
     search: bool = True
-    search_yaw: float = 0.25  # yaw command while searching (towards the side the fish was last seen)
+    search_yaw: float = 0.25  # largest yaw command while searching
     search_duration_s: float = 20.0
+    search_surge: float = 0.3  # forward command while searching along the fish's last direction (0: turn only)
+    search_surge_s: float = 8.0  # the surge lasts at most this long into the search
+    search_sweep_deg: float = 45.0  # the sweep's amplitude about the fish's last compass direction, at first
+    search_sweep_max_deg: float = 180.0  # ... growing linearly to this by the end of the search (180: all round)
+    search_sweep_period_s: float = 8.0  # one full sweep: out to one side, across to the other, back
     max_dt_s: float = 0.5  # longer gaps between steps do not integrate (a stalled loop is not error)
 
     def to_dict(self) -> dict[str, Any]:
@@ -134,6 +142,8 @@ class ControllerState:
     lost_starboard: float = 0.0
     lost_vertical: float = 0.0
     last_bearing_deg: float = 0.0
+    last_fish_heading_deg: float | None = None  # compass direction of the fish when last visible
+    last_range_m: float = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -211,6 +221,42 @@ def _slew(prev: float, target: float, max_step: float) -> float:
     return prev + _clip(target - prev, max_step)
 
 
+def triangle(phase: float) -> float:
+    """A unit triangle wave of period 1: 0 at phase 0, +1 at ¼, 0 at ½, −1 at ¾."""
+    p = phase - math.floor(phase)
+    return 4.0 * p if p < 0.25 else 2.0 - 4.0 * p if p < 0.75 else 4.0 * p - 4.0
+
+
+def search_command(
+    c: ControllerConfig, s: ControllerState, search_s: float, heading_deg: float | None
+) -> tuple[float, float]:
+    """(surge, yaw) commands ``search_s`` seconds into the search.
+
+    With a compass and a last-seen direction: heading set-point
+    ``h* = h_fish + side·A(t)·tri(t / T)`` (t = ``search_s``, T = ``search_sweep_period_s``, side = the
+    sign of the last bearing; the amplitude A grows linearly from ``search_sweep_deg`` at the start to
+    ``search_sweep_max_deg`` at ``search_duration_s``: near the last direction first, all round later), yaw = kp_yaw·wrap(h* − h) clipped to ``search_yaw``; surge =
+    ``search_surge``·max(0, cos(h_fish − h)) for the first ``search_surge_s`` when the fish was last seen
+    beyond the desired range (heading towards it), else 0. Without them: a constant turn of
+    ``search_yaw`` towards the side the fish was last seen.
+    """
+    side = 1.0 if s.last_bearing_deg >= 0.0 else -1.0
+    turn = min(c.search_yaw, c.max_thrust)
+    if heading_deg is None or s.last_fish_heading_deg is None:
+        return 0.0, side * turn
+    period = max(c.search_sweep_period_s, 1e-3)
+    grow = min(1.0, search_s / c.search_duration_s) if c.search_duration_s > 0 else 1.0
+    amplitude = c.search_sweep_deg + (max(c.search_sweep_max_deg, c.search_sweep_deg) - c.search_sweep_deg) * grow
+    target = s.last_fish_heading_deg + side * amplitude * triangle(search_s / period)
+    yaw = _clip(c.yaw.kp * wrap_deg(target - heading_deg), turn)
+    surge = 0.0
+    going = not math.isfinite(s.last_range_m) or s.last_range_m > c.desired_range_m - c.range_deadband_m
+    if search_s < c.search_surge_s and going:
+        off = math.radians(wrap_deg(s.last_fish_heading_deg - heading_deg))
+        surge = c.search_surge * max(0.0, math.cos(off))
+    return surge, yaw
+
+
 def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig) -> tuple[ControllerState, ControlOutput]:
     """One control step. Pure: the same state, inputs and config always give the same result."""
     c = config
@@ -248,7 +294,8 @@ def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig)
         hs, heave = pid_step(c.heave, state.heave, t.z_m, inputs.depth_m, integrate_dt)
         port, stbd, vert = mix(surge, yaw, heave, c.max_thrust)
         mode: Mode = "tracking" if t.status == "tracking" else "coasting"
-        s = replace(state, yaw=ys, surge=ss, heave=hs, lost_since_ns=None, last_bearing_deg=t.bearing_deg)
+        s = replace(state, yaw=ys, surge=ss, heave=hs, lost_since_ns=None, last_bearing_deg=t.bearing_deg,
+                    last_fish_heading_deg=(inputs.heading_deg + t.bearing_deg) % 360.0, last_range_m=t.range_m)  # fmt: skip
         return finish(s, port, stbd, vert, mode, yaw, surge, heave)
 
     # target lost (or no telemetry to servo against): decay, then search, then stop
@@ -262,6 +309,7 @@ def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig)
         k = 1.0 - lost_s / c.lost_decay_s  # linear decay: zero at lost_decay_s exactly
         return finish(s, k * s.lost_port, k * s.lost_starboard, k * s.lost_vertical, "coasting", slew=False)
     if c.search and lost_s < c.lost_decay_s + c.search_duration_s:
-        turn = math.copysign(min(c.search_yaw, c.max_thrust), s.last_bearing_deg or 1.0)
-        return finish(s, turn, -turn, 0.0, "searching")
+        surge, yaw = search_command(c, s, lost_s - c.lost_decay_s, inputs.heading_deg)
+        port, stbd, _ = mix(surge, yaw, 0.0, c.max_thrust)
+        return finish(s, port, stbd, 0.0, "searching", yaw, surge)
     return finish(s, 0.0, 0.0, 0.0, "stopped", slew=False)

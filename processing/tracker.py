@@ -11,11 +11,18 @@ velocities::
 
     x = [f, r, d, v_f, v_r, v_d]ᵀ   (m, m/s)
 
-Constant velocity, driven by continuous white-noise acceleration of spectral density q (m²/s³) per axis,
-discretised over dt (seconds between consecutive message timestamps, integer nanoseconds)::
+Velocity as a first-order Gauss–Markov (Ornstein–Uhlenbeck) process with time constant τ
+(``velocity_tau_s``), driven by continuous white-noise acceleration of spectral density q (m²/s³) per
+axis, discretised over dt (seconds between consecutive message timestamps, integer nanoseconds), with
+a = e^(−dt/τ)::
 
-    F = [[I₃, dt·I₃],          Q = q · [[dt³/3·I₃, dt²/2·I₃],
-         [0₃,    I₃]]                   [dt²/2·I₃,    dt·I₃]]
+    F = [[I₃, τ(1 − a)·I₃],     Q = q · [[τ³/2 (2dt/τ − 3 + 4a − a²)·I₃, τ²/2 (1 − a)²·I₃],
+         [0₃,       a·I₃]]               [τ²/2 (1 − a)²·I₃,              τ/2 (1 − a²)·I₃]]
+
+A coasting track's predicted velocity relaxes to zero over τ (a fish that was crossing the view is not
+extrapolated across the lake), and its velocity uncertainty levels off at √(qτ/2). τ → ∞ (or
+``velocity_tau_s`` = 0) is the constant-velocity model, F = [[I, dt·I], [0, I]],
+Q = q·[[dt³/3·I, dt²/2·I], [dt²/2·I, dt·I]].
 
 Measurement: the observation converted to Cartesian, z = (ρ cos ψ, ρ sin ψ, Z), H = [I₃ 0₃], with its
 covariance propagated through the Jacobian of the conversion (see :func:`polar_to_cartesian`).
@@ -29,6 +36,22 @@ Track life cycle (``TrackState.status`` / ``TrackOutput.status``)
               predict only, the covariance grows;
 ``lost``      a confirmed track was dropped (no accepted measurement for more than ``drop_after_s``);
               the next measurement (or ``init_hits`` consistent ones) starts a new track.
+
+Fish size: a systematic error
+-----------------------------
+Range comes from feature scaling, D = k·f·L/l (eq. 10), with the fish's true feature size L unknown
+(σ_L² in eq. 14). That part of a measurement's error is the *same* in every frame of one fish: averaging
+frames does not shrink it. With ``range_scale_sd`` = s > 0 (the relative standard deviation of range
+due to the fish's size) the tracker treats it as what it is — a common scale factor (1 + ε), ε ~ N(0, s²),
+on range and Z (bearing is unaffected) — and
+
+* removes it from each measurement's covariance before the update, C_white = C − s²·g gᵀ with
+  g = (ρ, 0, Z) (clipped to positive semi-definite, then the floors added): the filter averages only the
+  frame-to-frame noise;
+* adds it back to what it reports, C_out = C_filter + s²·ĝ ĝᵀ with ĝ = (ρ̂, 0, Ẑ): the range standard
+  deviation of a long track levels off at s·ρ̂ instead of shrinking towards zero.
+
+s = 0 (the default) turns this off.
 
 A measurement whose innovation has a squared Mahalanobis distance d² = yᵀS⁻¹y above ``gate_chi2``
 (χ², 3 dof) is not applied to a confirmed track: ``gated`` is set and ``n_gated`` counts it.
@@ -92,6 +115,11 @@ class TrackerConfig:
     per Cartesian axis, m²/s³. Over a time t the velocity random-walks by √(q·t): 0.05 gives ≈0.22 m/s
     after 1 s, enough for a fish changing course at up to 0.4 m/s (plus the ROV's own motion)."""
 
+    velocity_tau_s: float = 0.0
+    """Time constant τ of the velocity's Gauss–Markov model, s (module docstring); 0 (the default): the
+    constant-velocity model. With q = 0.05 and τ = 3 s the velocity's stationary standard deviation is
+    √(qτ/2) ≈ 0.27 m/s."""
+
     gate_chi2: float = 11.345
     """Gate on the squared Mahalanobis distance of the innovation (χ², 3 degrees of freedom). A
     measurement with d² above it is not applied and is counted as gated. 11.345 is the 99 % quantile
@@ -113,6 +141,11 @@ class TrackerConfig:
     init_velocity_sd_mps: float = 1.0
     """Standard deviation of each initial velocity component, m/s: large against the fish's 0.4 m/s so
     the first measurements set the velocity."""
+
+    range_scale_sd: float = 0.0
+    """Relative standard deviation s of range (and Z) that is common to every frame of one fish — the
+    fish-size term of eq. 14 (module docstring, "Fish size"); 0: off. The paper's tail statistics
+    (σ = √0.5 cm on 9 cm) give 0.079; fused with the body line, ≈ 0.075."""
 
     min_range_sd_m: float = 0.005
     """Floor added (in quadrature, to the diagonal) to a measurement's range variance, m: keeps the
@@ -150,6 +183,8 @@ class TrackerConfig:
                 raise ValueError(f"TrackerConfig.{name} must be > 0, got {getattr(self, name)!r}")
         non_negative = (
             "accel_psd_m2ps3",
+            "velocity_tau_s",
+            "range_scale_sd",
             "min_range_sd_m",
             "min_bearing_sd_deg",
             "min_z_sd_m",
@@ -394,20 +429,39 @@ def initial_state(config: TrackerConfig | None = None) -> TrackState:
 # --------------------------------------------------------------------------------------------------------
 
 
-def _transition(dt: float) -> np.ndarray:
-    """F for the constant-velocity model over dt seconds (module docstring)."""
+def _transition(dt: float, tau: float = 0.0) -> np.ndarray:
+    """F over dt seconds (module docstring): Gauss–Markov velocity with time constant ``tau`` s, or
+    constant velocity for ``tau`` = 0."""
     F = np.eye(6)
-    F[:3, 3:] = dt * np.eye(3)
+    if tau > 0.0:
+        e = math.expm1(-dt / tau)  # a − 1
+        F[:3, 3:] = -tau * e * np.eye(3)  # F_pv = τ(1 − a)
+        F[3:, 3:] = (1.0 + e) * np.eye(3)  # F_vv = a = e^(−dt/τ)
+    else:
+        F[:3, 3:] = dt * np.eye(3)
     return F
 
 
-def _process_noise(dt: float, q: float) -> np.ndarray:
-    """Q = q·[[dt³/3·I, dt²/2·I], [dt²/2·I, dt·I]] (filterpy's continuous white-noise model, ordered
-    [f r d v_f v_r v_d])."""
-    return np.asarray(
-        Q_continuous_white_noise(dim=2, dt=dt, spectral_density=q, block_size=3, order_by_dim=False),
-        dtype=float,
-    )
+def _process_noise(dt: float, q: float, tau: float = 0.0) -> np.ndarray:
+    """Q over dt seconds, ordered [f r d v_f v_r v_d] (module docstring). ``tau`` = 0: filterpy's
+    continuous white-noise model q·[[dt³/3·I, dt²/2·I], [dt²/2·I, dt·I]]."""
+    if tau <= 0.0:
+        return np.asarray(
+            Q_continuous_white_noise(dim=2, dt=dt, spectral_density=q, block_size=3, order_by_dim=False),
+            dtype=float,
+        )
+    x = dt / tau
+    e = math.expm1(-x)  # a − 1, without cancellation for small dt/τ
+    if x < 0.1:
+        # 2x − 3 + 4a − a² = ⅔x³ − ½x⁴ + 7/30·x⁵ − 1/12·x⁶ + 31/1260·x⁷ − … (cancels to x³ in closed form)
+        g = x**3 * (2.0 / 3.0 + x * (-0.5 + x * (7.0 / 30.0 + x * (-1.0 / 12.0 + x * 31.0 / 1260.0))))
+    else:
+        g = 2.0 * x + 2.0 * e - e * e
+    q_pp = 0.5 * q * tau**3 * g  # q·τ³/2·(2dt/τ − 3 + 4a − a²)
+    q_pv = 0.5 * q * tau**2 * e * e  # q·τ²/2·(1 − a)²
+    q_vv = -0.5 * q * tau * e * (e + 2.0)  # q·τ/2·(1 − a²)
+    eye = np.eye(3)
+    return np.block([[q_pp * eye, q_pv * eye], [q_pv * eye, q_vv * eye]])
 
 
 def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray] | None:
@@ -427,8 +481,12 @@ def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarra
         return None
     if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
         return None
-    # Symmetrise, clip negative eigenvalues (rounding in the estimator's propagation), add the floors.
+    # Symmetrise, take out the fish-size part common to all frames (module docstring), clip negative
+    # eigenvalues (that, or rounding in the estimator's propagation), add the floors.
     cov = 0.5 * (cov + cov.T)
+    if cfg.range_scale_sd > 0.0:
+        g = np.array([rho, 0.0, down])
+        cov = cov - cfg.range_scale_sd**2 * np.outer(g, g)  # C_white = C − s²·g gᵀ
     w, v = np.linalg.eigh(cov)
     cov = (v * np.clip(w, 0.0, None)) @ v.T
     floors = np.array([cfg.min_range_sd_m, cfg.min_bearing_sd_deg, cfg.min_z_sd_m]) ** 2
@@ -485,7 +543,9 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     #    x⁻ = F x,  P⁻ = F P Fᵀ + Q.
     have_filter = hits > 0
     if have_filter and dt > 0.0:
-        x_pred, P_pred = kalman_predict(x, P, F=_transition(dt), Q=_process_noise(dt, cfg.accel_psd_m2ps3))
+        x_pred, P_pred = kalman_predict(
+            x, P, F=_transition(dt, cfg.velocity_tau_s), Q=_process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
+        )
         x_pred, P_pred = np.asarray(x_pred, dtype=float).reshape(6), 0.5 * (P_pred + P_pred.T)
         if _finite(x_pred, P_pred):
             x, P = x_pred, P_pred
@@ -561,7 +621,10 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     )
     if confirmed:
         pol = cartesian_to_polar(x, P)
-        sd = np.sqrt(np.clip(np.diag(pol.cov), 0.0, None))
+        var = np.diag(pol.cov)
+        if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
+            var = var + cfg.range_scale_sd**2 * np.array([pol.range_m**2, 0.0, pol.z_m**2])
+        sd = np.sqrt(np.clip(var, 0.0, None))
         out = replace(
             out,
             range_m=pol.range_m,

@@ -95,14 +95,72 @@ def test_lost_target_decays_then_searches_then_stops() -> None:
     assert all(abs(b.port) <= abs(a.port) + 1e-12 for a, b in zip(decay, decay[1:], strict=False))
     assert outs[60].mode == "searching"  # exactly at lost_decay_s the hold is over
     search = [o for o in outs if o.mode == "searching"]
-    assert all(abs(o.port) <= cfg.search_yaw + 1e-12 and abs(o.starboard) <= cfg.search_yaw + 1e-12 for o in search)
-    assert all(o.port == pytest.approx(-o.starboard) for o in search[5:])  # once the slew has settled
-    assert search[-1].port > 0  # turning towards the side the fish was last seen (right)
+    assert len(search) == 40
+    assert all(abs(o.yaw_cmd) <= cfg.search_yaw + 1e-12 and 0.0 <= o.surge_cmd <= cfg.search_surge + 1e-12 for o in search)
+    limit = cfg.search_yaw + cfg.search_surge + 1e-12
+    assert all(abs(o.port) <= limit and abs(o.starboard) <= limit for o in search)
+    # the fish was last seen 8° to the right, beyond the desired range: turn right and go forward
+    assert search[10].yaw_cmd > 0 and search[10].surge_cmd > 0 and search[10].port > search[10].starboard
     assert outs[-1].mode == "stopped" and (outs[-1].port, outs[-1].starboard, outs[-1].vertical) == (0, 0, 0)
     off = C.ControllerConfig(lost_decay_s=0.5, search=False)
     outs = run([tracking(r=1.6)] * 20 + [None] * 20, off)
     assert outs[-1].mode == "stopped" and outs[-1].port == 0.0
     assert all(o.mode != "searching" for o in outs)
+
+
+def test_search_without_compass_turns_in_place_towards_the_last_side() -> None:
+    cfg = C.ControllerConfig(lost_decay_s=0.5, search_duration_s=2.0)
+    s = C.initial_state()
+    outs = []
+    for k in range(60):
+        t = C.Target("tracking", 1.5, -6.0, 0.0) if k < 20 else C.Target("lost")
+        heading = 40.0 if k < 20 else None
+        s, o = C.step(s, C.ControlInput(t_ns=k * DT, frame_seq=k, target=t, heading_deg=heading, depth_m=2.0), cfg)
+        outs.append(o)
+    search = [o for o in outs if o.mode == "searching"]
+    assert search and all(o.port == pytest.approx(-o.starboard) for o in search[5:])
+    assert search[-1].port < 0 and search[-1].yaw_cmd == pytest.approx(-cfg.search_yaw)  # last seen on the left
+
+
+def test_search_sweeps_both_sides_of_the_last_seen_direction() -> None:
+    """A vehicle whose heading rate follows the yaw command: the search heading sweeps out to the side the
+    fish was last seen on first, then across to the other, about the fish's last compass direction, and
+    the surge stops after ``search_surge_s``."""
+    cfg = C.ControllerConfig(lost_decay_s=1.0, search_duration_s=16.0, search_sweep_deg=40.0,
+                             search_sweep_max_deg=40.0, search_sweep_period_s=8.0)  # fmt: skip
+    s = C.initial_state()
+    heading, fish_dir = 100.0, 112.0
+    offsets, surges = [], []
+    for k in range(20 * 20):
+        t = C.Target("tracking", 1.5, fish_dir - heading, 0.0) if k < 20 else C.Target("lost")
+        s, o = C.step(s, C.ControlInput(t_ns=k * DT, frame_seq=k, target=t, heading_deg=heading, depth_m=2.0), cfg)
+        heading = (heading + 200.0 * 0.5 * (o.port - o.starboard) * 0.05) % 360.0  # 200°/s at full yaw
+        if o.mode == "searching":
+            offsets.append(C.wrap_deg(heading - fish_dir))
+            surges.append(o.surge_cmd)
+    assert len(offsets) == 16 * 20
+    first_quarter = offsets[: 2 * 20]
+    assert max(first_quarter) > 25.0 and min(first_quarter) > -5.0  # out to the right first
+    assert min(offsets) < -25.0  # then across to the left
+    assert max(abs(x) for x in offsets) < cfg.search_sweep_deg + 10.0  # bounded about the fish's direction
+    n_surge = round(cfg.search_surge_s * 20)
+    assert all(x == 0.0 for x in surges[n_surge + 1 :]) and max(surges[:n_surge]) > 0.0
+
+
+def test_search_sweep_widens_to_all_round() -> None:
+    cfg = C.ControllerConfig(search_duration_s=20.0, search_sweep_deg=30.0, search_sweep_max_deg=180.0, search_sweep_period_s=8.0)
+    s = C.ControllerState(last_bearing_deg=5.0, last_fish_heading_deg=0.0, last_range_m=1.5)
+    # at a quarter period the set-point is at +A(t): A grows from 30° to 180°; heading held at the set-point
+    # gives zero yaw there, a heading short of it turns further out
+    for t, amp in ((2.0, 30.0 + 150.0 * 0.1), (18.0, 30.0 + 150.0 * 0.9)):
+        assert C.search_command(cfg, s, t, C.wrap_deg(amp))[1] == pytest.approx(0.0, abs=1e-9)
+        assert C.search_command(cfg, s, t, C.wrap_deg(amp - 10.0))[1] > 0
+
+
+def test_triangle_wave() -> None:
+    assert [C.triangle(p) for p in (0.0, 0.125, 0.25, 0.5, 0.75, 1.0, 1.25)] == pytest.approx(
+        [0.0, 0.5, 1.0, 0.0, -1.0, 0.0, 1.0]
+    )
 
 
 def test_manual_override_wins_and_stop_stops() -> None:

@@ -621,3 +621,91 @@ def test_ego_rotation_takes_out_the_vehicles_own_turn() -> None:
     assert math.degrees(math.atan2(r, f)) == pytest.approx(-10.0, abs=1e-9)
     assert np.allclose(turned.P, turned.P.T) and np.trace(turned.P) == pytest.approx(np.trace(state.P))
     assert ego_rotate(initial_state(), 10.0) is not None and ego_rotate(state, 0.0) is state
+
+
+# -- the Gauss–Markov velocity variant -----------------------------------------------------------------------
+
+
+def test_gauss_markov_model_tends_to_constant_velocity_for_long_tau() -> None:
+    from processing.tracker import _process_noise, _transition
+
+    dt, q = 0.05, 0.05
+    np.testing.assert_allclose(_transition(dt, 1e6), _transition(dt), rtol=0, atol=1e-7)
+    np.testing.assert_allclose(_process_noise(dt, q, 1e5), _process_noise(dt, q), rtol=1e-4, atol=1e-12)
+    # stationary velocity variance q·τ/2 after many steps of the velocity block alone
+    tau = 3.0
+    F, Q = _transition(dt, tau)[3:, 3:], _process_noise(dt, q, tau)[3:, 3:]
+    P = np.zeros((3, 3))
+    for _ in range(4000):
+        P = F @ P @ F.T + Q
+    np.testing.assert_allclose(np.diag(P), q * tau / 2.0, rtol=1e-6)
+    # Q is a covariance: symmetric, positive definite
+    Qf = _process_noise(dt, q, tau)
+    assert np.allclose(Qf, Qf.T) and np.all(np.linalg.eigvalsh(Qf) > 0)
+
+
+def test_gauss_markov_coasting_prediction_relaxes() -> None:
+    """A track moving sideways at 0.3 m/s then lost: the constant-velocity model extrapolates the full
+    speed for the whole coast; the Gauss–Markov model's predicted displacement levels off at v·τ."""
+    out = {}
+    for tau in (0.0, 1.0):
+        cfg = TrackerConfig(velocity_tau_s=tau, drop_after_s=10.0)
+        s = initial_state(cfg)
+        for k in range(100):
+            t = k * FRAME_NS / 1e9
+            obs = Observation(found=True, range_m=math.hypot(1.0, 0.3 * t), bearing_deg=math.degrees(math.atan2(0.3 * t, 1.0)),
+                              z_m=0.0, cov=np.diag([1e-4, 0.01, 1e-6]))  # fmt: skip
+            s, o = step(s, TrackInput(k * FRAME_NS, k, obs))
+        r0 = o.right_m
+        for k in range(100, 160):  # 3 s without measurements
+            s, o = step(s, TrackInput(k * FRAME_NS, k, None))
+        assert o.status == "coasting"
+        out[tau] = o.right_m - r0
+    assert out[0.0] == pytest.approx(0.9, abs=0.05)  # 3 s × 0.3 m/s
+    assert out[1.0] == pytest.approx(0.3 * 1.0 * (1 - math.exp(-3.0)), abs=0.05)  # v·τ(1 − e^(−3))
+
+
+# -- the fish-size systematic error ----------------------------------------------------------------------------
+
+
+def _biased_runs(scale_sd_cfg: float, runs: int = 200, frames: int = 40, seed: int = 11) -> np.ndarray:
+    """A still fish whose every range (and Z) measurement carries the same size error (1 + b),
+    b ~ N(0, 0.075²), plus 3 % frame-to-frame noise; the observation's covariance says so (as eq. 14
+    does). Returns the final |range error| / reported range sd of each run."""
+    rng = np.random.default_rng(seed)
+    rho0, psi0, z0, s_fish, s_white = 1.5, 5.0, 0.1, 0.075, 0.03
+    cfg = TrackerConfig(range_scale_sd=scale_sd_cfg, accel_psd_m2ps3=1e-4)
+    out = []
+    for _ in range(runs):
+        b = rng.normal(0.0, s_fish)
+        st = initial_state(cfg)
+        for k in range(frames):
+            w = rng.normal(0.0, s_white)
+            rho, z = rho0 * (1 + b) * (1 + w), z0 * (1 + b) * (1 + w)
+            g = np.array([rho, 0.0, z])
+            cov = (s_fish**2 + s_white**2) * np.outer(g, g) + np.diag([1e-8, 0.1**2, 1e-8])
+            obs = Observation(found=True, range_m=rho, bearing_deg=psi0 + rng.normal(0.0, 0.1), z_m=z, cov=cov)
+            st, o = step(st, TrackInput(k * FRAME_NS, k, obs))
+        assert o.status == "tracking" and o.range_sd_m is not None and o.range_m is not None
+        out.append(abs(o.range_m - rho0) / o.range_sd_m)
+    return np.array(out)
+
+
+def test_fish_size_error_is_not_averaged_away() -> None:
+    # without the model, 40 frames of averaging shrink the reported sd far below the size error
+    assert np.mean(_biased_runs(0.0) <= 1.0) < 0.45
+    # with it, the reported sd levels off at s·ρ and is calibrated
+    z = _biased_runs(0.075)
+    assert 0.6 <= np.mean(z <= 1.0) <= 0.76, np.mean(z <= 1.0)
+    assert 0.92 <= np.mean(z <= 2.0) <= 0.98, np.mean(z <= 2.0)
+
+
+def test_fish_size_term_leaves_bearing_alone() -> None:
+    base, scaled = initial_state(TrackerConfig()), initial_state(TrackerConfig(range_scale_sd=0.075))
+    cov = np.diag([0.1**2, 0.2**2, 0.01**2])
+    for k in range(20):
+        obs = Observation(found=True, range_m=1.2, bearing_deg=-3.0, z_m=0.05, cov=cov)
+        base, ob = step(base, TrackInput(k * FRAME_NS, k, obs))
+        scaled, os_ = step(scaled, TrackInput(k * FRAME_NS, k, obs))
+    assert os_.bearing_sd_deg == pytest.approx(ob.bearing_sd_deg, rel=0.05)
+    assert os_.range_sd_m > ob.range_sd_m and os_.range_sd_m >= 0.075 * 1.2 - 1e-9
