@@ -231,9 +231,10 @@ class SegmentConfig:
     tail band lies 5–10 % of the body line's length past its end; the rest allows for a fragmented line)."""
     tail_min_height_frac: float = 0.35
     """Smallest tail spike (rows) as a fraction of the tail height expected from the plateau length."""
-    tail_max_height_frac: float = 2.2
+    tail_max_height_frac: float = 3.2
     """Largest tail spike (rows) as a fraction of the tail height expected from the plateau length
-    (the plateau can be fragmented, so it may be much shorter than the body line)."""
+    (the plateau can be fragmented, so it may be much shorter than the body line, and a fish turned by α
+    shows a body line shortened by cos α: 3.2 admits about 65° with a whole plateau)."""
     tail_rank_by_tier: bool = True
     """Rank tail candidates first by how well they end above and below the body line, then by strength
     (False: by strength first)."""
@@ -263,8 +264,11 @@ class FeatureConfig:
     line's extension is rejected (the band is centred on the body line)."""
     tail_ratio_min: float = 0.6
     """Smallest l_tail / (body line length) as a fraction of tail_len_m / body_line_len_m."""
-    tail_ratio_max: float = 2.0
-    """Largest l_tail / (body line length) as a fraction of tail_len_m / body_line_len_m."""
+    tail_ratio_max: float = 3.0
+    """Largest l_tail / (body line length) as a fraction of tail_len_m / body_line_len_m. The body line
+    is foreshortened by cos α at an aspect α, the tail band is not: 3.0 admits a fish turned up to about
+    70° from broadside (2.0: 60°); the range then comes from the tail height and the body line's width,
+    which do not foreshorten."""
     psf_sigma_px: float = 0.9
     """Standard deviation of the optics' point-spread function (Gaussian), used to correct the measured
     thickness of thin lines (the simulator: 0.8 px blur plus texture resampling)."""
@@ -298,6 +302,13 @@ class PositionConfig:
     aspect_sd_deg: float = 10.0
     """Spread of the fish's aspect (body axis from broadside) the covariance allows for, degrees
     (uniform within ±20° has an rms of 11.5°)."""
+    aspect_from_image: bool = True
+    """Take the aspect terms' α from the fish's image proportions when that exceeds ``aspect_sd_deg``
+    (:func:`processing.position.effective_aspect_deg`): a fish seen 40° off broadside gets the
+    perspective and tail-depth uncertainty of 40°, not of 10°."""
+    aspect_ratio_sd: float = 0.12
+    """Relative spread of a fish's image proportions (body-line length over tail height) at broadside:
+    the fish's length (σ 3 cm on 35 cm) and tail (σ √0.5 cm on 9 cm) vary independently, ≈ 12 %."""
     tail_offset_m: float = 0.12
     """Distance along the body from the centre point to the tail band, m (0.34 of a 35 cm bass): the
     tail's depth differs from the centre's by this × sin(aspect)."""
@@ -329,11 +340,18 @@ class EstimatorConfig:
             raise ValueError("estimator.gabor.level must be -1 (derived) or >= 0")
 
 
-DEFAULT_TRACKER = TrackerConfig(init_hits=2)
-"""The tracker as rovlog runs it: a track starts from two consistent measurements, not one. Measured on
-seeded 60 s swims (bench/estimator_accuracy.py): range RMS of the track 26.7 % → 12.2 % (99th percentile
-of |error| 164 % → 44 %), frames with an estimate 80 % → 78 %: a single bad measurement no longer starts a
-track far from the fish."""
+DEFAULT_TRACKER = TrackerConfig(init_hits=2, range_scale_sd=0.075, velocity_tau_s=2.0)
+"""The tracker as rovlog runs it (``TrackerConfig()`` alone is the plain constant-velocity filter):
+
+* ``init_hits = 2`` — a track starts from two consistent measurements, not one: a single bad
+  measurement no longer starts a track far from the fish (seeded 60 s swims, bench/estimator_accuracy.py:
+  range RMS of the track 26.7 % → 12.2 %, 99th percentile of |error| 164 % → 44 %);
+* ``velocity_tau_s = 2`` — the velocity relaxes over 2 s while coasting (a nearly-constant-velocity,
+  Gauss–Markov model): a fish that turned away is not extrapolated across the lake. Same swims, with the
+  estimator admitting aspects to 70°: bearing RMS of the track 0.76° → 0.41°, range 13.0 % → 11.8 %;
+* ``range_scale_sd = 0.075`` — the fish-size part of the range error is common to every frame and is not
+  averaged away (:mod:`processing.tracker`, "Fish size"): range errors within 2σ 59 % → 98 %.
+"""
 
 
 @dataclass(frozen=True, slots=True)

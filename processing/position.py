@@ -18,8 +18,12 @@ frame (x right, y down, z forward; the observation's conventions, :mod:`processi
   C = diag(σ_u², σ_v², σ_lt², σ_lb², σ_Lt², σ_Lb², σ_δ²) and the fusion gain K held at its value (it
   is a weight computed from the variances, not a measurement); :func:`jacobian` gives ∇f analytically.
 
-  Two terms model the fish's unknown aspect α (its body axis off broadside, spread ``aspect_sd_deg``),
-  which the paper's broadside assumption ignores:
+  Two terms model the fish's aspect α (its body axis off broadside), which the paper's broadside
+  assumption ignores. The image tells |α| through the fish's proportions — the body line's image length
+  l_line is foreshortened by cos α, the tail band's height l_t is not — so
+  ``cos α̂ = (1 + s_p)·(l_line / l_t)·(L_t / L_line)`` (clipped to [0, 1]; L_line = ``body_line_len_m``,
+  s_p = ``aspect_ratio_sd``, the proportions' spread between fish, given to broadside), and the
+  terms use α_eff = max(``aspect_sd_deg``, α̂) (only ``aspect_sd_deg`` with ``aspect_from_image`` off):
 
   - δ_t, an additive offset of D_t: the tail band lies ``tail_offset_m`` behind the centre point along
     the body, so its depth differs from the centre's by tail_offset_m·sin α (σ_δ = tail_offset_m ·
@@ -48,6 +52,8 @@ __all__ = [
     "jacobian",
     "propagate",
     "measurement_covariance",
+    "aspect_from_proportions_deg",
+    "effective_aspect_deg",
     "estimate_position",
 ]
 
@@ -125,6 +131,30 @@ def propagate(jac: np.ndarray, cov_in: np.ndarray) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
+def aspect_from_proportions_deg(l_t: float, body_len_px: float, config: EstimatorConfig) -> float:
+    """|α̂| in degrees from the fish's image proportions: ``cos α̂ = (1 + s_p)·(l_line / l_t)·(L_t / L_line)``,
+    the body line's image length against the tail band's height (the body line is foreshortened by
+    cos α, the tail band is not), s_p = ``aspect_ratio_sd`` (the proportions' own spread, given to
+    broadside); 0 when the line looks at least as long as a broadside one."""
+    fish = config.fish
+    if not (l_t > 0 and body_len_px > 0):
+        return 90.0
+    c = (body_len_px / l_t) * (fish.tail_len_m / fish.body_line_len_m)
+    # one standard deviation of the proportions' spread is given to broadside: a fish whose line is
+    # just short of nominal is not taken for a turned one
+    c *= 1.0 + config.position.aspect_ratio_sd
+    return math.degrees(math.acos(min(1.0, max(0.0, c))))
+
+
+def effective_aspect_deg(l_t: float, body_len_px: float, config: EstimatorConfig) -> float:
+    """α_eff = max(``aspect_sd_deg``, α̂) (module docstring); ``aspect_sd_deg`` alone when
+    ``aspect_from_image`` is off."""
+    pc = config.position
+    if not pc.aspect_from_image:
+        return pc.aspect_sd_deg
+    return max(pc.aspect_sd_deg, aspect_from_proportions_deg(l_t, body_len_px, config))
+
+
 def measurement_covariance(
     l_t: float, l_b: float, body_len_px: float, camera: CameraModel, config: EstimatorConfig, lb_gain: float = 1.0
 ) -> np.ndarray:
@@ -134,7 +164,8 @@ def measurement_covariance(
     size, an error in the measured edge separation is amplified in the width.
     """
     pc, fish = config.position, config.fish
-    tan_a = math.tan(math.radians(pc.aspect_sd_deg))
+    aspect = effective_aspect_deg(l_t, body_len_px, config)
+    tan_a = math.tan(math.radians(aspect))
     persp = body_len_px**2 * tan_a / (4.0 * camera.fx)
     var_u = pc.sigma_u_px**2 + (pc.sigma_u_frac * body_len_px) ** 2 + persp**2
     var_v = pc.sigma_v_px**2
@@ -142,7 +173,7 @@ def measurement_covariance(
     var_lb = (pc.sigma_lb_px * max(lb_gain, 1.0)) ** 2 + (pc.sigma_lb_frac * l_b) ** 2
     var_big_lt = fish.tail_len_var_cm2 * 1e-4
     var_big_lb = fish.body_width_var_cm2 * 1e-4
-    var_delta = (pc.tail_offset_m * math.sin(math.radians(pc.aspect_sd_deg))) ** 2
+    var_delta = (pc.tail_offset_m * math.sin(math.radians(aspect))) ** 2
     return np.diag([var_u, var_v, var_lt, var_lb, var_big_lt, var_big_lb, var_delta])
 
 

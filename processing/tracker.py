@@ -65,6 +65,7 @@ filterpy's functional Kalman equations (``filterpy.kalman.predict``, ``update``)
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -429,9 +430,11 @@ def initial_state(config: TrackerConfig | None = None) -> TrackState:
 # --------------------------------------------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=64)
 def _transition(dt: float, tau: float = 0.0) -> np.ndarray:
     """F over dt seconds (module docstring): Gauss–Markov velocity with time constant ``tau`` s, or
     constant velocity for ``tau`` = 0."""
+    # memoised (a pure function of its floats; at a steady frame rate dt repeats): read-only result
     F = np.eye(6)
     if tau > 0.0:
         e = math.expm1(-dt / tau)  # a − 1
@@ -439,17 +442,21 @@ def _transition(dt: float, tau: float = 0.0) -> np.ndarray:
         F[3:, 3:] = (1.0 + e) * np.eye(3)  # F_vv = a = e^(−dt/τ)
     else:
         F[:3, 3:] = dt * np.eye(3)
+    F.setflags(write=False)
     return F
 
 
+@functools.lru_cache(maxsize=64)
 def _process_noise(dt: float, q: float, tau: float = 0.0) -> np.ndarray:
     """Q over dt seconds, ordered [f r d v_f v_r v_d] (module docstring). ``tau`` = 0: filterpy's
     continuous white-noise model q·[[dt³/3·I, dt²/2·I], [dt²/2·I, dt·I]]."""
     if tau <= 0.0:
-        return np.asarray(
+        out = np.array(
             Q_continuous_white_noise(dim=2, dt=dt, spectral_density=q, block_size=3, order_by_dim=False),
             dtype=float,
         )
+        out.setflags(write=False)
+        return out
     x = dt / tau
     e = math.expm1(-x)  # a − 1, without cancellation for small dt/τ
     if x < 0.1:
@@ -461,7 +468,9 @@ def _process_noise(dt: float, q: float, tau: float = 0.0) -> np.ndarray:
     q_pv = 0.5 * q * tau**2 * e * e  # q·τ²/2·(1 − a)²
     q_vv = -0.5 * q * tau * e * (e + 2.0)  # q·τ/2·(1 − a²)
     eye = np.eye(3)
-    return np.block([[q_pp * eye, q_pv * eye], [q_pv * eye, q_vv * eye]])
+    out = np.block([[q_pp * eye, q_pv * eye], [q_pv * eye, q_vv * eye]])
+    out.setflags(write=False)
+    return out
 
 
 def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray] | None:
@@ -479,7 +488,7 @@ def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarra
         return None
     if rho <= 0.0 or rho < cfg.min_range_m or rho > cfg.max_range_m or abs(down) > cfg.max_range_m:
         return None
-    if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
+    if cov.shape != (3, 3) or not math.isfinite(float(cov.sum())):
         return None
     # Symmetrise, take out the fish-size part common to all frames (module docstring), clip negative
     # eigenvalues (that, or rounding in the estimator's propagation), add the floors.
@@ -487,15 +496,29 @@ def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarra
     if cfg.range_scale_sd > 0.0:
         g = np.array([rho, 0.0, down])
         cov = cov - cfg.range_scale_sd**2 * np.outer(g, g)  # C_white = C − s²·g gᵀ
-    w, v = np.linalg.eigh(cov)
-    cov = (v * np.clip(w, 0.0, None)) @ v.T
-    floors = np.array([cfg.min_range_sd_m, cfg.min_bearing_sd_deg, cfg.min_z_sd_m]) ** 2
-    cov = cov + np.diag(np.maximum(floors, _VAR_EPS))
+    if not _is_psd3(cov):
+        w, v = np.linalg.eigh(cov)
+        cov = (v * np.clip(w, 0.0, None)) @ v.T
+    cov[0, 0] += max(cfg.min_range_sd_m**2, _VAR_EPS)
+    cov[1, 1] += max(cfg.min_bearing_sd_deg**2, _VAR_EPS)
+    cov[2, 2] += max(cfg.min_z_sd_m**2, _VAR_EPS)
     with np.errstate(over="ignore", invalid="ignore"):  # absurd magnitudes: rejected just below
         z, R = polar_to_cartesian(rho, psi, down, cov)
-    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
+    if not _finite(z, R):
         return None
     return z, R
+
+
+def _is_psd3(c: np.ndarray) -> bool:
+    """A symmetric 3×3 matrix is positive semi-definite (every principal minor ≥ 0), in plain floats:
+    the common case needs no eigen-decomposition."""
+    a, b, d = float(c[0, 0]), float(c[0, 1]), float(c[0, 2])
+    e, f, i = float(c[1, 1]), float(c[1, 2]), float(c[2, 2])
+    if a < 0.0 or e < 0.0 or i < 0.0:
+        return False
+    if a * e - b * b < 0.0 or a * i - d * d < 0.0 or e * i - f * f < 0.0:
+        return False
+    return a * (e * i - f * f) - b * (b * i - f * d) + d * (b * f - e * d) >= 0.0
 
 
 def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -508,7 +531,8 @@ def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[n
 
 
 def _finite(*arrays: np.ndarray) -> bool:
-    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+    # a sum is finite only if every element is (an overflowing sum of finite values also counts as not)
+    return all(math.isfinite(float(a.sum())) for a in arrays)
 
 
 def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput]:
