@@ -260,3 +260,30 @@ def test_a_fish_touching_the_border_is_not_found() -> None:
     fish = place_fish(veh, range_m=0.8, bearing_deg=24.0, aspect_deg=0.0, swims_right=True, length_m=0.34, tail_len_m=0.088, body_line_w_m=0.0068)
     obs = estimate(renderer.render_scene(veh, fish, 1.0, BOTTOM), NOMINAL_CAMERA, CFG)
     assert not obs.found
+
+
+def test_a_turned_fish_is_found_with_honest_uncertainty() -> None:
+    """A fish turned 50–65° from broadside (its body line foreshortened to about half) is still measured:
+    range from the tail height and the body line's width, which do not foreshorten; the covariance takes
+    the aspect from the proportions, so the bearing's σ is larger than a broadside fish's."""
+    renderer = Renderer(NOMINAL_PRO_CAMERA, seed=4)
+    rng = np.random.default_rng(8)
+    found, errs, sd_turned, sd_broad = 0, [], [], []
+    for k in range(8):
+        veh = VehicleState(float(k), 0.0, 2.0, 0.7 * k, lights=0.5)
+        sign = 1.0 if k % 2 else -1.0
+        kw = dict(range_m=float(rng.uniform(0.7, 1.3)), bearing_deg=float(rng.uniform(-8, 8)), z_m=0.0,
+                  swims_right=bool(k % 3), tail_phase_rad=float(rng.uniform(0, 6.28)))  # fmt: skip
+        turned = place_fish(veh, aspect_deg=sign * float(rng.uniform(50, 65)), **kw)  # type: ignore[arg-type]
+        broad = place_fish(veh, aspect_deg=0.0, **kw)  # type: ignore[arg-type]
+        truth = truth_from_states(veh, turned)
+        obs = estimate(renderer.render_scene(veh, turned, 1.0, BOTTOM), NOMINAL_CAMERA, CFG)
+        ref = estimate(renderer.render_scene(veh, broad, 1.0, BOTTOM), NOMINAL_CAMERA, CFG)
+        if obs.found and ref.found:
+            found += 1
+            errs.append(abs(obs.range_m - truth.range_m) / truth.range_m)
+            sd_turned.append(math.sqrt(obs.cov[1][1]))
+            sd_broad.append(math.sqrt(ref.cov[1][1]))
+    assert found >= 6
+    assert max(errs) < 0.25
+    assert np.median(sd_turned) > 1.5 * np.median(sd_broad)

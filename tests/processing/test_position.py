@@ -137,3 +137,31 @@ def test_measurement_covariance_terms() -> None:
     assert c[3, 3] == pytest.approx((2.0 * pc.sigma_lb_px) ** 2 + (pc.sigma_lb_frac * 4.0) ** 2)
     assert c[4, 4] == pytest.approx(0.5e-4) and c[5, 5] == pytest.approx(0.05e-4)
     assert c[6, 6] == pytest.approx((pc.tail_offset_m * math.sin(math.radians(pc.aspect_sd_deg))) ** 2)
+
+
+def test_aspect_from_proportions() -> None:
+    fish = CFG.fish
+    broadside_len = 60.0 * fish.body_line_len_m / fish.tail_len_m  # body line of a broadside fish, l_t = 60 px
+    assert position.aspect_from_proportions_deg(60.0, broadside_len, CFG) == 0.0
+    # within the proportions' own spread a short line still counts as broadside
+    assert position.aspect_from_proportions_deg(60.0, 0.9 * broadside_len, CFG) == 0.0
+    # a line foreshortened by cos 60°: α̂ = acos(0.5·(1 + s_p))
+    s_p = CFG.position.aspect_ratio_sd
+    a = position.aspect_from_proportions_deg(60.0, 0.5 * broadside_len, CFG)
+    assert a == pytest.approx(math.degrees(math.acos(0.5 * (1 + s_p))))
+    assert position.aspect_from_proportions_deg(60.0, 0.0, CFG) == 90.0
+
+
+def test_turned_fish_gets_the_aspect_terms_of_its_aspect() -> None:
+    fish, pc = CFG.fish, CFG.position
+    line = 60.0 * fish.body_line_len_m / fish.tail_len_m * 0.5  # turned ≈ 56°
+    c_turned = position.measurement_covariance(60.0, 4.0, line, CAM, CFG)
+    alpha = position.effective_aspect_deg(60.0, line, CFG)
+    assert alpha > 50.0
+    persp = line**2 * math.tan(math.radians(alpha)) / (4 * CAM.fx)
+    assert c_turned[0, 0] == pytest.approx(pc.sigma_u_px**2 + (pc.sigma_u_frac * line) ** 2 + persp**2)
+    assert c_turned[6, 6] == pytest.approx((pc.tail_offset_m * math.sin(math.radians(alpha))) ** 2)
+    # switched off: the fixed prior spread, whatever the proportions
+    off = dataclasses.replace(CFG, position=dataclasses.replace(pc, aspect_from_image=False))
+    assert position.effective_aspect_deg(60.0, line, off) == pc.aspect_sd_deg
+    assert position.measurement_covariance(60.0, 4.0, line, CAM, off)[6, 6] < c_turned[6, 6]
