@@ -6,7 +6,9 @@ centred in the image at a desired range.
 
 - Yaw from bearing: the heading set-point is the compass heading plus the bearing, so the compass is the
   inner reference and the derivative acts on the measured heading (no derivative kick when ψ jumps).
-- Surge from the range error ρ − ρ*.
+- Surge from the range error ρ − ρ*; once the track has coasted (no fresh measurement) for more than
+  ``coast_surge_after_s``, forward surge is limited to ``coast_surge_limit`` — a fish turned end-on towards the vehicle is predicted to go on
+  the way it went, and charging at that prediction runs into it.
 - Heave from Z: the depth set-point is the gauge depth plus Z; the derivative acts on the measured depth.
 - One PID per axis with anti-windup (conditional integration plus an integral clamp) and derivative on
   measurement, low-pass filtered.
@@ -57,6 +59,8 @@ class ControllerConfig:
     max_thrust: float = 1.0  # no thruster command ever exceeds this magnitude
     slew_per_s: float = 3.0  # largest change of any thruster command per second
     range_deadband_m: float = 0.03
+    coast_surge_limit: float = 0.0  # forward surge while coasting is at most this (backing off is not limited)
+    coast_surge_after_s: float = 0.25  # ... once the track has gone this long without a measurement
     lost_decay_s: float = 1.0  # after the target is lost, the last command reaches zero within this time
     search: bool = True
     search_yaw: float = 0.25  # largest yaw command while searching
@@ -100,6 +104,7 @@ class Target:
     range_m: float = math.nan
     bearing_deg: float = math.nan
     z_m: float = math.nan
+    since_update_s: float = 0.0  # seconds since the tracker last accepted a measurement
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,6 +295,10 @@ def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig)
         err_r = t.range_m - c.desired_range_m
         err_r = 0.0 if abs(err_r) < c.range_deadband_m else err_r
         ss, surge = pid_step(c.surge, state.surge, err_r, t.range_m, integrate_dt)
+        if t.status == "coasting" and t.since_update_s > c.coast_surge_after_s:
+            # no fresh measurement: the predicted range may be running the wrong way (a fish turned end-on
+            # towards the vehicle looks like one swimming away): do not charge at a prediction
+            surge = min(surge, c.coast_surge_limit)
         # heave: depth set-point = depth + Z, error = Z; derivative on the depth gauge
         hs, heave = pid_step(c.heave, state.heave, t.z_m, inputs.depth_m, integrate_dt)
         port, stbd, vert = mix(surge, yaw, heave, c.max_thrust)

@@ -17,6 +17,7 @@ Latency from a frame's receipt to its command on the wire is logged per frame on
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
@@ -56,7 +57,8 @@ def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
         return {"frame_seq": frame_seq, "found": False, "skipped": True, "stage": "", "reason": "live loop late"}
 
     def f(x: float) -> float | None:
-        return float(x) if np.isfinite(x) else None
+        v = float(x)
+        return v if math.isfinite(v) else None
 
     def line(ln: Any) -> list[float] | None:
         return None if ln is None else [float(ln.u0), float(ln.v0), float(ln.u1), float(ln.v1)]

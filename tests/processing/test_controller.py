@@ -157,6 +157,18 @@ def test_search_sweep_widens_to_all_round() -> None:
         assert C.search_command(cfg, s, t, C.wrap_deg(amp - 10.0))[1] > 0
 
 
+def test_coasting_does_not_charge_at_a_predicted_range() -> None:
+    coast = [C.Target("coasting", 1.8, 0.0, 0.0, 0.05 * (k + 1)) for k in range(10)]
+    far = run([tracking(r=1.8)] * 10 + coast)
+    assert far[9].surge_cmd > 0.3  # measured far: surge
+    assert far[12].surge_cmd > 0.3  # a missed frame or two changes nothing
+    assert all(o.mode == "coasting" and o.surge_cmd <= CFG.coast_surge_limit + 1e-12 for o in far[15:])
+    near = run([C.Target("coasting", 0.5, 0.0, 0.0, 1.0)] * 10)
+    assert near[-1].surge_cmd < 0  # too close: backing off is still allowed
+    slow = C.ControllerConfig(coast_surge_limit=0.2)
+    assert run([C.Target("coasting", 1.8, 0.0, 0.0, 1.0)] * 10, slow)[-1].surge_cmd == pytest.approx(0.2)
+
+
 def test_triangle_wave() -> None:
     assert [C.triangle(p) for p in (0.0, 0.125, 0.25, 0.5, 0.75, 1.0, 1.25)] == pytest.approx(
         [0.0, 0.5, 1.0, 0.0, -1.0, 0.0, 1.0]
