@@ -108,8 +108,8 @@ def row_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each row of an h×w 0/1 array: (has pixels, leftmost column, rightmost column), (h,) each."""
     b = _as_bool(sub)
     has = b.any(axis=1)
-    left = np.argmax(b, axis=1)
-    right = b.shape[1] - 1 - np.argmax(b[:, ::-1], axis=1)
+    left = b.argmax(axis=1)
+    right = b.shape[1] - 1 - b[:, ::-1].argmax(axis=1)
     return has, left, right
 
 
@@ -117,8 +117,8 @@ def column_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     """For each column of an h×w 0/1 array: (has pixels, topmost row, bottommost row), (w,) each."""
     b = _as_bool(sub)
     has = b.any(axis=0)
-    top = np.argmax(b, axis=0)
-    bottom = b.shape[0] - 1 - np.argmax(b[::-1], axis=0)
+    top = b.argmax(axis=0)
+    bottom = b.shape[0] - 1 - b[::-1].argmax(axis=0)
     return has, top, bottom
 
 
@@ -151,7 +151,7 @@ def tail_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int,
     has, left, right = row_extremes(sub)
     # eq. 9, U0 = (U1 + U2)/2 with U1 = c0 + left, U2 = c0 + right, V0 = V1 = V2 = the row (exact: integers)
     u0 = ((left + right)[has] + 2 * cols[0]) * 0.5
-    v0 = np.flatnonzero(has) + float(rows[0])
+    v0 = has.nonzero()[0] + float(rows[0])
     return u0, v0
 
 
@@ -161,7 +161,7 @@ def body_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int,
     sub = mask[rows[0] : rows[1] + 1, cols[0] : cols[1] + 1]
     has, top, bottom = column_extremes(sub)
     # eq. 9, V0 = (V1 + V2)/2 with V1 = r0 + top, V2 = r0 + bottom, U0 = U1 = U2 = the column (exact)
-    u0 = np.flatnonzero(has) + float(cols[0])
+    u0 = has.nonzero()[0] + float(cols[0])
     v0 = ((top + bottom)[has] + 2 * rows[0]) * 0.5
     return u0, v0
 
@@ -185,14 +185,16 @@ def _subpixel_peak(y: np.ndarray | list[float], i: int) -> float:
 def _median(x: np.ndarray) -> float:
     """Median (upper middle for even sizes) by partial sort: cheaper than ``np.median`` on small arrays."""
     k = x.size // 2
-    return float(np.partition(x, k)[k])
+    y = x.copy()
+    y.partition(k)
+    return float(y[k])
 
 
 def _first_true(cond: np.ndarray) -> int:
     """Index of the first True of a 1-D bool array, or −1."""
     if cond.size == 0:
         return -1
-    i = int(np.argmax(cond))
+    i = int(cond.argmax())
     return i if cond[i] else -1
 
 
@@ -326,7 +328,7 @@ class LineStrip:
         if r0.min() < 0 or r0.max() + 2 * half > h - 1:
             return None
         flat = (r0 * w + u)[:, None] + np.arange(0, (2 * half + 1) * w, w)  # pixel (row0 + k, u)
-        vals = np.take(grey.ravel(), flat).astype(np.float64)
+        vals = grey.ravel().take(flat).astype(np.float64)
         return LineStrip(u=u.astype(np.float64), row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
 
     def at(self, v: np.ndarray) -> np.ndarray:
@@ -341,8 +343,8 @@ class LineStrip:
         f = np.minimum(np.maximum(k - k0, 0.0), 1.0)
         k0 += np.arange(0, n * m, m)  # flat index of (column, k0)
         flat = self.values.ravel()
-        a = np.take(flat, k0)
-        return a + f * (np.take(flat, k0 + 1) - a)
+        a = flat.take(k0)
+        return a + f * (flat.take(k0 + 1) - a)
 
     def pooled_derivative(
         self, fit: LineFit, group: np.ndarray, n_groups: int, reach: float, bin_px: float = 0.25
@@ -429,19 +431,19 @@ def edge_separation(
     is not biased by the interpolation between its samples). Returns ``(separation, y_top, edge
     contrast)`` or None."""
     if filled is not None:
-        idx = np.flatnonzero(filled)
+        idx = filled.nonzero()[0]
         yy, dd = y[idx], d[idx]
     else:
         yy, dd = y, d
     if yy.size < 5:
         return None
     # y is increasing: the windows [−reach, 1] and [−1, reach] are index ranges
-    (t0, b0), (t1, b1) = np.searchsorted(yy, (-reach, -1.0), "left"), np.searchsorted(yy, (1.0, reach), "right")
+    (t0, b0), (t1, b1) = yy.searchsorted((-reach, -1.0), "left"), yy.searchsorted((1.0, reach), "right")
     t0, b0, t1, b1 = int(t0), int(b0), int(t1), int(b1)
     if t1 - t0 < 3 or b1 - b0 < 3:
         return None
-    it = t0 + int(np.argmin(dd[t0:t1]))
-    ib = b0 + int(np.argmax(dd[b0:b1]))
+    it = t0 + int(dd[t0:t1].argmin())
+    ib = b0 + int(dd[b0:b1].argmax())
     if it < 1 or ib < 1 or it > yy.size - 2 or ib > yy.size - 2:
         return None
     # the lobes of a blurred edge's derivative are near-Gaussian: the parabola through log|dI/dy| has its
@@ -462,11 +464,11 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
     maximum within ±``inner`` — the middle of a wide flat-bottomed band as of a thin one. float64 (k,)."""
     step = float(y[1] - y[0])
     nb = y.size
-    lo = int(np.searchsorted(y, -inner, side="left"))
-    hi = int(np.searchsorted(y, inner, side="right"))  # inner bins: lo … hi − 1
+    lo = int(y.searchsorted(-inner, side="left"))
+    hi = int(y.searchsorted(inner, side="right"))  # inner bins: lo … hi − 1
     if lo < 2 or nb - hi < 2 or hi - lo < 3:
         return None
-    prof = np.cumsum(d, axis=1) * step
+    prof = d.cumsum(axis=1) * step
     yl, yr = float(y[:lo].sum()) / lo, float(y[hi:].sum()) / (nb - hi)
     pl, pr = prof[:, :lo].sum(axis=1) / lo, prof[:, hi:].sum(axis=1) / (nb - hi)
     slope = (pr - pl) / (yr - yl)
@@ -619,8 +621,8 @@ def extract_features(
     # (rel increases along the strip, so each group of columns — rel in [0.08, 0.45], [0.55, 0.92] and
     # [0.2, 0.8] — is an index range)
     rel = (uu - p0f) / length_guess
-    i08, i55, i20 = np.searchsorted(rel, (0.08, 0.55, 0.2), "left").tolist()
-    i45, i92, i80 = np.searchsorted(rel, (0.45, 0.92, 0.8), "right").tolist()
+    i08, i55, i20 = rel.searchsorted((0.08, 0.55, 0.2), "left").tolist()
+    i45, i92, i80 = rel.searchsorted((0.45, 0.92, 0.8), "right").tolist()
     g0, g1 = (i08, max(i08, i45)), (i55, max(i55, i92))
     pooled = strip._pooled(body_fit, [g0, g1], reach + 2.0)
     cs = dip_centre(pooled[0], pooled[1], reach) if pooled is not None else None
@@ -660,8 +662,8 @@ def extract_features(
     k_s = max(3, 2 * round(0.015 * length_guess / col_step) + 1)
     c = np.convolve(c, np.full(k_s, 1.0 / k_s), mode="same")
     # the plateau's centre, u in [p0f + L/4, p1f − L/4]: an index range of the increasing u
-    c0_i = int(np.searchsorted(uu, p0f + 0.25 * length_guess, "left"))
-    c1_i = int(np.searchsorted(uu, p1f - 0.25 * length_guess, "right"))
+    c0_i = int(uu.searchsorted(p0f + 0.25 * length_guess, "left"))
+    c1_i = int(uu.searchsorted(p1f - 0.25 * length_guess, "right"))
     n_c = max(0, c1_i - c0_i)
     if n_c < 3:
         return Rejection("features", "body line too short for its profile")

@@ -242,8 +242,8 @@ def _sheared_counts(mask: np.ndarray, table: ShearTable) -> np.ndarray:
     leave the frame) are dropped."""
     h, pad = table.height, table.pad
     n = len(table.shears)
-    flat = np.flatnonzero(mask.view(np.bool_))
-    bins = np.take(table.pixel_bin, flat, axis=0).ravel()
+    flat = mask.view(np.bool_).ravel().nonzero()[0]
+    bins = table.pixel_bin.take(flat, axis=0).ravel()
     return np.bincount(bins, minlength=(h + 2 * pad) * n).reshape(h + 2 * pad, n)[pad : pad + h]
 
 
@@ -281,7 +281,7 @@ def _prominence(counts: np.ndarray, prior: SegmentPrior) -> np.ndarray:
     p = rc + wf + 1
     ext = np.empty((h + 1 + 2 * p, k))  # ext[p + j] = Σ counts[0 : clip(j, 0, h)]
     ext[: p + 1] = 0.0
-    np.cumsum(counts, axis=0, dtype=np.float64, out=ext[p + 1 : p + h + 1])
+    counts.cumsum(axis=0, dtype=np.float64, out=ext[p + 1 : p + h + 1])
     ext[p + h + 1 :] = ext[p + h]
     s3 = ext[p + 2 : p + h + 2] - ext[p - 1 : p + h - 1]  # rows y − 1 … y + 1
     left = ext[p - rc : p + h - rc] - ext[p - rc - wf : p + h - rc - wf]  # rows y − rc − wf … y − rc − 1
@@ -311,18 +311,19 @@ def _candidates(counts: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> 
     neg = -prom.ravel()  # a copy in (direction, row) order
     n = prom.shape[1]
     top = min(neg.size, 8 * cfg.max_candidates + 8)
-    part = np.argpartition(neg, top - 1)[:top]
-    order = part[np.argsort(neg[part], kind="stable")]
-    taken: list[tuple[int, int, int]] = []  # (direction, first row, last row + 1) blocked around each pick
+    part = neg.argpartition(top - 1)[:top]
+    order = part[neg[part].argsort(kind="stable")]
+    blocked = bytearray(neg.size)  # per (direction, row): 1 within 2·r_c rows of a pick along its direction
     out: list[tuple[float, int, int]] = []
     for q, k in zip((-neg[order]).tolist(), order.tolist(), strict=True):
         if q < need or len(out) >= cfg.max_candidates:
             break
-        i, y = divmod(k, n)
-        if any(ti == i and t0 <= y < t1 for ti, t0, t1 in taken):
+        if blocked[k]:
             continue
+        i, y = divmod(k, n)
         out.append((q, i, y))
-        taken.append((i, max(0, y - 2 * rc), y + 2 * rc + 1))
+        t0, t1 = i * n + max(0, y - 2 * rc), i * n + min(n, y + 2 * rc + 1)
+        blocked[t0:t1] = b"\x01" * (t1 - t0)
     return out
 
 
@@ -388,7 +389,9 @@ def segment_rows(
     a = y_max - _leading(h_v[max(0, y_max - rc) : y_max][::-1].tolist(), half_peak)
     b = y_max + _leading(h_v[y_max + 1 : y_max + 1 + rc].tolist(), half_peak)
     # eq. 7: rows around the spike whose count above the background (the median row) exceeds A
-    median = float(np.partition(h_v, n // 2)[n // 2])
+    part = h_v.copy()
+    part.partition(n // 2)
+    median = float(part[n // 2])
     big_a = cfg.a_frac * prior.tail_width_min_px
     half_min = math.ceil(prior.tail_half_min_px)
     half_max = math.ceil(prior.tail_half_max_px)
@@ -408,10 +411,10 @@ def segment_rows(
 
 def _runs(occupied: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
     """Inclusive runs of True, merging runs separated by at most ``max_gap`` False entries."""
-    idx = np.flatnonzero(occupied)
+    idx = occupied.nonzero()[0]  # (1-D: the flat indices)
     if idx.size == 0:
         return []
-    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1).tolist()
+    breaks = ((idx[1:] - idx[:-1]) > max_gap + 1).nonzero()[0].tolist()
     il = idx.tolist()
     starts = [il[0]] + [il[k + 1] for k in breaks]
     ends = [il[k] for k in breaks] + [il[-1]]
