@@ -387,20 +387,32 @@ class LineStrip:
         m = self.deriv.shape[1]
         nb = int(round(2.0 * reach / bin_px))
         span = nb + 2
-        y = (self.row0[lo:hi] - (fit.slope * self.u[lo:hi] + fit.intercept))[:, None] + np.arange(1, m + 1)
-        b = np.floor((y + reach) * (1.0 / bin_px))
+        b = (self.row0[lo:hi] - (fit.slope * self.u[lo:hi] + fit.intercept))[:, None] + np.arange(1, m + 1)  # y
+        b += reach
+        b *= 1.0 / bin_px
+        np.floor(b, out=b)  # the bin of y, −1 and nb the overflow bins
         np.maximum(b, -1.0, out=b)
         np.minimum(b, float(nb), out=b)
-        base = np.full(max(hi - lo, 0), n_groups * span + 1, dtype=np.int64)  # columns between groups: dropped
-        for g, (a, e) in enumerate(ranges):
-            base[a - lo : e - lo] = g * span + 1
-        flat = (b.astype(np.int64) + base[:, None]).ravel()
+        flat = b.astype(np.int64)
+        if n_groups == 1 and hi - lo == ranges[0][1] - ranges[0][0]:
+            flat += 1
+        else:
+            base = np.full(max(hi - lo, 0), n_groups * span + 1, dtype=np.int64)  # columns between groups: dropped
+            for g, (a, e) in enumerate(ranges):
+                base[a - lo : e - lo] = g * span + 1
+            flat += base[:, None]
+        flat = flat.ravel()
         size = (n_groups + 1) * span
         cnt = np.bincount(flat, minlength=size).reshape(n_groups + 1, span)[:n_groups, 1 : nb + 1]
         tot = np.bincount(flat, weights=self.deriv[lo:hi].ravel(), minlength=size).reshape(n_groups + 1, span)
         tot = tot[:n_groups, 1 : nb + 1]
-        yc = -reach + (np.arange(nb) + 0.5) * bin_px
+        yc = np.arange(nb, dtype=np.float64)
+        yc += 0.5
+        yc *= bin_px
+        yc += -reach  # bin centres −reach + (i + ½)·bin_px
         filled = cnt > 0
+        if nb >= 3 and filled.all():  # no empty bin to interpolate (np.interp at its own abscissae returns its values)
+            return yc, tot / cnt, filled
         out = np.empty((n_groups, nb))
         for g in range(n_groups):
             has = filled[g]

@@ -54,12 +54,12 @@ def grey_histogram(grey: np.ndarray) -> np.ndarray:
 
 def stretch_bounds(hist: np.ndarray, cfg: ScalingConfig) -> tuple[int, int]:
     """The 8-bit levels ``(lo, hi)``, ``lo < hi``, at the stretch percentiles of a (256,) histogram."""
-    cum = np.cumsum(hist)
-    n = cum[-1]
+    cum = hist.cumsum()
+    n = float(cum[-1])
     if n <= 0:
         return 0, 255
-    lo = int(np.searchsorted(cum, n * cfg.stretch_low_pct / 100.0, side="right"))
-    hi = int(np.searchsorted(cum, n * cfg.stretch_high_pct / 100.0, side="left"))
+    lo = int(cum.searchsorted(n * cfg.stretch_low_pct / 100.0, side="right"))
+    hi = int(cum.searchsorted(n * cfg.stretch_high_pct / 100.0, side="left"))
     lo = min(lo, 254)
     hi = min(max(hi, lo + 1), 255)
     return lo, hi
@@ -70,8 +70,12 @@ def stretch_table(lo: int, hi: int) -> np.ndarray:
 
     ``s = clip((G − lo)/(hi − lo), 0, 1)``, quantised as ``round(255·s)``.
     """
-    s = np.rint((_LEVELS - lo) * (255.0 / float(hi - lo)))
-    return np.minimum(np.maximum(s, 0.0), 255.0).astype(np.int64)
+    s = _LEVELS - lo
+    s *= 255.0 / float(hi - lo)
+    np.rint(s, out=s)
+    np.maximum(s, 0.0, out=s)
+    np.minimum(s, 255.0, out=s)
+    return s.astype(np.int64)
 
 
 def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
@@ -85,17 +89,20 @@ def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
     n = float(h.sum())
     if n <= 0:
         return _LEVELS / 255.0
-    first = int(np.argmax(h > 0))
+    first = int((h > 0).argmax())
     if clip_limit > 0:
         lim = clip_limit * n / 256.0
-        clipped = np.minimum(h, lim)
-        h = clipped + (n - float(clipped.sum())) / 256.0
-    cdf = np.cumsum(h)
+        h = np.minimum(h, lim)  # the clipped bins
+        h += (n - float(h.sum())) / 256.0  # and the excess spread evenly
+    cdf = h.cumsum()
     c0 = float(cdf[first])
     span = float(cdf[-1]) - c0
     if span <= 0:  # a single occupied level: nothing to equalise
         return (_LEVELS >= first) * 0.5
-    return np.minimum(np.maximum((cdf - c0) * (1.0 / span), 0.0), 1.0)
+    cdf -= c0
+    cdf *= 1.0 / span
+    np.maximum(cdf, 0.0, out=cdf)
+    return np.minimum(cdf, 1.0, out=cdf)
 
 
 def scaling_lut(hist: np.ndarray, cfg: ScalingConfig, bounds: tuple[int, int] | None = None) -> np.ndarray:
