@@ -351,18 +351,14 @@ def _leading(values: list[float], level: float) -> int:
     return k
 
 
-def _extent(occ: np.ndarray | list[bool], max_miss: int = 2) -> int:
-    """How far a run of True continues from the start of ``occ`` (a 1-D bool array, walked from index 0),
-    bridging gaps of up to ``max_miss`` False entries: the index of its last True + 1 (0 if none)."""
-    last, miss = -1, 0
-    for i, v in enumerate(occ.tolist() if isinstance(occ, np.ndarray) else occ):
-        if v:
-            last, miss = i, 0
-        else:
-            miss += 1
-            if miss > max_miss:  # a gap of max_miss + 1 False: the run ended before it
-                break
-    return last + 1
+def _extent(occ: bytes | np.ndarray, max_miss: int = 2) -> int:
+    """How far a run of True continues from the start of ``occ`` (a 1-D bool array, or bytes 0/1 such as
+    its ``tobytes()``, walked from index 0), bridging gaps of up to ``max_miss`` False entries: the index
+    of its last True + 1 (0 if none)."""
+    if isinstance(occ, np.ndarray):
+        occ = occ.astype(np.bool_, copy=False).tobytes()
+    end = occ.find(bytes(max_miss + 1))  # the first gap of max_miss + 1 False: the run ended before it
+    return occ.rfind(b"\x01", 0, len(occ) if end < 0 else end) + 1
 
 
 # --------------------------------------------------------------------------------------------------
@@ -395,8 +391,8 @@ def segment_rows(
     big_a = cfg.a_frac * prior.tail_width_min_px
     half_min = math.ceil(prior.tail_half_min_px)
     half_max = math.ceil(prior.tail_half_max_px)
-    y0 = a - _extent([(v - median) > big_a for v in h_v[max(0, y_max - half_max) : a][::-1].tolist()])
-    y1 = b + _extent([(v - median) > big_a for v in h_v[b + 1 : y_max + half_max + 1].tolist()])
+    y0 = a - _extent(((h_v[max(0, y_max - half_max) : a][::-1] - median) > big_a).tobytes())
+    y1 = b + _extent(((h_v[b + 1 : y_max + half_max + 1] - median) > big_a).tobytes())
     y0 = max(0, min(y0, y_max - half_min))
     y1 = min(n - 1, max(y1, y_max + half_min))
     return RowSegment(
@@ -426,9 +422,9 @@ def _column_sums(mask: np.ndarray, r0: int, r1: int) -> np.ndarray:
     return cv2.reduce(mask[r0 : r1 + 1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
 
 
-def _row_sums(mask: np.ndarray, c0: int, c1: int) -> list[int]:
-    """Row sums of columns c0…c1 (inclusive) of an H×W 0/1 uint8 mask, all H rows."""
-    return cv2.reduce(mask[:, c0 : c1 + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
+def _row_sums(mask: np.ndarray, c0: int, c1: int) -> np.ndarray:
+    """Row sums of columns c0…c1 (inclusive) of an H×W 0/1 uint8 mask, all H rows: int32 (H,)."""
+    return cv2.reduce(mask[:, c0 : c1 + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
 
 
 def _tail_groups(
@@ -443,11 +439,11 @@ def _tail_groups(
     return [(lo + g0, lo + g1) for g0, g1 in _runs(excess >= need, max_gap)]
 
 
-def _tail_extent(row_sums: list[int], core: tuple[int, int], y_max: int, half_max: int) -> tuple[int, int]:
-    """Rows up and down from ``y_max`` occupied in the tail columns (their ``row_sums``), walking out from
-    the spike's core rows (gaps of up to two rows bridged)."""
-    y_lo, y_hi = max(0, y_max - half_max), min(len(row_sums) - 1, y_max + half_max)
-    occ = [v > 0 for v in row_sums[y_lo : y_hi + 1]]
+def _tail_extent(row_sums: np.ndarray, core: tuple[int, int], y_max: int, half_max: int) -> tuple[int, int]:
+    """Rows up and down from ``y_max`` occupied in the tail columns (their ``row_sums``, (H,)), walking out
+    from the spike's core rows (gaps of up to two rows bridged)."""
+    y_lo, y_hi = max(0, y_max - half_max), min(row_sums.size - 1, y_max + half_max)
+    occ = (row_sums[y_lo : y_hi + 1] > 0).tobytes()
     a = min(max(core[0] - y_lo, 0), len(occ) - 1)
     b = min(max(core[1] - y_lo, 0), len(occ) - 1)
     top = a - _extent(occ[:a][::-1])
@@ -516,7 +512,7 @@ def segment_columns(
     gap = max(1, round(0.06 * lp))
     half_max = math.ceil(prior.tail_half_max_px)
     shift = _column_shifts(rows, prior, height, width) if weight is not None else None
-    row_sums: dict[tuple[int, int], list[int]] = {}  # per tail group, shared with _finish
+    row_sums: dict[tuple[int, int], np.ndarray] = {}  # per tail group, shared with _finish
 
     expect_lp = prior.tail_per_body * lp
     h_lo, h_hi = cfg.tail_min_height_frac * expect_lp, cfg.tail_max_height_frac * expect_lp
@@ -598,7 +594,7 @@ def _finish(
     tail: tuple[int, int, int, float, int],
     on_right: bool,
     other_mass: float,
-    h_tail: list[int],
+    h_tail: np.ndarray,
 ) -> ColumnSegment | Rejection:
     """The column segment for the tail spike ``tail`` at one end of the plateau run: the plateau beside
     it, the slope test, the tail height check, the border check. ``h_tail``: the row sums of the tail's
@@ -619,8 +615,8 @@ def _finish(
     # the slope test: within δ rows either side of the body line, the tail's own histogram (rows of the
     # tail columns) is a flat plateau
     delta = max(2, round(cfg.delta_frac * half))
-    up_side = h_tail[max(t0, a - 1 - delta) : max(t0, a - 1)]
-    down_side = h_tail[min(t1, b + 2) : min(t1, b + 1 + delta) + 1]
+    up_side = h_tail[max(t0, a - 1 - delta) : max(t0, a - 1)].tolist()
+    down_side = h_tail[min(t1, b + 2) : min(t1, b + 1 + delta) + 1].tolist()
     both = up_side + down_side
     level = float(sorted(both)[len(both) // 2]) if both else 0.0
     s_up, s_down = _ls_slope(up_side), _ls_slope(down_side)
