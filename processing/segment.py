@@ -37,6 +37,7 @@ fish touching the image border (then no other interpretation of the same columns
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -328,16 +329,16 @@ def _candidates(counts: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> 
 
 
 def _ls_slope(values: list[int] | np.ndarray) -> float:
-    """Least-squares slope of integer counts over their index (exact: the products are multiples of ½)."""
+    """Least-squares slope of integer counts over their index: Σ (k − c)·v / Σ (k − c)², c = (m − 1)/2,
+    as (Σ k·v − c·Σ v) / (m(m² − 1)/12) — exact (integers and multiples of ½), so equal to any order of
+    summation."""
     m = len(values)
     if m < 2:
         return 0.0
+    vals = values.tolist() if isinstance(values, np.ndarray) else values
     c = (m - 1) / 2.0
-    num = den = 0.0
-    for k, v in enumerate(values):
-        x = k - c
-        num += x * v
-        den += x * x
+    num = sum(map(operator.mul, range(m), vals)) - c * sum(vals)
+    den = m * (m * m - 1) / 12.0
     return float(num / den)
 
 
