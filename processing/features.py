@@ -233,20 +233,26 @@ def tail_length(
         return None
     g_in = sorted(grad[ic - k : ic + k + 1])
     med = g_in[len(g_in) // 2]
-    noise = 1.4826 * sorted(abs(x - med) for x in g_in)[len(g_in) // 2]
-    ends = []
-    for step in (-1, 1):
-        # local maxima of the rising-outward gradient g, walking out from the band's core
-        g = [-x for x in grad] if step < 0 else grad
-        idx = range(ic - k, 0, -1) if step < 0 else range(ic + k, n - 1)
-        if len(idx) == 0:
-            return None
-        thr = max(4.0 * noise, 0.25 * max(g[i] for i in idx))
-        j = next((i for i in idx if g[i] >= g[i - 1] and g[i] >= g[i + 1] and g[i] >= thr and g[i] > 0), -1)
-        if j < 0:
-            return None
-        ends.append(v0 + _subpixel_peak(g, j))
-    return ends[0], ends[1]
+    noise = 1.4826 * sorted([abs(x - med) for x in g_in])[len(g_in) // 2]
+    # local maxima of the rising-outward gradient g, walking out from the band's core: g = grad going
+    # down, g = −grad going up — there the tests on g are written on grad with the signs turned (exact);
+    # both walks are non-empty (ic − k ≥ 2, ic + k ≤ n − 3)
+    thr = max(4.0 * noise, -0.25 * min(grad[1 : ic - k + 1]))  # up: 0.25·max g
+    j = next(
+        (i for i in range(ic - k, 0, -1) if grad[i] <= grad[i - 1] and grad[i] <= grad[i + 1] and -grad[i] >= thr and grad[i] < 0),
+        -1,
+    )
+    if j < 0:
+        return None
+    top = v0 + _subpixel_peak(grad, j)  # the parabola's vertex is the same for −grad
+    thr = max(4.0 * noise, 0.25 * max(grad[ic + k : n - 1]))  # down
+    j = next(
+        (i for i in range(ic + k, n - 1) if grad[i] >= grad[i - 1] and grad[i] >= grad[i + 1] and grad[i] >= thr and grad[i] > 0),
+        -1,
+    )
+    if j < 0:
+        return None
+    return top, v0 + _subpixel_peak(grad, j)
 
 
 @dataclass(frozen=True, slots=True)
