@@ -270,9 +270,8 @@ class WidthTable:
         half a pixel and the gain made large (the fusion then ignores the body line)."""
         if sep <= float(self.s[0]) + 0.05:
             return 0.5, 10.0
-        w = float(np.interp(sep, self.s, self.w))
-        w_lo = float(np.interp(sep - 0.5, self.s, self.w, left=0.0))
-        w_hi = float(np.interp(sep + 0.5, self.s, self.w))
+        # one np.interp for the three (left=0 applies only below s[0], where sep and sep + 0.5 are not)
+        w, w_lo, w_hi = np.interp((sep, sep - 0.5, sep + 0.5), self.s, self.w, left=0.0).tolist()
         return max(w, 0.5), max(w_hi - w_lo, 1.0)
 
 
@@ -327,15 +326,17 @@ class LineStrip:
         """Every ``step``-th column of u_lo…u_hi (clipped to the frame), rows round(v_line(u)) ± half; None
         if a window would leave the frame or no column is left."""
         h, w = grey.shape
-        u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1, step)
+        u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1, step, dtype=np.float64)
         if u.size == 0:
             return None
-        r0 = np.rint(fit.slope * u + fit.intercept).astype(np.int64) - half
-        if r0.min() < 0 or r0.max() + 2 * half > h - 1:
+        r0 = np.rint(fit.slope * u + fit.intercept).astype(np.int64)
+        r0 -= half
+        lo_r, hi_r = sorted((int(r0[0]), int(r0[-1])))  # r0 is monotonic in u: its extremes are its ends
+        if lo_r < 0 or hi_r + 2 * half > h - 1:
             return None
-        flat = (r0 * w + u)[:, None] + np.arange(0, (2 * half + 1) * w, w)  # pixel (row0 + k, u)
+        flat = (r0 * w + u.astype(np.int64))[:, None] + np.arange(0, (2 * half + 1) * w, w)  # pixel (row0 + k, u)
         vals = grey.ravel().take(flat).astype(np.float64)
-        return LineStrip(u=u.astype(np.float64), row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
+        return LineStrip(u=u, row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
 
     def at(self, v: np.ndarray) -> np.ndarray:
         """Linear interpolation down each column at rows ``v`` (float, one per column, or (k, n) for k
@@ -417,7 +418,7 @@ class LineStrip:
         yc *= bin_px
         yc += -reach  # bin centres −reach + (i + ½)·bin_px
         filled = cnt > 0
-        if nb >= 3 and filled.all():  # no empty bin to interpolate (np.interp at its own abscissae returns its values)
+        if nb >= 3 and np.count_nonzero(filled) == filled.size:  # no empty bin to interpolate (np.interp at its own abscissae returns its values)
             return yc, tot / cnt, filled
         out = np.empty((n_groups, nb))
         for g in range(n_groups):
@@ -448,11 +449,11 @@ def edge_separation(
     nearest sampled neighbours (``filled`` bins only, so that a line sampled at a single sub-pixel phase
     is not biased by the interpolation between its samples). Returns ``(separation, y_top, edge
     contrast)`` or None."""
+    yy, dd = y, d
     if filled is not None:
         idx = filled.nonzero()[0]
-        yy, dd = y[idx], d[idx]
-    else:
-        yy, dd = y, d
+        if idx.size < y.size:
+            yy, dd = y[idx], d[idx]
     if yy.size < 5:
         return None
     # y is increasing: the windows [−reach, 1] and [−1, reach] are index ranges
