@@ -107,7 +107,7 @@ def _as_bool(sub: np.ndarray) -> np.ndarray:
 def row_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each row of an h×w 0/1 array: (has pixels, leftmost column, rightmost column), (h,) each."""
     b = _as_bool(sub)
-    has = b.any(axis=1)
+    has = np.logical_or.reduce(b, axis=1)  # b.any(axis=1) without its Python wrapper
     left = b.argmax(axis=1)
     right = b.shape[1] - 1 - b[:, ::-1].argmax(axis=1)
     return has, left, right
@@ -116,7 +116,7 @@ def row_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def column_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each column of an h×w 0/1 array: (has pixels, topmost row, bottommost row), (w,) each."""
     b = _as_bool(sub)
-    has = b.any(axis=0)
+    has = np.logical_or.reduce(b, axis=0)
     top = b.argmax(axis=0)
     bottom = b.shape[0] - 1 - b[::-1].argmax(axis=0)
     return has, top, bottom
@@ -346,12 +346,21 @@ class LineStrip:
     def _at_offset(self, k: np.ndarray) -> np.ndarray:
         """:meth:`at` for offsets ``k = v − row0`` from each column's first row."""
         n, m = self.values.shape
-        k0 = np.minimum(np.maximum(k.astype(np.int64), 0), m - 2)
-        f = np.minimum(np.maximum(k - k0, 0.0), 1.0)
+        k0 = k.astype(np.int64)
+        np.maximum(k0, 0, out=k0)
+        np.minimum(k0, m - 2, out=k0)
+        f = k - k0
+        np.maximum(f, 0.0, out=f)
+        np.minimum(f, 1.0, out=f)
         k0 += np.arange(0, n * m, m)  # flat index of (column, k0)
         flat = self.values.ravel()
         a = flat.take(k0)
-        return a + f * (flat.take(k0 + 1) - a)
+        k0 += 1
+        b = flat.take(k0)
+        b -= a
+        b *= f
+        b += a
+        return b  # a + f·(b − a)
 
     def pooled_derivative(
         self, fit: LineFit, group: np.ndarray, n_groups: int, reach: float, bin_px: float = 0.25
@@ -677,7 +686,7 @@ def extract_features(
         return Rejection("features", "body line profile out of its strip")
     iq = strip._at_offset(vq)
     c = 0.5 * (iq[0] + iq[1]) - iq[2]
-    c[~inside] = 0.0
+    c = np.where(inside, c, 0.0)
     k_s = max(3, 2 * round(0.015 * length_guess / col_step) + 1)
     c = np.convolve(c, np.full(k_s, 1.0 / k_s), mode="same")
     # the plateau's centre, u in [p0f + L/4, p1f − L/4]: an index range of the increasing u
