@@ -84,10 +84,13 @@ class SegmentPrior:
     """Nominal tail height over body line length."""
     flank_index: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     """Precomputed flank weights of :func:`spike_prominence` for the level's row count (read-only):
-    (1/n_left, 1/n_right), (H, 1) each (:func:`_flank_weights`)."""
+    (1/n_left, 1/n_right), (H, n) each for the n projection directions (:func:`_flank_weights`, its column
+    repeated, so that the products are taken on contiguous (H, n) blocks)."""
     shear_table: ShearTable | None = field(default=None, repr=False, compare=False)
     """Precomputed column shifts of the projection directions (:func:`shear_angles` of the configuration)
     for the level's image size."""
+    shear_source: tuple[float, int] | None = field(default=None, repr=False, compare=False)
+    """(``shear_max_deg``, ``shear_steps``) that ``shear_table``'s directions were derived from."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,12 +132,15 @@ def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> S
     sd_t = math.sqrt(fish.tail_len_var_cm2) / 100.0
     rc = max(1, math.ceil(1.6 * px * fish.body_width_m / fish.range_min_m / 2.0)) + 1  # = _core_half
     n = camera.height >> level
-    idx = _flank_weights(n, rc)
+    shears = shear_angles(config.segment)
+    inv_l, inv_r = _flank_weights(n, rc)
+    idx = (np.repeat(inv_l, len(shears), axis=1), np.repeat(inv_r, len(shears), axis=1))
     for a in idx:
         a.setflags(write=False)
     return SegmentPrior(
         flank_index=idx,
-        shear_table=shear_table(shear_angles(config.segment), n, camera.width >> level),
+        shear_table=shear_table(shears, n, camera.width >> level),
+        shear_source=(config.segment.shear_max_deg, config.segment.shear_steps),
         tail_width_min_px=px * fish.tail_band_width_m / fish.range_max_m,
         tail_half_min_px=0.5 * px * max(fish.tail_len_m - 3.0 * sd_t, 0.5 * fish.tail_len_m) / fish.range_max_m,
         tail_half_max_px=0.5 * px * (fish.tail_len_m + 3.0 * sd_t) / fish.range_min_m + 2.0,
@@ -279,10 +285,12 @@ def _prominence(counts: np.ndarray, prior: SegmentPrior) -> np.ndarray:
     if fi is None or fi[0].shape[0] != h:
         fi = _flank_weights(h, rc, wf)
     inv_l, inv_r = fi
+    if inv_l.shape[1] != k:  # (H, 1) columns broadcast to any k
+        inv_l, inv_r = inv_l[:, :1], inv_r[:, :1]
     p = rc + wf + 1
     ext = np.empty((h + 1 + 2 * p, k))  # ext[p + j] = Σ counts[0 : clip(j, 0, h)]
     ext[: p + 1] = 0.0
-    counts.cumsum(axis=0, dtype=np.float64, out=ext[p + 1 : p + h + 1])
+    ext[p + 1 : p + h + 1] = counts.cumsum(axis=0)  # (in the counts' own dtype: exact for integers)
     ext[p + h + 1 :] = ext[p + h]
     s3 = ext[p + 2 : p + h + 2] - ext[p - 1 : p + h - 1]  # rows y − 1 … y + 1
     left = ext[p - rc : p + h - rc] - ext[p - rc - wf : p + h - rc - wf]  # rows y − rc − wf … y − rc − 1
@@ -699,8 +707,11 @@ def segment(
     """
     height, width = mask.shape
     x_ref = 0.5 * (width - 1)
-    shears = shear_angles(cfg)
     table = prior.shear_table
+    if table is not None and prior.shear_source == (cfg.shear_max_deg, cfg.shear_steps):
+        shears = table.shears  # = shear_angles(cfg)
+    else:
+        shears = shear_angles(cfg)
     if table is None or table.shears != shears or table.height != height or table.shift.shape[1] != width:
         table = shear_table(shears, height, width)
     h_all = _sheared_counts(mask, table)  # (H, directions): H_v along each direction, integer counts
