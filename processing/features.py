@@ -546,23 +546,15 @@ def _walk_end(c: np.ndarray, level: float, start: int, step: int, persist: int) 
     """From index ``start`` walking by ``step`` (±1), the fractional index where ``c`` drops below
     ``level`` and stays below for ``persist`` samples (linear interpolation at the drop); gaps shorter
     than that (a speck of marine snow on the line) are walked over. The last index if it never drops."""
-    seq = (c[start::step] if step > 0 else c[start::-1]).tolist()
-    n = len(seq)
+    seq = c[start::step] if step > 0 else c[start::-1]
+    n = seq.size
     if n <= 1:
         return float(start)
+    below = (seq < level).tobytes()  # 0/1 per sample
     # the first j ≥ 1 that starts ``persist`` below-level samples, or fewer reaching the end of the array
-    j, run = -1, 0
-    if n >= persist:
-        for q in range(1, n):
-            if seq[q] < level:
-                run += 1
-                if run == persist:
-                    j = q - persist + 1
-                    break
-            else:
-                run = 0
+    j = below.find(b"\x01" * persist, 1)
     if j < 0:
-        last = next((q for q in range(n - 1, -1, -1) if not seq[q] < level), 0)
+        last = max(below.rfind(b"\x00"), 0)  # the last sample not below the level
         if last < n - 1:
             j = last + 1
         else:
