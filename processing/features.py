@@ -334,8 +334,11 @@ class LineStrip:
         lo_r, hi_r = sorted((int(r0[0]), int(r0[-1])))  # r0 is monotonic in u: its extremes are its ends
         if lo_r < 0 or hi_r + 2 * half > h - 1:
             return None
-        flat = (r0 * w + u.astype(np.int64))[:, None] + np.arange(0, (2 * half + 1) * w, w)  # pixel (row0 + k, u)
-        vals = grey.ravel().take(flat).astype(np.float64)
+        g = np.ascontiguousarray(grey)
+        sr, sc = g.strides
+        # windows[r, x, k] = grey[r + k, x]: a strided view of the frame, read at (row0, u) of each column
+        windows = np.ndarray((h - 2 * half, w, 2 * half + 1), g.dtype, g, 0, (sr, sc, sr))
+        vals = windows[r0, u.astype(np.int64)].astype(np.float64)
         return LineStrip(u=u, row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
 
     def at(self, v: np.ndarray) -> np.ndarray:
@@ -403,7 +406,7 @@ class LineStrip:
         m = self.deriv.shape[1]
         nb = int(round(2.0 * reach / bin_px))
         span = nb + 2
-        b = (self.row0[lo:hi] - (fit.slope * self.u[lo:hi] + fit.intercept))[:, None] + np.arange(1, m + 1)  # y
+        b = (self.row0[lo:hi] - (fit.slope * self.u[lo:hi] + fit.intercept))[:, None] + np.arange(1.0, m + 1.0)  # y
         b += reach
         b *= 1.0 / bin_px
         np.floor(b, out=b)  # the bin of y, −1 and nb the overflow bins
