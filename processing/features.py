@@ -26,6 +26,7 @@ All coordinates returned are full-resolution pixels (u right, v down, pixel cent
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -468,9 +469,11 @@ def edge_separation(
             yy, dd = y[idx], d[idx]
     if yy.size < 5:
         return None
-    # y is increasing: the windows [−reach, 1] and [−1, reach] are index ranges
-    (t0, b0), (t1, b1) = yy.searchsorted((-reach, -1.0), "left"), yy.searchsorted((1.0, reach), "right")
-    t0, b0, t1, b1 = int(t0), int(b0), int(t1), int(b1)
+    # y is increasing: the windows [−reach, 1] and [−1, reach] are index ranges (bisect_left/right on the
+    # sorted values = np.searchsorted "left"/"right")
+    yl = yy.tolist()
+    t0, b0 = bisect.bisect_left(yl, -reach), bisect.bisect_left(yl, -1.0)
+    t1, b1 = bisect.bisect_right(yl, 1.0), bisect.bisect_right(yl, reach)
     if t1 - t0 < 3 or b1 - b0 < 3:
         return None
     it = t0 + int(dd[t0:t1].argmin())
@@ -644,8 +647,9 @@ def extract_features(
     # (rel increases along the strip, so each group of columns — rel in [0.08, 0.45], [0.55, 0.92] and
     # [0.2, 0.8] — is an index range)
     rel = (uu - p0f) / length_guess
-    i08, i55, i20 = rel.searchsorted((0.08, 0.55, 0.2), "left").tolist()
-    i45, i92, i80 = rel.searchsorted((0.45, 0.92, 0.8), "right").tolist()
+    rl = rel.tolist()  # (bisect_left/right on the sorted values = np.searchsorted "left"/"right")
+    i08, i55, i20 = (bisect.bisect_left(rl, x) for x in (0.08, 0.55, 0.2))
+    i45, i92, i80 = (bisect.bisect_right(rl, x) for x in (0.45, 0.92, 0.8))
     g0, g1 = (i08, max(i08, i45)), (i55, max(i55, i92))
     pooled = strip._pooled(body_fit, [g0, g1], reach + 2.0)
     cs = dip_centre(pooled[0], pooled[1], reach) if pooled is not None else None
