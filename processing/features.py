@@ -26,6 +26,7 @@ All coordinates returned are full-resolution pixels (u right, v down, pixel cent
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -107,18 +108,18 @@ def _as_bool(sub: np.ndarray) -> np.ndarray:
 def row_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each row of an h×w 0/1 array: (has pixels, leftmost column, rightmost column), (h,) each."""
     b = _as_bool(sub)
-    has = b.any(axis=1)
-    left = np.argmax(b, axis=1)
-    right = b.shape[1] - 1 - np.argmax(b[:, ::-1], axis=1)
+    has = np.logical_or.reduce(b, axis=1)  # b.any(axis=1) without its Python wrapper
+    left = b.argmax(axis=1)
+    right = b.shape[1] - 1 - b[:, ::-1].argmax(axis=1)
     return has, left, right
 
 
 def column_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each column of an h×w 0/1 array: (has pixels, topmost row, bottommost row), (w,) each."""
     b = _as_bool(sub)
-    has = b.any(axis=0)
-    top = np.argmax(b, axis=0)
-    bottom = b.shape[0] - 1 - np.argmax(b[::-1], axis=0)
+    has = np.logical_or.reduce(b, axis=0)
+    top = b.argmax(axis=0)
+    bottom = b.shape[0] - 1 - b[::-1].argmax(axis=0)
     return has, top, bottom
 
 
@@ -151,7 +152,7 @@ def tail_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int,
     has, left, right = row_extremes(sub)
     # eq. 9, U0 = (U1 + U2)/2 with U1 = c0 + left, U2 = c0 + right, V0 = V1 = V2 = the row (exact: integers)
     u0 = ((left + right)[has] + 2 * cols[0]) * 0.5
-    v0 = np.flatnonzero(has) + float(rows[0])
+    v0 = has.nonzero()[0] + float(rows[0])
     return u0, v0
 
 
@@ -161,7 +162,7 @@ def body_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int,
     sub = mask[rows[0] : rows[1] + 1, cols[0] : cols[1] + 1]
     has, top, bottom = column_extremes(sub)
     # eq. 9, V0 = (V1 + V2)/2 with V1 = r0 + top, V2 = r0 + bottom, U0 = U1 = U2 = the column (exact)
-    u0 = np.flatnonzero(has) + float(cols[0])
+    u0 = has.nonzero()[0] + float(cols[0])
     v0 = ((top + bottom)[has] + 2 * rows[0]) * 0.5
     return u0, v0
 
@@ -185,14 +186,16 @@ def _subpixel_peak(y: np.ndarray | list[float], i: int) -> float:
 def _median(x: np.ndarray) -> float:
     """Median (upper middle for even sizes) by partial sort: cheaper than ``np.median`` on small arrays."""
     k = x.size // 2
-    return float(np.partition(x, k)[k])
+    y = x.copy()
+    y.partition(k)
+    return float(y[k])
 
 
 def _first_true(cond: np.ndarray) -> int:
     """Index of the first True of a 1-D bool array, or −1."""
     if cond.size == 0:
         return -1
-    i = int(np.argmax(cond))
+    i = int(cond.argmax())
     return i if cond[i] else -1
 
 
@@ -231,20 +234,26 @@ def tail_length(
         return None
     g_in = sorted(grad[ic - k : ic + k + 1])
     med = g_in[len(g_in) // 2]
-    noise = 1.4826 * sorted(abs(x - med) for x in g_in)[len(g_in) // 2]
-    ends = []
-    for step in (-1, 1):
-        # local maxima of the rising-outward gradient g, walking out from the band's core
-        g = [-x for x in grad] if step < 0 else grad
-        idx = range(ic - k, 0, -1) if step < 0 else range(ic + k, n - 1)
-        if len(idx) == 0:
-            return None
-        thr = max(4.0 * noise, 0.25 * max(g[i] for i in idx))
-        j = next((i for i in idx if g[i] >= g[i - 1] and g[i] >= g[i + 1] and g[i] >= thr and g[i] > 0), -1)
-        if j < 0:
-            return None
-        ends.append(v0 + _subpixel_peak(g, j))
-    return ends[0], ends[1]
+    noise = 1.4826 * sorted([abs(x - med) for x in g_in])[len(g_in) // 2]
+    # local maxima of the rising-outward gradient g, walking out from the band's core: g = grad going
+    # down, g = −grad going up — there the tests on g are written on grad with the signs turned (exact);
+    # both walks are non-empty (ic − k ≥ 2, ic + k ≤ n − 3)
+    thr = max(4.0 * noise, -0.25 * min(grad[1 : ic - k + 1]))  # up: 0.25·max g
+    j = next(
+        (i for i in range(ic - k, 0, -1) if grad[i] <= grad[i - 1] and grad[i] <= grad[i + 1] and -grad[i] >= thr and grad[i] < 0),
+        -1,
+    )
+    if j < 0:
+        return None
+    top = v0 + _subpixel_peak(grad, j)  # the parabola's vertex is the same for −grad
+    thr = max(4.0 * noise, 0.25 * max(grad[ic + k : n - 1]))  # down
+    j = next(
+        (i for i in range(ic + k, n - 1) if grad[i] >= grad[i - 1] and grad[i] >= grad[i + 1] and grad[i] >= thr and grad[i] > 0),
+        -1,
+    )
+    if j < 0:
+        return None
+    return top, v0 + _subpixel_peak(grad, j)
 
 
 @dataclass(frozen=True, slots=True)
@@ -262,9 +271,8 @@ class WidthTable:
         half a pixel and the gain made large (the fusion then ignores the body line)."""
         if sep <= float(self.s[0]) + 0.05:
             return 0.5, 10.0
-        w = float(np.interp(sep, self.s, self.w))
-        w_lo = float(np.interp(sep - 0.5, self.s, self.w, left=0.0))
-        w_hi = float(np.interp(sep + 0.5, self.s, self.w))
+        # one np.interp for the three (left=0 applies only below s[0], where sep and sep + 0.5 are not)
+        w, w_lo, w_hi = np.interp((sep, sep - 0.5, sep + 0.5), self.s, self.w, left=0.0).tolist()
         return max(w, 0.5), max(w_hi - w_lo, 1.0)
 
 
@@ -319,15 +327,20 @@ class LineStrip:
         """Every ``step``-th column of u_lo…u_hi (clipped to the frame), rows round(v_line(u)) ± half; None
         if a window would leave the frame or no column is left."""
         h, w = grey.shape
-        u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1, step)
+        u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1, step, dtype=np.float64)
         if u.size == 0:
             return None
-        r0 = np.rint(fit.slope * u + fit.intercept).astype(np.int64) - half
-        if r0.min() < 0 or r0.max() + 2 * half > h - 1:
+        r0 = np.rint(fit.slope * u + fit.intercept).astype(np.int64)
+        r0 -= half
+        lo_r, hi_r = sorted((int(r0[0]), int(r0[-1])))  # r0 is monotonic in u: its extremes are its ends
+        if lo_r < 0 or hi_r + 2 * half > h - 1:
             return None
-        flat = (r0 * w + u)[:, None] + np.arange(0, (2 * half + 1) * w, w)  # pixel (row0 + k, u)
-        vals = np.take(grey.ravel(), flat).astype(np.float64)
-        return LineStrip(u=u.astype(np.float64), row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
+        g = np.ascontiguousarray(grey)
+        sr, sc = g.strides
+        # windows[r, x, k] = grey[r + k, x]: a strided view of the frame, read at (row0, u) of each column
+        windows = np.ndarray((h - 2 * half, w, 2 * half + 1), g.dtype, g, 0, (sr, sc, sr))
+        vals = windows[r0, u.astype(np.int64)].astype(np.float64)
+        return LineStrip(u=u, row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
 
     def at(self, v: np.ndarray) -> np.ndarray:
         """Linear interpolation down each column at rows ``v`` (float, one per column, or (k, n) for k
@@ -337,12 +350,21 @@ class LineStrip:
     def _at_offset(self, k: np.ndarray) -> np.ndarray:
         """:meth:`at` for offsets ``k = v − row0`` from each column's first row."""
         n, m = self.values.shape
-        k0 = np.minimum(np.maximum(k.astype(np.int64), 0), m - 2)
-        f = np.minimum(np.maximum(k - k0, 0.0), 1.0)
+        k0 = k.astype(np.int64)
+        np.maximum(k0, 0, out=k0)
+        np.minimum(k0, m - 2, out=k0)
+        f = k - k0
+        np.maximum(f, 0.0, out=f)
+        np.minimum(f, 1.0, out=f)
         k0 += np.arange(0, n * m, m)  # flat index of (column, k0)
         flat = self.values.ravel()
-        a = np.take(flat, k0)
-        return a + f * (np.take(flat, k0 + 1) - a)
+        a = flat.take(k0)
+        k0 += 1
+        b = flat.take(k0)
+        b -= a
+        b *= f
+        b += a
+        return b  # a + f·(b − a)
 
     def pooled_derivative(
         self, fit: LineFit, group: np.ndarray, n_groups: int, reach: float, bin_px: float = 0.25
@@ -385,20 +407,32 @@ class LineStrip:
         m = self.deriv.shape[1]
         nb = int(round(2.0 * reach / bin_px))
         span = nb + 2
-        y = (self.row0[lo:hi] - (fit.slope * self.u[lo:hi] + fit.intercept))[:, None] + np.arange(1, m + 1)
-        b = np.floor((y + reach) * (1.0 / bin_px))
+        b = (self.row0[lo:hi] - (fit.slope * self.u[lo:hi] + fit.intercept))[:, None] + np.arange(1.0, m + 1.0)  # y
+        b += reach
+        b *= 1.0 / bin_px
+        np.floor(b, out=b)  # the bin of y, −1 and nb the overflow bins
         np.maximum(b, -1.0, out=b)
         np.minimum(b, float(nb), out=b)
-        base = np.full(max(hi - lo, 0), n_groups * span + 1, dtype=np.int64)  # columns between groups: dropped
-        for g, (a, e) in enumerate(ranges):
-            base[a - lo : e - lo] = g * span + 1
-        flat = (b.astype(np.int64) + base[:, None]).ravel()
+        flat = b.astype(np.int64)
+        if n_groups == 1 and hi - lo == ranges[0][1] - ranges[0][0]:
+            flat += 1
+        else:
+            base = np.full(max(hi - lo, 0), n_groups * span + 1, dtype=np.int64)  # columns between groups: dropped
+            for g, (a, e) in enumerate(ranges):
+                base[a - lo : e - lo] = g * span + 1
+            flat += base[:, None]
+        flat = flat.ravel()
         size = (n_groups + 1) * span
         cnt = np.bincount(flat, minlength=size).reshape(n_groups + 1, span)[:n_groups, 1 : nb + 1]
         tot = np.bincount(flat, weights=self.deriv[lo:hi].ravel(), minlength=size).reshape(n_groups + 1, span)
         tot = tot[:n_groups, 1 : nb + 1]
-        yc = -reach + (np.arange(nb) + 0.5) * bin_px
+        yc = np.arange(nb, dtype=np.float64)
+        yc += 0.5
+        yc *= bin_px
+        yc += -reach  # bin centres −reach + (i + ½)·bin_px
         filled = cnt > 0
+        if nb >= 3 and np.count_nonzero(filled) == filled.size:  # no empty bin to interpolate (np.interp at its own abscissae returns its values)
+            return yc, tot / cnt, filled
         out = np.empty((n_groups, nb))
         for g in range(n_groups):
             has = filled[g]
@@ -428,20 +462,22 @@ def edge_separation(
     nearest sampled neighbours (``filled`` bins only, so that a line sampled at a single sub-pixel phase
     is not biased by the interpolation between its samples). Returns ``(separation, y_top, edge
     contrast)`` or None."""
+    yy, dd = y, d
     if filled is not None:
-        idx = np.flatnonzero(filled)
-        yy, dd = y[idx], d[idx]
-    else:
-        yy, dd = y, d
+        idx = filled.nonzero()[0]
+        if idx.size < y.size:
+            yy, dd = y[idx], d[idx]
     if yy.size < 5:
         return None
-    # y is increasing: the windows [−reach, 1] and [−1, reach] are index ranges
-    (t0, b0), (t1, b1) = np.searchsorted(yy, (-reach, -1.0), "left"), np.searchsorted(yy, (1.0, reach), "right")
-    t0, b0, t1, b1 = int(t0), int(b0), int(t1), int(b1)
+    # y is increasing: the windows [−reach, 1] and [−1, reach] are index ranges (bisect_left/right on the
+    # sorted values = np.searchsorted "left"/"right")
+    yl = yy.tolist()
+    t0, b0 = bisect.bisect_left(yl, -reach), bisect.bisect_left(yl, -1.0)
+    t1, b1 = bisect.bisect_right(yl, 1.0), bisect.bisect_right(yl, reach)
     if t1 - t0 < 3 or b1 - b0 < 3:
         return None
-    it = t0 + int(np.argmin(dd[t0:t1]))
-    ib = b0 + int(np.argmax(dd[b0:b1]))
+    it = t0 + int(dd[t0:t1].argmin())
+    ib = b0 + int(dd[b0:b1].argmax())
     if it < 1 or ib < 1 or it > yy.size - 2 or ib > yy.size - 2:
         return None
     # the lobes of a blurred edge's derivative are near-Gaussian: the parabola through log|dI/dy| has its
@@ -462,11 +498,11 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
     maximum within ±``inner`` — the middle of a wide flat-bottomed band as of a thin one. float64 (k,)."""
     step = float(y[1] - y[0])
     nb = y.size
-    lo = int(np.searchsorted(y, -inner, side="left"))
-    hi = int(np.searchsorted(y, inner, side="right"))  # inner bins: lo … hi − 1
+    lo = int(y.searchsorted(-inner, side="left"))
+    hi = int(y.searchsorted(inner, side="right"))  # inner bins: lo … hi − 1
     if lo < 2 or nb - hi < 2 or hi - lo < 3:
         return None
-    prof = np.cumsum(d, axis=1) * step
+    prof = d.cumsum(axis=1) * step
     yl, yr = float(y[:lo].sum()) / lo, float(y[hi:].sum()) / (nb - hi)
     pl, pr = prof[:, :lo].sum(axis=1) / lo, prof[:, hi:].sum(axis=1) / (nb - hi)
     slope = (pr - pl) / (yr - yl)
@@ -516,23 +552,15 @@ def _walk_end(c: np.ndarray, level: float, start: int, step: int, persist: int) 
     """From index ``start`` walking by ``step`` (±1), the fractional index where ``c`` drops below
     ``level`` and stays below for ``persist`` samples (linear interpolation at the drop); gaps shorter
     than that (a speck of marine snow on the line) are walked over. The last index if it never drops."""
-    seq = (c[start::step] if step > 0 else c[start::-1]).tolist()
-    n = len(seq)
+    seq = c[start::step] if step > 0 else c[start::-1]
+    n = seq.size
     if n <= 1:
         return float(start)
+    below = (seq < level).tobytes()  # 0/1 per sample
     # the first j ≥ 1 that starts ``persist`` below-level samples, or fewer reaching the end of the array
-    j, run = -1, 0
-    if n >= persist:
-        for q in range(1, n):
-            if seq[q] < level:
-                run += 1
-                if run == persist:
-                    j = q - persist + 1
-                    break
-            else:
-                run = 0
+    j = below.find(b"\x01" * persist, 1)
     if j < 0:
-        last = next((q for q in range(n - 1, -1, -1) if not seq[q] < level), 0)
+        last = max(below.rfind(b"\x00"), 0)  # the last sample not below the level
         if last < n - 1:
             j = last + 1
         else:
@@ -619,8 +647,9 @@ def extract_features(
     # (rel increases along the strip, so each group of columns — rel in [0.08, 0.45], [0.55, 0.92] and
     # [0.2, 0.8] — is an index range)
     rel = (uu - p0f) / length_guess
-    i08, i55, i20 = np.searchsorted(rel, (0.08, 0.55, 0.2), "left").tolist()
-    i45, i92, i80 = np.searchsorted(rel, (0.45, 0.92, 0.8), "right").tolist()
+    rl = rel.tolist()  # (bisect_left/right on the sorted values = np.searchsorted "left"/"right")
+    i08, i55, i20 = (bisect.bisect_left(rl, x) for x in (0.08, 0.55, 0.2))
+    i45, i92, i80 = (bisect.bisect_right(rl, x) for x in (0.45, 0.92, 0.8))
     g0, g1 = (i08, max(i08, i45)), (i55, max(i55, i92))
     pooled = strip._pooled(body_fit, [g0, g1], reach + 2.0)
     cs = dip_centre(pooled[0], pooled[1], reach) if pooled is not None else None
@@ -656,12 +685,12 @@ def extract_features(
         return Rejection("features", "body line profile out of its strip")
     iq = strip._at_offset(vq)
     c = 0.5 * (iq[0] + iq[1]) - iq[2]
-    c[~inside] = 0.0
+    c = np.where(inside, c, 0.0)
     k_s = max(3, 2 * round(0.015 * length_guess / col_step) + 1)
     c = np.convolve(c, np.full(k_s, 1.0 / k_s), mode="same")
     # the plateau's centre, u in [p0f + L/4, p1f − L/4]: an index range of the increasing u
-    c0_i = int(np.searchsorted(uu, p0f + 0.25 * length_guess, "left"))
-    c1_i = int(np.searchsorted(uu, p1f - 0.25 * length_guess, "right"))
+    c0_i = int(uu.searchsorted(p0f + 0.25 * length_guess, "left"))
+    c1_i = int(uu.searchsorted(p1f - 0.25 * length_guess, "right"))
     n_c = max(0, c1_i - c0_i)
     if n_c < 3:
         return Rejection("features", "body line too short for its profile")

@@ -37,6 +37,7 @@ fish touching the image border (then no other interpretation of the same columns
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -83,10 +84,13 @@ class SegmentPrior:
     """Nominal tail height over body line length."""
     flank_index: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     """Precomputed flank weights of :func:`spike_prominence` for the level's row count (read-only):
-    (1/n_left, 1/n_right), (H, 1) each (:func:`_flank_weights`)."""
+    (1/n_left, 1/n_right), (H, n) each for the n projection directions (:func:`_flank_weights`, its column
+    repeated, so that the products are taken on contiguous (H, n) blocks)."""
     shear_table: ShearTable | None = field(default=None, repr=False, compare=False)
     """Precomputed column shifts of the projection directions (:func:`shear_angles` of the configuration)
     for the level's image size."""
+    shear_source: tuple[float, int] | None = field(default=None, repr=False, compare=False)
+    """(``shear_max_deg``, ``shear_steps``) that ``shear_table``'s directions were derived from."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,12 +132,15 @@ def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> S
     sd_t = math.sqrt(fish.tail_len_var_cm2) / 100.0
     rc = max(1, math.ceil(1.6 * px * fish.body_width_m / fish.range_min_m / 2.0)) + 1  # = _core_half
     n = camera.height >> level
-    idx = _flank_weights(n, rc)
+    shears = shear_angles(config.segment)
+    inv_l, inv_r = _flank_weights(n, rc)
+    idx = (np.repeat(inv_l, len(shears), axis=1), np.repeat(inv_r, len(shears), axis=1))
     for a in idx:
         a.setflags(write=False)
     return SegmentPrior(
         flank_index=idx,
-        shear_table=shear_table(shear_angles(config.segment), n, camera.width >> level),
+        shear_table=shear_table(shears, n, camera.width >> level),
+        shear_source=(config.segment.shear_max_deg, config.segment.shear_steps),
         tail_width_min_px=px * fish.tail_band_width_m / fish.range_max_m,
         tail_half_min_px=0.5 * px * max(fish.tail_len_m - 3.0 * sd_t, 0.5 * fish.tail_len_m) / fish.range_max_m,
         tail_half_max_px=0.5 * px * (fish.tail_len_m + 3.0 * sd_t) / fish.range_min_m + 2.0,
@@ -242,8 +249,8 @@ def _sheared_counts(mask: np.ndarray, table: ShearTable) -> np.ndarray:
     leave the frame) are dropped."""
     h, pad = table.height, table.pad
     n = len(table.shears)
-    flat = np.flatnonzero(mask.view(np.bool_))
-    bins = np.take(table.pixel_bin, flat, axis=0).ravel()
+    flat = mask.view(np.bool_).ravel().nonzero()[0]
+    bins = table.pixel_bin.take(flat, axis=0).ravel()
     return np.bincount(bins, minlength=(h + 2 * pad) * n).reshape(h + 2 * pad, n)[pad : pad + h]
 
 
@@ -278,10 +285,12 @@ def _prominence(counts: np.ndarray, prior: SegmentPrior) -> np.ndarray:
     if fi is None or fi[0].shape[0] != h:
         fi = _flank_weights(h, rc, wf)
     inv_l, inv_r = fi
+    if inv_l.shape[1] != k:  # (H, 1) columns broadcast to any k
+        inv_l, inv_r = inv_l[:, :1], inv_r[:, :1]
     p = rc + wf + 1
     ext = np.empty((h + 1 + 2 * p, k))  # ext[p + j] = Σ counts[0 : clip(j, 0, h)]
     ext[: p + 1] = 0.0
-    np.cumsum(counts, axis=0, dtype=np.float64, out=ext[p + 1 : p + h + 1])
+    ext[p + 1 : p + h + 1] = counts.cumsum(axis=0)  # (in the counts' own dtype: exact for integers)
     ext[p + h + 1 :] = ext[p + h]
     s3 = ext[p + 2 : p + h + 2] - ext[p - 1 : p + h - 1]  # rows y − 1 … y + 1
     left = ext[p - rc : p + h - rc] - ext[p - rc - wf : p + h - rc - wf]  # rows y − rc − wf … y − rc − 1
@@ -311,32 +320,33 @@ def _candidates(counts: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> 
     neg = -prom.ravel()  # a copy in (direction, row) order
     n = prom.shape[1]
     top = min(neg.size, 8 * cfg.max_candidates + 8)
-    part = np.argpartition(neg, top - 1)[:top]
-    order = part[np.argsort(neg[part], kind="stable")]
-    taken: list[tuple[int, int, int]] = []  # (direction, first row, last row + 1) blocked around each pick
+    part = neg.argpartition(top - 1)[:top]
+    order = part[neg[part].argsort(kind="stable")]
+    blocked = bytearray(neg.size)  # per (direction, row): 1 within 2·r_c rows of a pick along its direction
     out: list[tuple[float, int, int]] = []
     for q, k in zip((-neg[order]).tolist(), order.tolist(), strict=True):
         if q < need or len(out) >= cfg.max_candidates:
             break
-        i, y = divmod(k, n)
-        if any(ti == i and t0 <= y < t1 for ti, t0, t1 in taken):
+        if blocked[k]:
             continue
+        i, y = divmod(k, n)
         out.append((q, i, y))
-        taken.append((i, max(0, y - 2 * rc), y + 2 * rc + 1))
+        t0, t1 = i * n + max(0, y - 2 * rc), i * n + min(n, y + 2 * rc + 1)
+        blocked[t0:t1] = b"\x01" * (t1 - t0)
     return out
 
 
 def _ls_slope(values: list[int] | np.ndarray) -> float:
-    """Least-squares slope of integer counts over their index (exact: the products are multiples of ½)."""
+    """Least-squares slope of integer counts over their index: Σ (k − c)·v / Σ (k − c)², c = (m − 1)/2,
+    as (Σ k·v − c·Σ v) / (m(m² − 1)/12) — exact (integers and multiples of ½), so equal to any order of
+    summation."""
     m = len(values)
     if m < 2:
         return 0.0
+    vals = values.tolist() if isinstance(values, np.ndarray) else values
     c = (m - 1) / 2.0
-    num = den = 0.0
-    for k, v in enumerate(values):
-        x = k - c
-        num += x * v
-        den += x * x
+    num = sum(map(operator.mul, range(m), vals)) - c * sum(vals)
+    den = m * (m * m - 1) / 12.0
     return float(num / den)
 
 
@@ -350,18 +360,14 @@ def _leading(values: list[float], level: float) -> int:
     return k
 
 
-def _extent(occ: np.ndarray | list[bool], max_miss: int = 2) -> int:
-    """How far a run of True continues from the start of ``occ`` (a 1-D bool array, walked from index 0),
-    bridging gaps of up to ``max_miss`` False entries: the index of its last True + 1 (0 if none)."""
-    last, miss = -1, 0
-    for i, v in enumerate(occ.tolist() if isinstance(occ, np.ndarray) else occ):
-        if v:
-            last, miss = i, 0
-        else:
-            miss += 1
-            if miss > max_miss:  # a gap of max_miss + 1 False: the run ended before it
-                break
-    return last + 1
+def _extent(occ: bytes | np.ndarray, max_miss: int = 2) -> int:
+    """How far a run of True continues from the start of ``occ`` (a 1-D bool array, or bytes 0/1 such as
+    its ``tobytes()``, walked from index 0), bridging gaps of up to ``max_miss`` False entries: the index
+    of its last True + 1 (0 if none)."""
+    if isinstance(occ, np.ndarray):
+        occ = occ.astype(np.bool_, copy=False).tobytes()
+    end = occ.find(bytes(max_miss + 1))  # the first gap of max_miss + 1 False: the run ended before it
+    return occ.rfind(b"\x01", 0, len(occ) if end < 0 else end) + 1
 
 
 # --------------------------------------------------------------------------------------------------
@@ -388,12 +394,14 @@ def segment_rows(
     a = y_max - _leading(h_v[max(0, y_max - rc) : y_max][::-1].tolist(), half_peak)
     b = y_max + _leading(h_v[y_max + 1 : y_max + 1 + rc].tolist(), half_peak)
     # eq. 7: rows around the spike whose count above the background (the median row) exceeds A
-    median = float(np.partition(h_v, n // 2)[n // 2])
+    part = h_v.copy()
+    part.partition(n // 2)
+    median = float(part[n // 2])
     big_a = cfg.a_frac * prior.tail_width_min_px
     half_min = math.ceil(prior.tail_half_min_px)
     half_max = math.ceil(prior.tail_half_max_px)
-    y0 = a - _extent([(v - median) > big_a for v in h_v[max(0, y_max - half_max) : a][::-1].tolist()])
-    y1 = b + _extent([(v - median) > big_a for v in h_v[b + 1 : y_max + half_max + 1].tolist()])
+    y0 = a - _extent(((h_v[max(0, y_max - half_max) : a][::-1] - median) > big_a).tobytes())
+    y1 = b + _extent(((h_v[b + 1 : y_max + half_max + 1] - median) > big_a).tobytes())
     y0 = max(0, min(y0, y_max - half_min))
     y1 = min(n - 1, max(y1, y_max + half_min))
     return RowSegment(
@@ -408,10 +416,10 @@ def segment_rows(
 
 def _runs(occupied: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
     """Inclusive runs of True, merging runs separated by at most ``max_gap`` False entries."""
-    idx = np.flatnonzero(occupied)
+    idx = occupied.nonzero()[0]  # (1-D: the flat indices)
     if idx.size == 0:
         return []
-    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1).tolist()
+    breaks = ((idx[1:] - idx[:-1]) > max_gap + 1).nonzero()[0].tolist()
     il = idx.tolist()
     starts = [il[0]] + [il[k + 1] for k in breaks]
     ends = [il[k] for k in breaks] + [il[-1]]
@@ -423,9 +431,9 @@ def _column_sums(mask: np.ndarray, r0: int, r1: int) -> np.ndarray:
     return cv2.reduce(mask[r0 : r1 + 1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
 
 
-def _row_sums(mask: np.ndarray, c0: int, c1: int) -> list[int]:
-    """Row sums of columns c0…c1 (inclusive) of an H×W 0/1 uint8 mask, all H rows."""
-    return cv2.reduce(mask[:, c0 : c1 + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
+def _row_sums(mask: np.ndarray, c0: int, c1: int) -> np.ndarray:
+    """Row sums of columns c0…c1 (inclusive) of an H×W 0/1 uint8 mask, all H rows: int32 (H,)."""
+    return cv2.reduce(mask[:, c0 : c1 + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
 
 
 def _tail_groups(
@@ -440,11 +448,11 @@ def _tail_groups(
     return [(lo + g0, lo + g1) for g0, g1 in _runs(excess >= need, max_gap)]
 
 
-def _tail_extent(row_sums: list[int], core: tuple[int, int], y_max: int, half_max: int) -> tuple[int, int]:
-    """Rows up and down from ``y_max`` occupied in the tail columns (their ``row_sums``), walking out from
-    the spike's core rows (gaps of up to two rows bridged)."""
-    y_lo, y_hi = max(0, y_max - half_max), min(len(row_sums) - 1, y_max + half_max)
-    occ = [v > 0 for v in row_sums[y_lo : y_hi + 1]]
+def _tail_extent(row_sums: np.ndarray, core: tuple[int, int], y_max: int, half_max: int) -> tuple[int, int]:
+    """Rows up and down from ``y_max`` occupied in the tail columns (their ``row_sums``, (H,)), walking out
+    from the spike's core rows (gaps of up to two rows bridged)."""
+    y_lo, y_hi = max(0, y_max - half_max), min(row_sums.size - 1, y_max + half_max)
+    occ = (row_sums[y_lo : y_hi + 1] > 0).tobytes()
     a = min(max(core[0] - y_lo, 0), len(occ) - 1)
     b = min(max(core[1] - y_lo, 0), len(occ) - 1)
     top = a - _extent(occ[:a][::-1])
@@ -513,7 +521,7 @@ def segment_columns(
     gap = max(1, round(0.06 * lp))
     half_max = math.ceil(prior.tail_half_max_px)
     shift = _column_shifts(rows, prior, height, width) if weight is not None else None
-    row_sums: dict[tuple[int, int], list[int]] = {}  # per tail group, shared with _finish
+    row_sums: dict[tuple[int, int], np.ndarray] = {}  # per tail group, shared with _finish
 
     expect_lp = prior.tail_per_body * lp
     h_lo, h_hi = cfg.tail_min_height_frac * expect_lp, cfg.tail_max_height_frac * expect_lp
@@ -595,7 +603,7 @@ def _finish(
     tail: tuple[int, int, int, float, int],
     on_right: bool,
     other_mass: float,
-    h_tail: list[int],
+    h_tail: np.ndarray,
 ) -> ColumnSegment | Rejection:
     """The column segment for the tail spike ``tail`` at one end of the plateau run: the plateau beside
     it, the slope test, the tail height check, the border check. ``h_tail``: the row sums of the tail's
@@ -616,8 +624,8 @@ def _finish(
     # the slope test: within δ rows either side of the body line, the tail's own histogram (rows of the
     # tail columns) is a flat plateau
     delta = max(2, round(cfg.delta_frac * half))
-    up_side = h_tail[max(t0, a - 1 - delta) : max(t0, a - 1)]
-    down_side = h_tail[min(t1, b + 2) : min(t1, b + 1 + delta) + 1]
+    up_side = h_tail[max(t0, a - 1 - delta) : max(t0, a - 1)].tolist()
+    down_side = h_tail[min(t1, b + 2) : min(t1, b + 1 + delta) + 1].tolist()
     both = up_side + down_side
     level = float(sorted(both)[len(both) // 2]) if both else 0.0
     s_up, s_down = _ls_slope(up_side), _ls_slope(down_side)
@@ -699,8 +707,11 @@ def segment(
     """
     height, width = mask.shape
     x_ref = 0.5 * (width - 1)
-    shears = shear_angles(cfg)
     table = prior.shear_table
+    if table is not None and prior.shear_source == (cfg.shear_max_deg, cfg.shear_steps):
+        shears = table.shears  # = shear_angles(cfg)
+    else:
+        shears = shear_angles(cfg)
     if table is None or table.shears != shears or table.height != height or table.shift.shape[1] != width:
         table = shear_table(shears, height, width)
     h_all = _sheared_counts(mask, table)  # (H, directions): H_v along each direction, integer counts
