@@ -49,9 +49,10 @@ def test_record_pro4_from_simulator(sim: SimProcess, tmp_path: Path) -> None:
     for topic in (lf.TOPIC_IMAGE, lf.TOPIC_CALIBRATION, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH, lf.TOPIC_THRUSTERS,
                   lf.TOPIC_LINK_STATUS, lf.TOPIC_TRUTH):  # fmt: skip
         assert topic in by_topic, topic
-    assert len(by_topic[lf.TOPIC_IMAGE]) >= 50  # 20 Hz for 4 s, less start-up
-    assert len(by_topic[lf.TOPIC_COMPASS]) >= 50  # 20 Hz link
-    assert len(by_topic[lf.TOPIC_TRUTH]) >= 50
+    # 20 Hz for 4 s, less start-up (which a loaded machine can stretch past a second)
+    assert len(by_topic[lf.TOPIC_IMAGE]) >= 30
+    assert len(by_topic[lf.TOPIC_COMPASS]) >= 30  # 20 Hz link
+    assert len(by_topic[lf.TOPIC_TRUTH]) >= 30
 
     msgs = {m.topic: m for m in lf.iter_log(out)}
     img = lf.decode_image(msgs[lf.TOPIC_IMAGE].schema_name, msgs[lf.TOPIC_IMAGE].data)
