@@ -51,7 +51,9 @@ __all__ = [
     "forward_model",
     "jacobian",
     "propagate",
+    "propagate_diagonal",
     "measurement_covariance",
+    "measurement_variances",
     "aspect_from_proportions_deg",
     "effective_aspect_deg",
     "estimate_position",
@@ -131,6 +133,12 @@ def propagate(jac: np.ndarray, cov_in: np.ndarray) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
+def propagate_diagonal(jac: np.ndarray, variances: np.ndarray) -> np.ndarray:
+    """Eq. 14 for a diagonal C = diag(``variances``): ``Σ = (∇f · c) ∇fᵀ`` (symmetrised)."""
+    out = (jac * variances) @ jac.T  # eq. 14, C diagonal
+    return 0.5 * (out + out.T)
+
+
 def aspect_from_proportions_deg(l_t: float, body_len_px: float, config: EstimatorConfig) -> float:
     """|α̂| in degrees from the fish's image proportions: ``cos α̂ = (1 + s_p)·(l_line / l_t)·(L_t / L_line)``,
     the body line's image length against the tail band's height (the body line is foreshortened by
@@ -163,6 +171,13 @@ def measurement_covariance(
     ``lb_gain`` (dw/ds of the blur correction) scales the body width's pixel noise: near the blur's
     size, an error in the measured edge separation is amplified in the width.
     """
+    return np.diag(measurement_variances(l_t, l_b, body_len_px, camera, config, lb_gain))
+
+
+def measurement_variances(
+    l_t: float, l_b: float, body_len_px: float, camera: CameraModel, config: EstimatorConfig, lb_gain: float = 1.0
+) -> tuple[float, float, float, float, float, float, float]:
+    """The diagonal of :func:`measurement_covariance` (C is diagonal: the inputs are independent)."""
     pc, fish = config.position, config.fish
     aspect = effective_aspect_deg(l_t, body_len_px, config)
     tan_a = math.tan(math.radians(aspect))
@@ -174,7 +189,7 @@ def measurement_covariance(
     var_big_lt = fish.tail_len_var_cm2 * 1e-4
     var_big_lb = fish.body_width_var_cm2 * 1e-4
     var_delta = (pc.tail_offset_m * math.sin(math.radians(aspect))) ** 2
-    return np.diag([var_u, var_v, var_lt, var_lb, var_big_lt, var_big_lb, var_delta])
+    return (var_u, var_v, var_lt, var_lb, var_big_lt, var_big_lb, var_delta)
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,12 +231,12 @@ def estimate_position(
     if not (l_t > 0 and l_b > 0 and math.isfinite(l_t) and math.isfinite(l_b)):
         return Rejection("position", f"non-positive feature length (l_t={l_t:.3g}, l_b={l_b:.3g} px)")
     fish = config.fish
-    c = measurement_covariance(l_t, l_b, body_len_px, camera, config, lb_gain)
+    c = measurement_variances(l_t, l_b, body_len_px, camera, config, lb_gain)
     f = camera.fy
     d_t = depth_from_size(f, fish.tail_len_m, l_t)
     d_b = depth_from_size(f, fish.body_width_m, l_b)
-    var_t = depth_variance(f, fish.tail_len_m, c[4, 4], l_t, c[2, 2]) + c[6, 6]
-    var_b = depth_variance(f, fish.body_width_m, c[5, 5], l_b, c[3, 3])
+    var_t = depth_variance(f, fish.tail_len_m, c[4], l_t, c[2]) + c[6]
+    var_b = depth_variance(f, fish.body_width_m, c[5], l_b, c[3])
     gate = config.position.gate_sigmas * math.sqrt(var_t + var_b)
     if abs(d_t - d_b) > gate:
         return Rejection(
@@ -232,7 +247,7 @@ def estimate_position(
     d_k, var_k, gain = fuse_depths(d_t, var_t, d_b, var_b)
     forward, right, down, rho, psi, z = pinhole_position(u, v, d_k, camera)
     x = np.array([u, v, l_t, l_b, fish.tail_len_m, fish.body_width_m, 0.0])
-    cov = propagate(jacobian(x, camera, gain), c)
+    cov = propagate_diagonal(jacobian(x, camera, gain), np.array(c))
     return PositionEstimate(
         d_tail_m=d_t,
         d_body_m=d_b,

@@ -165,3 +165,12 @@ def test_turned_fish_gets_the_aspect_terms_of_its_aspect() -> None:
     off = dataclasses.replace(CFG, position=dataclasses.replace(pc, aspect_from_image=False))
     assert position.effective_aspect_deg(60.0, line, off) == pc.aspect_sd_deg
     assert position.measurement_covariance(60.0, 4.0, line, CAM, off)[6, 6] < c_turned[6, 6]
+
+
+def test_diagonal_propagation_equals_the_full_product() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        jac, c = rng.normal(size=(3, 7)), rng.random(7)
+        np.testing.assert_allclose(position.propagate_diagonal(jac, c), position.propagate(jac, np.diag(c)), rtol=1e-12, atol=1e-15)
+    c = position.measurement_variances(50.0, 4.0, 200.0, CAM, CFG, lb_gain=2.0)
+    np.testing.assert_array_equal(np.diag(c), position.measurement_covariance(50.0, 4.0, 200.0, CAM, CFG, lb_gain=2.0))
