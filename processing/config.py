@@ -340,7 +340,7 @@ class EstimatorConfig:
             raise ValueError("estimator.gabor.level must be -1 (derived) or >= 0")
 
 
-DEFAULT_TRACKER = TrackerConfig(init_hits=2, range_scale_sd=0.075, velocity_tau_s=2.0)
+DEFAULT_TRACKER = TrackerConfig(init_hits=2, range_scale_sd=0.075, velocity_tau_s=2.0, measurement_sd_floor=True)
 """The tracker as rovlog runs it (``TrackerConfig()`` alone is the plain constant-velocity filter):
 
 * ``init_hits = 2`` — a track starts from two consistent measurements, not one: a single bad
@@ -350,7 +350,9 @@ DEFAULT_TRACKER = TrackerConfig(init_hits=2, range_scale_sd=0.075, velocity_tau_
   Gauss–Markov model): a fish that turned away is not extrapolated across the lake. Same swims, with the
   estimator admitting aspects to 70°: bearing RMS of the track 0.76° → 0.41°, range 13.0 % → 11.8 %;
 * ``range_scale_sd = 0.075`` — the fish-size part of the range error is common to every frame and is not
-  averaged away (:mod:`processing.tracker`, "Fish size"): range errors within 2σ 59 % → 98 %.
+  averaged away (:mod:`processing.tracker`, "Fish size"): range errors within 2σ 59 % → 98 %;
+* ``measurement_sd_floor`` — no reported σ below the latest measurement's own: a turning fish's errors
+  persist over many frames and do not average away (within 1σ: range 43 % → 62 %, bearing 25 % → 49 %).
 """
 
 

@@ -106,7 +106,7 @@ _H.setflags(write=False)
 
 @dataclass(frozen=True, slots=True)
 class TrackerConfig:
-    """Parameters of the tracker. Units are in the names; every value is a plain ``float`` or ``int``.
+    """Parameters of the tracker. Units are in the names; every value is a plain ``float``, ``int`` or ``bool``.
 
     Defaults are chosen for a fish swimming at up to 0.4 m/s, 0.4–2 m from the camera, observed at 20 Hz.
     """
@@ -148,6 +148,11 @@ class TrackerConfig:
     fish-size term of eq. 14 (module docstring, "Fish size"); 0: off. The paper's tail statistics
     (σ = √0.5 cm on 9 cm) give 0.079; fused with the body line, ≈ 0.075."""
 
+    measurement_sd_floor: bool = False
+    """Report no standard deviation below the latest accepted measurement's own (range, bearing, Z). The
+    errors of a turning fish (its aspect, its size) persist over many frames; a filter that averages
+    frames as if they were independent would claim to know the fish better than any one frame does."""
+
     min_range_sd_m: float = 0.005
     """Floor added (in quadrature, to the diagonal) to a measurement's range variance, m: keeps the
     measurement covariance positive definite whatever the estimator reports."""
@@ -169,7 +174,10 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.type in ("int", int):
+            if f.type in ("bool", bool):
+                if not isinstance(value, bool):
+                    raise ValueError(f"TrackerConfig.{f.name} must be true or false, got {value!r}")
+            elif f.type in ("int", int):
                 if isinstance(value, bool) or not isinstance(value, int):
                     raise ValueError(f"TrackerConfig.{f.name} must be an int, got {value!r}")
             else:
@@ -214,7 +222,7 @@ class TrackerConfig:
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain ``float``/``int`` values, the inverse of :meth:`from_dict`."""
+        """Plain ``float``/``int``/``bool`` values, the inverse of :meth:`from_dict`."""
         return asdict(self)
 
 
@@ -340,6 +348,8 @@ class TrackState:
     """Measurements rejected by the gate so far."""
     n_drops: int = 0
     """Confirmed tracks dropped so far."""
+    meas_var: tuple[float, float, float] | None = None
+    """Variances of (range, bearing, Z) of the last accepted measurement (``measurement_sd_floor``)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "x", _frozen_array(self.x, (6,)))
@@ -554,6 +564,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     hits, confirmed = state.hits, state.confirmed
     last_update_ns = state.last_update_ns
     n_tracks, n_gated, n_drops = state.n_tracks, state.n_gated, state.n_drops
+    meas_var = state.meas_var
 
     # 1. Drop a stale filter (before predicting: no need to propagate over a long gap).
     if hits > 0 and last_update_ns is not None:
@@ -610,6 +621,9 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
             hits, confirmed, accepted = 1, False, True
         if accepted:
             last_update_ns = t_now
+            if cfg.measurement_sd_floor and inputs.observation is not None:
+                c = np.asarray(inputs.observation.cov, dtype=float)
+                meas_var = (float(c[0, 0]), float(c[1, 1]), float(c[2, 2]))
             if not confirmed and hits >= cfg.init_hits:
                 confirmed = True
                 n_tracks += 1
@@ -632,6 +646,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         n_tracks=n_tracks,
         n_gated=n_gated,
         n_drops=n_drops,
+        meas_var=meas_var if hits > 0 else None,
     )
     since = None if last_update_ns is None else (t_now - last_update_ns) / _NS_PER_S
     out = TrackOutput(
@@ -648,6 +663,8 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         var = np.diag(pol.cov)
         if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
             var = var + cfg.range_scale_sd**2 * np.array([pol.range_m**2, 0.0, pol.z_m**2])
+        if cfg.measurement_sd_floor and meas_var is not None:
+            var = np.maximum(var, meas_var)
         sd = np.sqrt(np.clip(var, 0.0, None))
         out = replace(
             out,

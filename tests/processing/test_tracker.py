@@ -108,7 +108,7 @@ def steady_track(n: int = 40, config: TrackerConfig | None = None) -> tuple[Trac
 def test_config_round_trip_plain_types() -> None:
     cfg = TrackerConfig()
     d = cfg.to_dict()
-    assert all(type(v) in (int, float) for v in d.values())
+    assert all(type(v) in (int, float, bool) for v in d.values())
     assert TrackerConfig.from_dict(d) == cfg
     custom = TrackerConfig.from_dict({"gate_chi2": 16, "init_hits": 3})
     assert custom.gate_chi2 == 16.0 and type(custom.gate_chi2) is float and custom.init_hits == 3
@@ -709,3 +709,24 @@ def test_fish_size_term_leaves_bearing_alone() -> None:
         scaled, os_ = step(scaled, TrackInput(k * FRAME_NS, k, obs))
     assert os_.bearing_sd_deg == pytest.approx(ob.bearing_sd_deg, rel=0.05)
     assert os_.range_sd_m > ob.range_sd_m and os_.range_sd_m >= 0.075 * 1.2 - 1e-9
+
+
+def test_measurement_sd_floor() -> None:
+    """With the floor the track never reports a σ below its latest measurement's; without it, averaging
+    many equal measurements shrinks it well below."""
+    cov = np.diag([0.05**2, 0.3**2, 0.01**2])
+    obs = Observation(found=True, range_m=1.2, bearing_deg=4.0, z_m=0.05, cov=cov)
+    outs = {}
+    for floor in (False, True):
+        s = initial_state(TrackerConfig(measurement_sd_floor=floor, accel_psd_m2ps3=1e-4))
+        for k in range(40):
+            s, o = step(s, TrackInput(k * FRAME_NS, k, obs))
+        s, coast = step(s, TrackInput(40 * FRAME_NS, 40, None))
+        outs[floor] = (o, coast)
+    o, coast = outs[False]
+    assert o.range_sd_m < 0.6 * 0.05 and o.bearing_sd_deg < 0.6 * 0.3
+    o, coast = outs[True]
+    assert o.range_sd_m == pytest.approx(0.05) and o.bearing_sd_deg == pytest.approx(0.3) and o.z_sd_m == pytest.approx(0.01)
+    assert coast.status == "coasting" and coast.bearing_sd_deg >= 0.3
+    with pytest.raises(ValueError, match="measurement_sd_floor"):
+        TrackerConfig(measurement_sd_floor=1)  # type: ignore[arg-type]
