@@ -70,12 +70,14 @@ def stretch_table(lo: int, hi: int) -> np.ndarray:
 
     ``s = clip((G − lo)/(hi − lo), 0, 1)``, quantised as ``round(255·s)``.
     """
-    s = _LEVELS - lo
-    s *= 255.0 / float(hi - lo)
-    np.rint(s, out=s)
-    np.maximum(s, 0.0, out=s)
-    np.minimum(s, 255.0, out=s)
-    return s.astype(np.int64)
+    # levels below lo give s < 0 → 0 and levels above hi s > 1 → 255: only lo … hi need the arithmetic
+    ramp = _LEVELS[: hi - lo + 1] * (255.0 / float(hi - lo))  # (G − lo)·255/(hi − lo), G = lo … hi
+    np.rint(ramp, out=ramp)  # in [0, 255]: (hi − lo)·(255/(hi − lo)) rounds to 255
+    q = np.empty(256, dtype=np.int64)
+    q[:lo] = 0
+    q[lo : hi + 1] = ramp
+    q[hi + 1 :] = 255
+    return q
 
 
 def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
@@ -89,7 +91,7 @@ def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
     n = float(h.sum())
     if n <= 0:
         return _LEVELS / 255.0
-    first = int((h > 0).argmax())
+    first = int(h.nonzero()[0][0])
     if clip_limit > 0:
         lim = clip_limit * n / 256.0
         h = np.minimum(h, lim)  # the clipped bins
@@ -101,8 +103,12 @@ def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
         return (_LEVELS >= first) * 0.5
     cdf -= c0
     cdf *= 1.0 / span
-    np.maximum(cdf, 0.0, out=cdf)
-    return np.minimum(cdf, 1.0, out=cdf)
+    # clipped to [0, 1]: the CDF is nondecreasing, so the levels below ``first`` (< c0) are the negative
+    # ones, and any above 1 (rounding of span·(1/span)) end the table
+    cdf[:first] = 0.0
+    if cdf[-1] > 1.0:
+        np.minimum(cdf, 1.0, out=cdf)
+    return cdf
 
 
 def scaling_lut(hist: np.ndarray, cfg: ScalingConfig, bounds: tuple[int, int] | None = None) -> np.ndarray:
