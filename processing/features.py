@@ -414,22 +414,22 @@ class LineStrip:
         np.maximum(b, -1.0, out=b)
         np.minimum(b, float(nb), out=b)
         flat = b.astype(np.int64)
-        if n_groups == 1 and hi - lo == ranges[0][1] - ranges[0][0]:
-            flat += 1
-        else:
-            base = np.full(max(hi - lo, 0), n_groups * span + 1, dtype=np.int64)  # columns between groups: dropped
-            for g, (a, e) in enumerate(ranges):
-                base[a - lo : e - lo] = g * span + 1
-            flat += base[:, None]
+        # each group's bins from g·span (its overflow bin below −reach) to g·span + nb + 1; the columns
+        # between groups go to the dropped block n_groups·span … (n_groups + 1)·span − 1
+        end = lo
+        for g, (a, e) in enumerate(ranges):
+            if a > end:
+                flat[end - lo : a - lo] = n_groups * span
+            flat[a - lo : e - lo] += g * span + 1
+            end = e
         flat = flat.ravel()
         size = (n_groups + 1) * span
         cnt = np.bincount(flat, minlength=size).reshape(n_groups + 1, span)[:n_groups, 1 : nb + 1]
         tot = np.bincount(flat, weights=self.deriv[lo:hi].ravel(), minlength=size).reshape(n_groups + 1, span)
         tot = tot[:n_groups, 1 : nb + 1]
-        yc = np.arange(nb, dtype=np.float64)
-        yc += 0.5
+        yc = np.arange(0.5, nb, 1.0)  # i + ½, exact
         yc *= bin_px
-        yc += -reach  # bin centres −reach + (i + ½)·bin_px
+        yc -= reach  # bin centres −reach + (i + ½)·bin_px
         filled = cnt > 0
         if nb >= 3 and np.count_nonzero(filled) == filled.size:  # no empty bin to interpolate (np.interp at its own abscissae returns its values)
             return yc, tot / cnt, filled
