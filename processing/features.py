@@ -139,10 +139,10 @@ def fit_line(ind: np.ndarray, dep: np.ndarray) -> LineFit:
         raise ValueError("fit_line needs at least one point")
     mx, my = float(np.add.reduce(x)) / n, float(np.add.reduce(y)) / n
     dx, dy = x - mx, y - my
-    sxx = float(np.dot(dx, dx))
-    slope = float(np.dot(dx, dy)) / sxx if sxx > 0 else 0.0
+    sxx = float(dx.dot(dx))  # (ndarray.dot = np.dot, without the module function's dispatch)
+    slope = float(dx.dot(dy)) / sxx if sxx > 0 else 0.0
     r = dy - slope * dx
-    return LineFit(slope=slope, intercept=my - slope * mx, n=n, rms=math.sqrt(float(np.dot(r, r)) / n))
+    return LineFit(slope=slope, intercept=my - slope * mx, n=n, rms=math.sqrt(float(r.dot(r)) / n))
 
 
 def tail_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -521,7 +521,7 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
         while b < len(row) and not row[b] < half:
             b += 1
         seg = dip[r, a:b]
-        out[r] = float(np.dot(yi[a:b], seg) / seg.sum())
+        out[r] = float(yi[a:b].dot(seg) / seg.sum())
     return out
 
 
