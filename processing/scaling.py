@@ -66,7 +66,8 @@ def stretch_bounds(hist: np.ndarray, cfg: ScalingConfig) -> tuple[int, int]:
 
 
 def stretch_table(lo: int, hi: int) -> np.ndarray:
-    """Step 2 as a table: the stretched level ``q(s)`` (int64, 0…255) of each original level, shape (256,).
+    """Step 2 as a table: the stretched level ``q(s)`` (int64, 0…255) of each original level, shape (256,);
+    0 ≤ ``lo`` < ``hi`` ≤ 255 (as :func:`stretch_bounds` gives them).
 
     ``s = clip((G − lo)/(hi − lo), 0, 1)``, quantised as ``round(255·s)``.
     """
