@@ -139,10 +139,10 @@ def fit_line(ind: np.ndarray, dep: np.ndarray) -> LineFit:
         raise ValueError("fit_line needs at least one point")
     mx, my = float(np.add.reduce(x)) / n, float(np.add.reduce(y)) / n
     dx, dy = x - mx, y - my
-    sxx = float(np.dot(dx, dx))
-    slope = float(np.dot(dx, dy)) / sxx if sxx > 0 else 0.0
+    sxx = float(dx.dot(dx))  # (ndarray.dot = np.dot, without the module function's dispatch)
+    slope = float(dx.dot(dy)) / sxx if sxx > 0 else 0.0
     r = dy - slope * dx
-    return LineFit(slope=slope, intercept=my - slope * mx, n=n, rms=math.sqrt(float(np.dot(r, r)) / n))
+    return LineFit(slope=slope, intercept=my - slope * mx, n=n, rms=math.sqrt(float(r.dot(r)) / n))
 
 
 def tail_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -414,22 +414,22 @@ class LineStrip:
         np.maximum(b, -1.0, out=b)
         np.minimum(b, float(nb), out=b)
         flat = b.astype(np.int64)
-        if n_groups == 1 and hi - lo == ranges[0][1] - ranges[0][0]:
-            flat += 1
-        else:
-            base = np.full(max(hi - lo, 0), n_groups * span + 1, dtype=np.int64)  # columns between groups: dropped
-            for g, (a, e) in enumerate(ranges):
-                base[a - lo : e - lo] = g * span + 1
-            flat += base[:, None]
+        # each group's bins from g·span (its overflow bin below −reach) to g·span + nb + 1; the columns
+        # between groups go to the dropped block n_groups·span … (n_groups + 1)·span − 1
+        end = lo
+        for g, (a, e) in enumerate(ranges):
+            if a > end:
+                flat[end - lo : a - lo] = n_groups * span
+            flat[a - lo : e - lo] += g * span + 1
+            end = e
         flat = flat.ravel()
         size = (n_groups + 1) * span
         cnt = np.bincount(flat, minlength=size).reshape(n_groups + 1, span)[:n_groups, 1 : nb + 1]
         tot = np.bincount(flat, weights=self.deriv[lo:hi].ravel(), minlength=size).reshape(n_groups + 1, span)
         tot = tot[:n_groups, 1 : nb + 1]
-        yc = np.arange(nb, dtype=np.float64)
-        yc += 0.5
+        yc = np.arange(0.5, nb, 1.0)  # i + ½, exact
         yc *= bin_px
-        yc += -reach  # bin centres −reach + (i + ½)·bin_px
+        yc -= reach  # bin centres −reach + (i + ½)·bin_px
         filled = cnt > 0
         if nb >= 3 and np.count_nonzero(filled) == filled.size:  # no empty bin to interpolate (np.interp at its own abscissae returns its values)
             return yc, tot / cnt, filled
@@ -521,7 +521,7 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
         while b < len(row) and not row[b] < half:
             b += 1
         seg = dip[r, a:b]
-        out[r] = float(np.dot(yi[a:b], seg) / seg.sum())
+        out[r] = float(yi[a:b].dot(seg) / seg.sum())
     return out
 
 
