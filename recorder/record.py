@@ -101,6 +101,7 @@ class Recorder:
         self.taps: list[Callable[[lf.LogMessage], None]] = []  # see every message written (--rerun)
         self._seq_lock = threading.Lock()
         self._status_seq = 0
+        self._status_last_t = -(2**63)
         self._cal_seq = 0
         self._cal_size: tuple[int, int] | None = None
         cam_kwargs = {"open_capture": open_capture} if open_capture is not None else {}
@@ -237,9 +238,19 @@ class Recorder:
             body["counters"] = counters
         self._put_status(t_ns, body)
 
+    def _status_stamp(self, t_ns: int) -> tuple[int, int]:
+        """(sequence, log time) of the next ``/link/status`` message. Events are stamped by the thread
+        that saw them and counters by the writer loop; taking both under one lock, and never letting the
+        time go back, keeps the topic's times non-decreasing in sequence order (a racing event is stamped
+        at most the race's length late)."""
+        with self._seq_lock:
+            self._status_seq += 1
+            self._status_last_t = max(t_ns, self._status_last_t)
+            return self._status_seq, self._status_last_t
+
     def _put_status(self, t_ns: int, body: dict[str, Any]) -> None:
-        seq = self._next_seq("_status_seq")
-        self._put((lf.TOPIC_LINK_STATUS, t_ns, t_ns, seq, lf.LINK_STATUS.encode(body)))
+        seq, t = self._status_stamp(t_ns)
+        self._put((lf.TOPIC_LINK_STATUS, t, t, seq, lf.LINK_STATUS.encode(body)))
 
     # -- the writer loop (caller's thread) ---------------------------------------------------------------
     def stop(self) -> None:
@@ -329,7 +340,8 @@ class Recorder:
         c = self.counters()
         body["counters"] = {**c["link"], **{f"camera_{k}": v for k, v in c["camera"].items()},
                             **{f"writer_{k}": v for k, v in c["writer"].items()}}  # fmt: skip
-        item = (lf.TOPIC_LINK_STATUS, t, t, self._next_seq("_status_seq"), lf.LINK_STATUS.encode(body))
+        seq, t = self._status_stamp(t)
+        item = (lf.TOPIC_LINK_STATUS, t, t, seq, lf.LINK_STATUS.encode(body))
         self._write(item)
 
     def status_line(self, elapsed_s: float) -> str:

@@ -277,3 +277,17 @@ def test_vehicle_lost_mid_dive_is_logged_and_recording_goes_on(sim_factory: type
     counters = [e for e in events if e["kind"] == "counters"]
     assert counters[-1]["counters"]["camera_frames"] > 20
     assert max(m.log_time for m in msgs if m.topic == lf.TOPIC_LINK_STATUS) > min(m.log_time for m in msgs) + 4e9
+
+
+def test_status_stamps_never_go_back_in_sequence_order() -> None:
+    """Events are stamped by the thread that saw them, counters by the writer loop: a racing event that
+    arrives with an older time than the last status message is stamped no earlier than it."""
+    import threading
+    from types import SimpleNamespace
+
+    from recorder.record import Recorder
+
+    r = SimpleNamespace(_seq_lock=threading.Lock(), _status_seq=0, _status_last_t=-(2**63))
+    stamps = [Recorder._status_stamp(r, t) for t in (100, 250, 200, 300, 300, 120)]  # type: ignore[arg-type]
+    assert [s for s, _ in stamps] == [1, 2, 3, 4, 5, 6]
+    assert [t for _, t in stamps] == [100, 250, 250, 300, 300, 300]
