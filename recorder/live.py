@@ -54,6 +54,8 @@ class Operator:
 def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
     """``/track/observation`` body. ``obs`` None: the frame was skipped."""
     if obs is None:
+        # (also the frames still queued when the run stopped; the text is kept as logs have it, so that
+        # replay --check of older logs still matches)
         return {"frame_seq": frame_seq, "found": False, "skipped": True, "stage": "", "reason": "live loop late"}
 
     def f(x: float) -> float | None:
@@ -235,6 +237,20 @@ class LiveRunner(Recorder):
             )  # fmt: skip
         for topic, body in output_messages(frame.seq, out, inputs):
             self._put((topic, frame.t_ns, frame.t_ns, frame.seq, body))
+
+    def _producers_stopped(self) -> None:
+        """At shutdown: let the loop finish the frame it is on, then step every frame that was logged but
+        not processed as skipped (tracker coasting, no command: the link is down), so that every logged
+        frame has its outputs in the log and replay --check has nothing to guess."""
+        if self._worker is not None:
+            self._worker.join(5.0)
+            if self._worker.is_alive():
+                log.warning("live loop still busy at shutdown: its last frame may lack outputs")
+                return
+        with self._mail_cond:
+            batch, self._pending = self._pending, []
+        for frame, _ in batch:
+            self._process(frame, None)
 
     def run(self) -> Any:
         self.writer.add_attachment_on_open("config.json", "application/json", self._config_json)

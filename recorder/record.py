@@ -352,12 +352,17 @@ class Recorder:
             f" | link {self.link.state} ({self.protocol.name}, {self.link.replies} replies)"
         )
 
+    def _producers_stopped(self) -> None:
+        """Called at shutdown once camera, truth and link have stopped, before the queue is drained and
+        the writer closed: a subclass finishes what it still owes the log here."""
+
     def _shutdown(self) -> None:
         self._stop.set()
         self.camera.stop()
         if self.truth:
             self.truth.stop()
         self.link.stop()
+        self._producers_stopped()
         # drain what the producers queued before they stopped
         while True:
             try:

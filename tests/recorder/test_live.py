@@ -45,8 +45,8 @@ def test_run_follows_the_fish_and_logs_everything(sim: SimProcess, tmp_path: Pat
     for topic in lf.LIVE_OUTPUT_TOPICS:
         msgs = t[topic]
         seqs = [json.loads(m.data)["frame_seq"] for m in msgs]
-        assert seqs == [m.sequence for m in msgs] and set(seqs) <= frames, topic
-        assert len(msgs) >= 0.9 * len(frames), topic
+        assert seqs == [m.sequence for m in msgs], topic
+        assert set(seqs) == frames, topic  # every logged frame has its outputs, the last ones included
     obs = [json.loads(m.data) for m in t[lf.TOPIC_OBSERVATION]]
     found = [o for o in obs if o["found"]]
     assert len(found) >= 0.7 * len(obs)
