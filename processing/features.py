@@ -191,14 +191,6 @@ def _median(x: np.ndarray) -> float:
     return float(y[k])
 
 
-def _first_true(cond: np.ndarray) -> int:
-    """Index of the first True of a 1-D bool array, or −1."""
-    if cond.size == 0:
-        return -1
-    i = int(cond.argmax())
-    return i if cond[i] else -1
-
-
 def tail_length(
     grey: np.ndarray, u_band: float, slope: float, v_centre: float, reach: float, half_width: int, core: float
 ) -> tuple[float, float] | None:

@@ -437,23 +437,24 @@ def decode_image(schema_name: str, data: bytes) -> np.ndarray:
             return cv2.cvtColor(arr, cv2.COLOR_GRAY2BGR)
         return np.ascontiguousarray(arr[:, :, ::-1]) if rgb else arr
     if schema_name == COMPRESSED_IMAGE.schema_name:
-        msg = COMPRESSED_IMAGE.decode(data)
-        img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
-        if img is None:
-            raise LogFormatError(TOPIC_IMAGE, f"undecodable {msg.format or 'compressed'} image")
-        return img
+        return _imdecode(data, cv2.IMREAD_COLOR)
     raise LogFormatError(TOPIC_IMAGE, f"unknown image schema {schema_name!r}")
+
+
+def _imdecode(data: bytes, flags: int) -> np.ndarray:
+    """A ``foxglove.CompressedImage`` message's picture through ``cv2.imdecode`` with ``flags``."""
+    msg = COMPRESSED_IMAGE.decode(data)
+    img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), flags)
+    if img is None:
+        raise LogFormatError(TOPIC_IMAGE, f"undecodable {msg.format or 'compressed'} image")
+    return img
 
 
 def decode_grey(schema_name: str, data: bytes) -> np.ndarray:
     """Decode a ``/camera/image`` message straight to H×W uint8 grey: what the estimator consumes, live and
     in replay alike. (JPEG decodes to grey three times faster than to colour: libjpeg skips the chroma.)"""
     if schema_name == COMPRESSED_IMAGE.schema_name:
-        msg = COMPRESSED_IMAGE.decode(data)
-        img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise LogFormatError(TOPIC_IMAGE, f"undecodable {msg.format or 'compressed'} image")
-        return img
+        return _imdecode(data, cv2.IMREAD_GRAYSCALE)
     return cv2.cvtColor(decode_image(schema_name, data), cv2.COLOR_BGR2GRAY)
 
 
