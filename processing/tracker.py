@@ -483,9 +483,12 @@ def _process_noise(dt: float, q: float, tau: float = 0.0) -> np.ndarray:
     return out
 
 
-def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray] | None:
-    """The observation as a Cartesian measurement (z (3,), R (3×3) positive definite), or None if there
-    is no usable one (not found, non-finite, range outside [min_range_m, max_range_m], |Z| above
+def _measurement(
+    obs: Observation | None, cfg: TrackerConfig
+) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]] | None:
+    """The observation as a Cartesian measurement (z (3,), R (3×3) positive definite) with its own polar
+    variances (range, bearing, Z — as the estimator reported them, for ``measurement_sd_floor``), or None
+    if there is no usable one (not found, non-finite, range outside [min_range_m, max_range_m], |Z| above
     max_range_m, malformed covariance)."""
     if obs is None or not obs.found:
         return None
@@ -503,6 +506,7 @@ def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarra
     # Symmetrise, take out the fish-size part common to all frames (module docstring), clip negative
     # eigenvalues (that, or rounding in the estimator's propagation), add the floors.
     cov = 0.5 * (cov + cov.T)
+    polar_var = (float(cov[0, 0]), float(cov[1, 1]), float(cov[2, 2]))
     if cfg.range_scale_sd > 0.0:
         g = np.array([rho, 0.0, down])
         cov = cov - cfg.range_scale_sd**2 * np.outer(g, g)  # C_white = C − s²·g gᵀ
@@ -516,7 +520,7 @@ def _measurement(obs: Observation | None, cfg: TrackerConfig) -> tuple[np.ndarra
         z, R = polar_to_cartesian(rho, psi, down, cov)
     if not _finite(z, R):
         return None
-    return z, R
+    return z, R, polar_var
 
 
 def _is_psd3(c: np.ndarray) -> bool:
@@ -592,7 +596,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     accepted = gated = False
     d2: float | None = None
     if meas is not None:
-        z, R = meas
+        z, R, polar_var = meas
         start_new = not have_filter
         if have_filter:
             # Innovation y = z − Hx, S = HPHᵀ + R, d² = yᵀS⁻¹y (H selects the position).
@@ -621,9 +625,8 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
             hits, confirmed, accepted = 1, False, True
         if accepted:
             last_update_ns = t_now
-            if cfg.measurement_sd_floor and inputs.observation is not None:
-                c = np.asarray(inputs.observation.cov, dtype=float)
-                meas_var = (float(c[0, 0]), float(c[1, 1]), float(c[2, 2]))
+            if cfg.measurement_sd_floor:
+                meas_var = polar_var
             if not confirmed and hits >= cfg.init_hits:
                 confirmed = True
                 n_tracks += 1
