@@ -7,8 +7,8 @@ centred in the image at a desired range.
 - Yaw from bearing: the heading set-point is the compass heading plus the bearing, so the compass is the
   inner reference and the derivative acts on the measured heading (no derivative kick when ψ jumps).
 - Surge from the range error ρ − ρ*; once the track has coasted (no fresh measurement) for more than
-  ``coast_surge_after_s``, forward surge is limited to ``coast_surge_limit`` — a fish turned end-on towards the vehicle is predicted to go on
-  the way it went, and charging at that prediction runs into it.
+  ``coast_surge_after_s``, forward surge is limited to ``coast_surge_limit`` — a fish turned end-on
+  towards the vehicle is predicted to go on the way it went, and charging at that prediction runs into it.
 - Heave from Z: the depth set-point is the gauge depth plus Z; the derivative acts on the measured depth.
 - One PID per axis with anti-windup (conditional integration plus an integral clamp) and derivative on
   measurement, low-pass filtered.
@@ -19,7 +19,8 @@ centred in the image at a desired range.
   for at most ``search_duration_s`` (:func:`search_command`): the compass heading on which the fish was
   last seen, swept either side by a growing triangle wave (first towards the side it was last seen on),
   with a slow surge along it for the first ``search_surge_s`` — a fish that swam out of the broadside view
-  is usually ahead, further away —, the sweep widening to all round by the end; then stop. Without a compass the search is a slow turn in place.
+  is usually ahead, further away —, the sweep widening to all round by the end; then stop. Without a
+  compass the search is a slow turn in place.
 - Manual override always wins; ``stop`` stops everything.
 
 Same shape as the estimator and tracker: ``step(state, inputs) -> (state, outputs)``, pure.
@@ -240,9 +241,10 @@ def search_command(
     With a compass and a last-seen direction: heading set-point
     ``h* = h_fish + side·A(t)·tri(t / T)`` (t = ``search_s``, T = ``search_sweep_period_s``, side = the
     sign of the last bearing; the amplitude A grows linearly from ``search_sweep_deg`` at the start to
-    ``search_sweep_max_deg`` at ``search_duration_s``: near the last direction first, all round later), yaw = kp_yaw·wrap(h* − h) clipped to ``search_yaw``; surge =
-    ``search_surge``·max(0, cos(h_fish − h)) for the first ``search_surge_s`` when the fish was last seen
-    beyond the desired range (heading towards it), else 0. Without them: a constant turn of
+    ``search_sweep_max_deg`` at ``search_duration_s``: near the last direction first, all round later),
+    yaw = kp_yaw·wrap(h* − h) clipped to ``search_yaw``; surge = ``search_surge``·max(0, cos(h_fish − h))
+    for the first ``search_surge_s`` when the fish was last seen beyond the desired range (heading
+    towards it), else 0. Without them: a constant turn of
     ``search_yaw`` towards the side the fish was last seen.
     """
     side = 1.0 if s.last_bearing_deg >= 0.0 else -1.0
