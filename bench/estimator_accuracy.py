@@ -322,7 +322,9 @@ def main() -> None:
     ap.add_argument("--fish-frames", type=int, default=1000)
     ap.add_argument("--empty-frames", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--swims", type=int, default=3, help="seeded 60 s swims: estimator alone and after the tracker")
+    # ten fish, not three: the size and aspect errors are common to all frames of one fish, so a
+    # calibration figure over three fish swings by ±15 points with the fish drawn
+    ap.add_argument("--swims", type=int, default=10, help="seeded 60 s swims: estimator alone and after the tracker")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     config = EstimatorConfig()

@@ -308,7 +308,13 @@ class PositionConfig:
     perspective and tail-depth uncertainty of 40°, not of 10°."""
     aspect_ratio_sd: float = 0.12
     """Relative spread of a fish's image proportions (body-line length over tail height) at broadside:
-    the fish's length (σ 3 cm on 35 cm) and tail (σ √0.5 cm on 9 cm) vary independently, ≈ 12 %."""
+    the fish's length (σ 3 cm on 35 cm) and tail (σ √0.5 cm on 9 cm) vary independently, ≈ 12 %
+    (measured: 0.124 on 301 simulated fish within 6° of broadside)."""
+    aspect_broadside_sds: float = 1.645
+    """How many ``aspect_ratio_sd`` of shortening are still taken for broadside: a fish is taken for a
+    turned one only when its proportions are short of the nominal at the one-sided 95 % level (1.645).
+    1.0 calls every sixth broadside fish turned, inflating its covariance (1000 fish frames within ±20°:
+    height within 1σ 76.5 % at 1.0, 75.5 % at 1.645)."""
     tail_offset_m: float = 0.12
     """Distance along the body from the centre point to the tail band, m (0.34 of a 35 cm bass): the
     tail's depth differs from the centre's by this × sin(aspect)."""
@@ -340,7 +346,14 @@ class EstimatorConfig:
             raise ValueError("estimator.gabor.level must be -1 (derived) or >= 0")
 
 
-DEFAULT_TRACKER = TrackerConfig(init_hits=2, range_scale_sd=0.075, velocity_tau_s=2.0, measurement_sd_floor=True)
+DEFAULT_TRACKER = TrackerConfig(
+    init_hits=2,
+    range_scale_sd=0.075,
+    velocity_tau_s=2.0,
+    measurement_sd_floor=True,
+    aspect_bias_deg=22.0,
+    body_line_len_m=FishModel().body_line_len_m,
+)
 """The tracker as rovlog runs it (``TrackerConfig()`` alone is the plain constant-velocity filter):
 
 * ``init_hits = 2`` — a track starts from two consistent measurements, not one: a single bad
@@ -351,8 +364,14 @@ DEFAULT_TRACKER = TrackerConfig(init_hits=2, range_scale_sd=0.075, velocity_tau_
   estimator admitting aspects to 70°: bearing RMS of the track 0.76° → 0.41°, range 13.0 % → 11.8 %;
 * ``range_scale_sd = 0.075`` — the fish-size part of the range error is common to every frame and is not
   averaged away (:mod:`processing.tracker`, "Fish size"): range errors within 2σ 59 % → 98 %;
-* ``measurement_sd_floor`` — no reported σ below the latest measurement's own: a turning fish's errors
-  persist over many frames and do not average away (within 1σ: range 43 % → 62 %, bearing 25 % → 49 %).
+* ``measurement_sd_floor`` — no reported range or bearing σ below the latest measurement's own: a turning
+  fish's errors persist over many frames and do not average away (within 1σ: range 43 % → 62 %,
+  bearing 25 % → 49 %);
+* ``aspect_bias_deg = 22`` — the bearing's perspective bias of a fish turned off broadside, whose sign no
+  frame tells (:mod:`processing.tracker`, "Aspect"), is reported as a systematic term. Ten seeded 60 s
+  swims: bearing within 1σ/2σ 41/89 % → 66/97 % (61/96 at 20°, 71/99 at 24°; a fish turning evenly
+  through 0–70° has the RMS bias of 25°). ``body_line_len_m`` is the estimator's fish model's: keep the
+  two equal when changing the fish.
 """
 
 

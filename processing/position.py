@@ -21,8 +21,9 @@ frame (x right, y down, z forward; the observation's conventions, :mod:`processi
   Two terms model the fish's aspect α (its body axis off broadside), which the paper's broadside
   assumption ignores. The image tells |α| through the fish's proportions — the body line's image length
   l_line is foreshortened by cos α, the tail band's height l_t is not — so
-  ``cos α̂ = (1 + s_p)·(l_line / l_t)·(L_t / L_line)`` (clipped to [0, 1]; L_line = ``body_line_len_m``,
-  s_p = ``aspect_ratio_sd``, the proportions' spread between fish, given to broadside), and the
+  ``cos α̂ = (1 + k·s_p)·(l_line / l_t)·(L_t / L_line)`` (clipped to [0, 1]; L_line = ``body_line_len_m``,
+  s_p = ``aspect_ratio_sd``, the proportions' spread between fish, k = ``aspect_broadside_sds`` of it
+  given to broadside), and the
   terms use α_eff = max(``aspect_sd_deg``, α̂) (only ``aspect_sd_deg`` with ``aspect_from_image`` off):
 
   - δ_t, an additive offset of D_t: the tail band lies ``tail_offset_m`` behind the centre point along
@@ -140,17 +141,18 @@ def propagate_diagonal(jac: np.ndarray, variances: np.ndarray) -> np.ndarray:
 
 
 def aspect_from_proportions_deg(l_t: float, body_len_px: float, config: EstimatorConfig) -> float:
-    """|α̂| in degrees from the fish's image proportions: ``cos α̂ = (1 + s_p)·(l_line / l_t)·(L_t / L_line)``,
+    """|α̂| in degrees from the fish's image proportions: ``cos α̂ = (1 + k·s_p)·(l_line / l_t)·(L_t / L_line)``,
     the body line's image length against the tail band's height (the body line is foreshortened by
-    cos α, the tail band is not), s_p = ``aspect_ratio_sd`` (the proportions' own spread, given to
-    broadside); 0 when the line looks at least as long as a broadside one."""
+    cos α, the tail band is not), s_p = ``aspect_ratio_sd`` (the proportions' own spread), k =
+    ``aspect_broadside_sds`` (how much of it is given to broadside); 0 when the line looks at least as
+    long as a broadside one."""
     fish = config.fish
     if not (l_t > 0 and body_len_px > 0):
         return 90.0
     c = (body_len_px / l_t) * (fish.tail_len_m / fish.body_line_len_m)
-    # one standard deviation of the proportions' spread is given to broadside: a fish whose line is
+    # k standard deviations of the proportions' spread are given to broadside: a fish whose line is
     # just short of nominal is not taken for a turned one
-    c *= 1.0 + config.position.aspect_ratio_sd
+    c *= 1.0 + config.position.aspect_broadside_sds * config.position.aspect_ratio_sd
     return math.degrees(math.acos(min(1.0, max(0.0, c))))
 
 

@@ -53,6 +53,17 @@ on range and Z (bearing is unaffected) — and
 
 s = 0 (the default) turns this off.
 
+Aspect: a systematic error of bearing
+-------------------------------------
+The estimator's centre point is the image midpoint of the fish's body line. A fish turned α off
+broadside recedes along the line, and by perspective the image midpoint of a line L long at range ρ is
+not the image of its 3-D midpoint: the bearing is off by b = l²·tan α / (4f²) = L²·sin 2α / (8ρ²) rad
+(l = f·L·cos α/ρ, its image length). Whether the head is turned towards the camera or away — the sign
+of α, so of b — one frame cannot tell, and the bias lasts as long as the fish holds its aspect, so the
+filter cannot average it away. With ``aspect_bias_deg`` = α_s > 0 the tracker reports the bearing
+variance C_out[ψ] = C_filter[ψ] + b(α_s, ρ̂)² (in degrees²), the bias of a fish held at α_s; 0 (the
+default) turns this off.
+
 A measurement whose innovation has a squared Mahalanobis distance d² = yᵀS⁻¹y above ``gate_chi2``
 (χ², 3 dof) is not applied to a confirmed track: ``gated`` is set and ``n_gated`` counts it.
 
@@ -89,6 +100,7 @@ __all__ = (
     "polar_to_cartesian",
     "cartesian_to_polar",
     "PolarEstimate",
+    "aspect_bearing_bias_deg",
 )
 
 TrackStatus = Literal["tracking", "coasting", "lost", "none"]
@@ -148,10 +160,21 @@ class TrackerConfig:
     fish-size term of eq. 14 (module docstring, "Fish size"); 0: off. The paper's tail statistics
     (σ = √0.5 cm on 9 cm) give 0.079; fused with the body line, ≈ 0.075."""
 
+    aspect_bias_deg: float = 0.0
+    """Aspect α_s (body axis off broadside, degrees) of a freely turning fish, for the perspective bias of
+    its bearing (module docstring, "Aspect"); 0: off. The bias is largest at 45°; a fish turning evenly
+    through 0–70° has the RMS bias of α_s ≈ 25°."""
+
+    body_line_len_m: float = 0.21
+    """Length L of the fish's body line (the estimator's ``fish.body_line_len_m``), m: sets the size of
+    the aspect's bearing bias, L²·sin 2α / (8ρ²) rad."""
+
     measurement_sd_floor: bool = False
-    """Report no standard deviation below the latest accepted measurement's own (range, bearing, Z). The
+    """Report no range or bearing standard deviation below the latest accepted measurement's own. The
     errors of a turning fish (its aspect, its size) persist over many frames; a filter that averages
-    frames as if they were independent would claim to know the fish better than any one frame does."""
+    frames as if they were independent would claim to know the fish better than any one frame does. Z
+    is not floored: its persistent part is the fish-size scale (``range_scale_sd``); the rest is pixel
+    noise, which averaging does shrink (ten seeded swims: Z within 1σ 78 % floored, 72 % not)."""
 
     min_range_sd_m: float = 0.005
     """Floor added (in quadrature, to the diagonal) to a measurement's range variance, m: keeps the
@@ -160,8 +183,10 @@ class TrackerConfig:
     min_bearing_sd_deg: float = 0.05
     """Floor added (in quadrature) to a measurement's bearing variance, degrees."""
 
-    min_z_sd_m: float = 0.002
-    """Floor added (in quadrature) to a measurement's down-offset variance, m."""
+    min_z_sd_m: float = 0.001
+    """Floor added (in quadrature) to a measurement's down-offset variance, m. Small against the
+    estimator's own σ_Z (≈ 2 mm at 1 m): a 2 mm floor doubled the filter's Z variance (ten seeded swims:
+    Z within 1σ 82 % at 2 mm, 72 % at 1 mm)."""
 
     min_range_m: float = 0.05
     """A found observation with a range below this (or a non-finite value or covariance) is treated as
@@ -194,6 +219,8 @@ class TrackerConfig:
             "accel_psd_m2ps3",
             "velocity_tau_s",
             "range_scale_sd",
+            "aspect_bias_deg",
+            "body_line_len_m",
             "min_range_sd_m",
             "min_bearing_sd_deg",
             "min_z_sd_m",
@@ -441,6 +468,13 @@ def initial_state(config: TrackerConfig | None = None) -> TrackState:
 
 
 @functools.lru_cache(maxsize=64)
+def aspect_bearing_bias_deg(line_len_m: float, aspect_deg: float, range_m: float) -> float:
+    """Perspective bias of the bearing of a body line ``line_len_m`` long, turned ``aspect_deg`` off
+    broadside at ``range_m``, in degrees: b = L²·sin 2α / (8ρ²) rad (module docstring, "Aspect")."""
+    rho = max(range_m, _RHO_EPS_M)
+    return math.degrees(line_len_m**2 * math.sin(math.radians(2.0 * aspect_deg)) / (8.0 * rho * rho))
+
+
 def _transition(dt: float, tau: float = 0.0) -> np.ndarray:
     """F over dt seconds (module docstring): Gauss–Markov velocity with time constant ``tau`` s, or
     constant velocity for ``tau`` = 0."""
@@ -666,8 +700,11 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         var = np.diag(pol.cov)
         if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
             var = var + cfg.range_scale_sd**2 * np.array([pol.range_m**2, 0.0, pol.z_m**2])
+        if cfg.aspect_bias_deg > 0.0:  # C_out[ψ] += b², b = L²·sin 2α_s / (8ρ̂²) (module docstring, "Aspect")
+            b = aspect_bearing_bias_deg(cfg.body_line_len_m, cfg.aspect_bias_deg, pol.range_m)
+            var = var + np.array([0.0, b * b, 0.0])
         if cfg.measurement_sd_floor and meas_var is not None:
-            var = np.maximum(var, meas_var)
+            var = np.maximum(var, (meas_var[0], meas_var[1], 0.0))  # range and bearing only
         sd = np.sqrt(np.clip(var, 0.0, None))
         out = replace(
             out,

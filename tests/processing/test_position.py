@@ -145,10 +145,12 @@ def test_aspect_from_proportions() -> None:
     assert position.aspect_from_proportions_deg(60.0, broadside_len, CFG) == 0.0
     # within the proportions' own spread a short line still counts as broadside
     assert position.aspect_from_proportions_deg(60.0, 0.9 * broadside_len, CFG) == 0.0
-    # a line foreshortened by cos 60°: α̂ = acos(0.5·(1 + s_p))
-    s_p = CFG.position.aspect_ratio_sd
+    # ... up to k·s_p short; beyond, it is turned
+    k_sp = CFG.position.aspect_broadside_sds * CFG.position.aspect_ratio_sd
+    assert position.aspect_from_proportions_deg(60.0, 0.99 / (1 + k_sp) * broadside_len, CFG) > 0.0
+    # a line foreshortened by cos 60°: α̂ = acos(0.5·(1 + k·s_p))
     a = position.aspect_from_proportions_deg(60.0, 0.5 * broadside_len, CFG)
-    assert a == pytest.approx(math.degrees(math.acos(0.5 * (1 + s_p))))
+    assert a == pytest.approx(math.degrees(math.acos(0.5 * (1 + k_sp))))
     assert position.aspect_from_proportions_deg(60.0, 0.0, CFG) == 90.0
 
 

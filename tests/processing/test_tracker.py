@@ -18,6 +18,7 @@ from processing.tracker import (
     TrackInput,
     TrackOutput,
     TrackState,
+    aspect_bearing_bias_deg,
     cartesian_to_polar,
     initial_state,
     polar_to_cartesian,
@@ -726,7 +727,42 @@ def test_measurement_sd_floor() -> None:
     o, coast = outs[False]
     assert o.range_sd_m < 0.6 * 0.05 and o.bearing_sd_deg < 0.6 * 0.3
     o, coast = outs[True]
-    assert o.range_sd_m == pytest.approx(0.05) and o.bearing_sd_deg == pytest.approx(0.3) and o.z_sd_m == pytest.approx(0.01)
+    assert o.range_sd_m == pytest.approx(0.05) and o.bearing_sd_deg == pytest.approx(0.3)
+    assert o.z_sd_m < 0.6 * 0.01  # Z is not floored: its frame-to-frame noise does average away
     assert coast.status == "coasting" and coast.bearing_sd_deg >= 0.3
     with pytest.raises(ValueError, match="measurement_sd_floor"):
         TrackerConfig(measurement_sd_floor=1)  # type: ignore[arg-type]
+
+
+def test_aspect_bearing_bias_is_the_perspective_offset_of_a_turned_line() -> None:
+    """The image midpoint of a line L long, turned α off broadside at range ρ, is off the image of its
+    3-D midpoint by L²·sin 2α / (8ρ²) rad (pinhole projection of the two ends, to second order)."""
+    f, big_l, rho = 554.0, 0.21, 0.8
+    for alpha in (10.0, 30.0, 45.0, 60.0):
+        a = math.radians(alpha)
+        half = big_l / 2.0
+        ends = [(s * half * math.cos(a), rho + s * half * math.sin(a)) for s in (-1.0, 1.0)]
+        u_mid = sum(f * x / z for x, z in ends) / 2.0  # the 3-D midpoint images at u = 0
+        expected = aspect_bearing_bias_deg(big_l, alpha, rho)
+        assert math.degrees(abs(u_mid) / f) == pytest.approx(expected, rel=0.02)
+    assert aspect_bearing_bias_deg(big_l, 0.0, rho) == 0.0
+    assert aspect_bearing_bias_deg(big_l, 45.0, rho) > aspect_bearing_bias_deg(big_l, 30.0, rho)
+    assert aspect_bearing_bias_deg(big_l, 45.0, 2 * rho) == pytest.approx(aspect_bearing_bias_deg(big_l, 45.0, rho) / 4)
+
+
+def test_aspect_bias_is_reported_and_not_averaged_away() -> None:
+    cov = np.diag([0.05**2, 0.3**2, 0.01**2])
+    obs = Observation(found=True, range_m=0.9, bearing_deg=2.0, z_m=0.0, cov=cov)
+    outs = {}
+    for alpha in (0.0, 22.0):
+        s = initial_state(TrackerConfig(aspect_bias_deg=alpha, accel_psd_m2ps3=1e-4))
+        for k in range(60):
+            s, o = step(s, TrackInput(k * FRAME_NS, k, obs))
+        outs[alpha] = o
+    b = aspect_bearing_bias_deg(0.21, 22.0, outs[22.0].range_m)
+    assert outs[0.0].bearing_sd_deg < 0.5 * 0.3  # the filter averages the frames' noise
+    assert outs[22.0].bearing_sd_deg == pytest.approx(math.hypot(outs[0.0].bearing_sd_deg, b), rel=1e-6)
+    assert outs[22.0].range_sd_m == outs[0.0].range_sd_m and outs[22.0].z_sd_m == outs[0.0].z_sd_m
+    assert outs[22.0].bearing_deg == outs[0.0].bearing_deg  # reported, not fed back into the filter
+    with pytest.raises(ValueError, match="aspect_bias_deg"):
+        TrackerConfig(aspect_bias_deg=-1.0)
