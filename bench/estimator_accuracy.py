@@ -376,6 +376,8 @@ def main() -> None:
     if args.swims:
         evaluate(all_obs, all_truths, f"estimator alone, {args.swims} seeded 60 s swims")
         evaluate(all_trk, all_truths, f"after the Kalman tracker, the same {args.swims} swims")
+        sizes = np.array([config.fish.tail_len_m / t.tail_len_m - 1.0 for t in all_truths if t is not None])
+        print(f"floor: range RMS from these {args.swims} fish's tail sizes alone {100 * np.sqrt(np.mean(sizes**2)):.1f} %")
 
 
 if __name__ == "__main__":
