@@ -317,7 +317,7 @@ def cartesian_to_polar(x: np.ndarray, P: np.ndarray) -> PolarEstimate:
 
     ρ in the denominators is floored at 1 µm so the result stays finite.
     """
-    f, r, d, vf, vr, _vd = (float(v) for v in x)
+    f, r, d, vf, vr, _vd = np.asarray(x, dtype=float).tolist()
     rho = math.hypot(f, r)
     rho_safe = max(rho, _RHO_EPS_M)
     g = np.array(
@@ -344,9 +344,17 @@ def cartesian_to_polar(x: np.ndarray, P: np.ndarray) -> PolarEstimate:
 
 
 def _frozen_array(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    out = np.array(a, dtype=float, copy=True).reshape(shape)
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.shape == shape and _frozen(a):
+        return a  # nothing can write to it: a copy would only cost time (every step makes a state)
+    out = np.array(a, dtype=float, copy=True)
     out.setflags(write=False)
-    return out
+    return out.reshape(shape)
+
+
+def _frozen(a: np.ndarray) -> bool:
+    """``a`` and the array owning its memory are read-only (a view's base is the owner)."""
+    base = a.base
+    return not a.flags.writeable and (base is None or (type(base) is np.ndarray and not base.flags.writeable))
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -430,13 +438,15 @@ class TrackOutput:
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain ``str``/``int``/``float``/``bool``/None values; a non-finite float becomes None."""
-        out: dict[str, Any] = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
+        out = dict(zip(_TRACK_OUTPUT_FIELDS, _track_output_values(self), strict=True))
+        for name, value in out.items():
             if isinstance(value, float) and not math.isfinite(value):
-                value = None
-            out[f.name] = value
+                out[name] = None
         return out
+
+
+_TRACK_OUTPUT_FIELDS = tuple(f.name for f in fields(TrackOutput))
+_track_output_values = operator.attrgetter(*_TRACK_OUTPUT_FIELDS)  # all the fields in one call
 
 
 def ego_rotate(state: TrackState, yaw_change_deg: float) -> TrackState:
@@ -537,19 +547,7 @@ def _measurement(
         return None
     if cov.shape != (3, 3) or not math.isfinite(float(cov.sum())):
         return None
-    # Symmetrise, take out the fish-size part common to all frames (module docstring), clip negative
-    # eigenvalues (that, or rounding in the estimator's propagation), add the floors.
-    cov = 0.5 * (cov + cov.T)
-    polar_var = (float(cov[0, 0]), float(cov[1, 1]), float(cov[2, 2]))
-    if cfg.range_scale_sd > 0.0:
-        g = np.array([rho, 0.0, down])
-        cov = cov - cfg.range_scale_sd**2 * np.outer(g, g)  # C_white = C − s²·g gᵀ
-    if not _is_psd3(cov):
-        w, v = np.linalg.eigh(cov)
-        cov = (v * np.clip(w, 0.0, None)) @ v.T
-    cov[0, 0] += max(cfg.min_range_sd_m**2, _VAR_EPS)
-    cov[1, 1] += max(cfg.min_bearing_sd_deg**2, _VAR_EPS)
-    cov[2, 2] += max(cfg.min_z_sd_m**2, _VAR_EPS)
+    cov, polar_var = _measurement_cov(cov, rho, down, cfg)
     with np.errstate(over="ignore", invalid="ignore"):  # absurd magnitudes: rejected just below
         z, R = polar_to_cartesian(rho, psi, down, cov)
     if not _finite(z, R):
@@ -557,11 +555,36 @@ def _measurement(
     return z, R, polar_var
 
 
-def _is_psd3(c: np.ndarray) -> bool:
-    """A symmetric 3×3 matrix is positive semi-definite (every principal minor ≥ 0), in plain floats:
-    the common case needs no eigen-decomposition."""
-    a, b, d = float(c[0, 0]), float(c[0, 1]), float(c[0, 2])
-    e, f, i = float(c[1, 1]), float(c[1, 2]), float(c[2, 2])
+def _measurement_cov(
+    cov: np.ndarray, rho: float, down: float, cfg: TrackerConfig
+) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """The measurement's polar covariance for the filter, and its own variances (diagonal, symmetrised).
+
+    Symmetrise, take out the fish-size part common to all frames (module docstring), clip negative
+    eigenvalues (that, or rounding in the estimator's propagation), add the floors. Element by element in
+    plain floats — the same IEEE operations numpy would do on each element (a frame's 3×3 is too small
+    for numpy's per-call cost): C = ½(C + Cᵀ), then C_white = C − s²·g gᵀ with g = (ρ, 0, Z)."""
+    (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = cov.tolist()
+    a, b, d = 0.5 * (c00 + c00), 0.5 * (c01 + c10), 0.5 * (c02 + c20)
+    e, f, i = 0.5 * (c11 + c11), 0.5 * (c12 + c21), 0.5 * (c22 + c22)
+    polar_var = (a, e, i)
+    if cfg.range_scale_sd > 0.0:
+        s2 = cfg.range_scale_sd**2
+        a, b, d = a - s2 * (rho * rho), b - s2 * (rho * 0.0), d - s2 * (rho * down)
+        e, f, i = e - s2 * (0.0 * 0.0), f - s2 * (0.0 * down), i - s2 * (down * down)
+    rows = [[a, b, d], [b, e, f], [d, f, i]]
+    if not _is_psd3(a, b, d, e, f, i):
+        w, v = np.linalg.eigh(np.array(rows))
+        rows = ((v * np.clip(w, 0.0, None)) @ v.T).tolist()
+    rows[0][0] += max(cfg.min_range_sd_m**2, _VAR_EPS)
+    rows[1][1] += max(cfg.min_bearing_sd_deg**2, _VAR_EPS)
+    rows[2][2] += max(cfg.min_z_sd_m**2, _VAR_EPS)
+    return np.array(rows), polar_var
+
+
+def _is_psd3(a: float, b: float, d: float, e: float, f: float, i: float) -> bool:
+    """The symmetric 3×3 matrix [[a, b, d], [b, e, f], [d, f, i]] is positive semi-definite (every
+    principal minor ≥ 0), in plain floats: the common case needs no eigen-decomposition."""
     if a < 0.0 or e < 0.0 or i < 0.0:
         return False
     if a * e - b * b < 0.0 or a * i - d * d < 0.0 or e * i - f * f < 0.0:
@@ -578,9 +601,9 @@ def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[n
     return x, P
 
 
-def _finite(*arrays: np.ndarray) -> bool:
+def _finite(a: np.ndarray, b: np.ndarray) -> bool:
     # a sum is finite only if every element is (an overflowing sum of finite values also counts as not)
-    return all(math.isfinite(float(a.sum())) for a in arrays)
+    return math.isfinite(a.sum()) and math.isfinite(b.sum())
 
 
 def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput]:
@@ -597,8 +620,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     t_now = t_in if state.t_ns is None else max(state.t_ns, t_in)
     dt = 0.0 if state.t_ns is None else (t_now - state.t_ns) / _NS_PER_S
 
-    x = np.array(state.x, dtype=float)
-    P = np.array(state.P, dtype=float)
+    x, P = state.x, state.P  # read-only: every step below makes new arrays
     hits, confirmed = state.hits, state.confirmed
     last_update_ns = state.last_update_ns
     n_tracks, n_gated, n_drops = state.n_tracks, state.n_gated, state.n_drops
@@ -694,33 +716,40 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         innovation_d2=d2,
         n_gated=n_gated,
         time_since_update_s=since,
+        **(_estimate(x, P, cfg, meas_var) if confirmed else {}),
     )
-    if confirmed:
-        pol = cartesian_to_polar(x, P)
-        var = np.diag(pol.cov)
-        if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
-            var = var + cfg.range_scale_sd**2 * np.array([pol.range_m**2, 0.0, pol.z_m**2])
-        if cfg.aspect_bias_deg > 0.0:  # C_out[ψ] += b², b = L²·sin 2α_s / (8ρ̂²) (module docstring, "Aspect")
-            b = aspect_bearing_bias_deg(cfg.body_line_len_m, cfg.aspect_bias_deg, pol.range_m)
-            var = var + np.array([0.0, b * b, 0.0])
-        if cfg.measurement_sd_floor and meas_var is not None:
-            var = np.maximum(var, (meas_var[0], meas_var[1], 0.0))  # range and bearing only
-        sd = np.sqrt(np.clip(var, 0.0, None))
-        out = replace(
-            out,
-            range_m=pol.range_m,
-            bearing_deg=pol.bearing_deg,
-            z_m=pol.z_m,
-            range_sd_m=float(sd[0]),
-            bearing_sd_deg=float(sd[1]),
-            z_sd_m=float(sd[2]),
-            forward_m=float(x[0]),
-            right_m=float(x[1]),
-            down_m=float(x[2]),
-            v_forward_mps=float(x[3]),
-            v_right_mps=float(x[4]),
-            v_down_mps=float(x[5]),
-            range_rate_mps=pol.range_rate_mps,
-            bearing_rate_dps=pol.bearing_rate_dps,
-        )
     return new_state, out
+
+
+def _estimate(
+    x: np.ndarray, P: np.ndarray, cfg: TrackerConfig, meas_var: tuple[float, float, float] | None
+) -> dict[str, float]:
+    """A confirmed track's estimate fields of :class:`TrackOutput`: polar position, its standard deviations
+    (with the fish-size and aspect terms and the measurement floor, module docstring), velocities and rates."""
+    pol = cartesian_to_polar(x, P)
+    var = np.diag(pol.cov)
+    if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
+        var = var + cfg.range_scale_sd**2 * np.array([pol.range_m**2, 0.0, pol.z_m**2])
+    if cfg.aspect_bias_deg > 0.0:  # C_out[ψ] += b², b = L²·sin 2α_s / (8ρ̂²) (module docstring, "Aspect")
+        b = aspect_bearing_bias_deg(cfg.body_line_len_m, cfg.aspect_bias_deg, pol.range_m)
+        var = var + np.array([0.0, b * b, 0.0])
+    if cfg.measurement_sd_floor and meas_var is not None:
+        var = np.maximum(var, (meas_var[0], meas_var[1], 0.0))  # range and bearing only
+    range_sd, bearing_sd, z_sd = np.sqrt(np.clip(var, 0.0, None)).tolist()
+    forward, right, down, v_forward, v_right, v_down = x.tolist()
+    return {
+        "range_m": pol.range_m,
+        "bearing_deg": pol.bearing_deg,
+        "z_m": pol.z_m,
+        "range_sd_m": range_sd,
+        "bearing_sd_deg": bearing_sd,
+        "z_sd_m": z_sd,
+        "forward_m": forward,
+        "right_m": right,
+        "down_m": down,
+        "v_forward_mps": v_forward,
+        "v_right_mps": v_right,
+        "v_down_mps": v_down,
+        "range_rate_mps": pol.range_rate_mps,
+        "bearing_rate_dps": pol.bearing_rate_dps,
+    }

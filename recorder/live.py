@@ -51,6 +51,15 @@ class Operator:
     quit: bool = False
 
 
+def _finite_or_none(x: float) -> float | None:
+    v = float(x)
+    return v if math.isfinite(v) else None
+
+
+def _line_json(ln: Any) -> list[float] | None:
+    return None if ln is None else [float(ln.u0), float(ln.v0), float(ln.u1), float(ln.v1)]
+
+
 def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
     """``/track/observation`` body. ``obs`` None: the frame was skipped."""
     if obs is None:
@@ -58,14 +67,9 @@ def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
         # replay --check of older logs still matches)
         return {"frame_seq": frame_seq, "found": False, "skipped": True, "stage": "", "reason": "live loop late"}
 
-    def f(x: float) -> float | None:
-        v = float(x)
-        return v if math.isfinite(v) else None
-
-    def line(ln: Any) -> list[float] | None:
-        return None if ln is None else [float(ln.u0), float(ln.v0), float(ln.u1), float(ln.v1)]
-
-    cov = np.asarray(obs.cov, dtype=float).ravel()
+    f = _finite_or_none
+    line = _line_json
+    cov = np.asarray(obs.cov, dtype=float).ravel().tolist()
     return {
         "frame_seq": frame_seq,
         "found": bool(obs.found),

@@ -66,9 +66,14 @@ LIVE_OUTPUT_TOPICS = (TOPIC_OBSERVATION, TOPIC_TRACK, TOPIC_CONTROL)
 # ---------------------------------------------------------------------------------------------------
 
 
+_CANONICAL_ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False)
+"""Configured once, never changed: ``json.dumps`` with these options would build an encoder per call
+(a tenth of the cost of a replayed frame's three output messages). ``encode`` keeps no state between calls."""
+
+
 def canonical_json(obj: Mapping[str, Any]) -> bytes:
     """Deterministic JSON bytes: sorted keys, compact separators, no NaN (use null)."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+    return _CANONICAL_ENCODER.encode(obj).encode()
 
 
 def _num(description: str, nullable: bool = True) -> dict[str, Any]:
