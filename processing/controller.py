@@ -272,12 +272,15 @@ def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig)
     max_step = c.slew_per_s * dt if state.t_ns is not None else c.max_thrust
 
     def finish(s: ControllerState, port: float, stbd: float, vert: float, mode: Mode, yaw: float = 0.0,
-               surge: float = 0.0, heave: float = 0.0, slew: bool = True) -> tuple[ControllerState, ControlOutput]:  # fmt: skip
+               surge: float = 0.0, heave: float = 0.0, slew: bool = True,
+               changes: dict[str, Any] | None = None) -> tuple[ControllerState, ControlOutput]:  # fmt: skip
+        # ``changes``: further fields of the new state (one replace() per step: each copies the state)
         if slew:
             port, stbd, vert = (_slew(s.port, port, max_step), _slew(s.starboard, stbd, max_step),
                                 _slew(s.vertical, vert, max_step))  # fmt: skip
         port, stbd, vert = _clip(port, c.max_thrust), _clip(stbd, c.max_thrust), _clip(vert, c.max_thrust)
-        ns = replace(s, t_ns=inputs.t_ns, port=port, starboard=stbd, vertical=vert, mode=mode)
+        changes = changes or {}
+        ns = replace(s, t_ns=inputs.t_ns, port=port, starboard=stbd, vertical=vert, mode=mode, **changes)
         return ns, ControlOutput(inputs.frame_seq, port, stbd, vert, mode, yaw, surge, heave)
 
     if inputs.stop:  # the operator's stop: immediate, no slew, controller reset
@@ -305,9 +308,11 @@ def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig)
         hs, heave = pid_step(c.heave, state.heave, t.z_m, inputs.depth_m, integrate_dt)
         port, stbd, vert = mix(surge, yaw, heave, c.max_thrust)
         mode: Mode = "tracking" if t.status == "tracking" else "coasting"
-        s = replace(state, yaw=ys, surge=ss, heave=hs, lost_since_ns=None, last_bearing_deg=t.bearing_deg,
-                    last_fish_heading_deg=(inputs.heading_deg + t.bearing_deg) % 360.0, last_range_m=t.range_m)  # fmt: skip
-        return finish(s, port, stbd, vert, mode, yaw, surge, heave)
+        changes = {
+            "yaw": ys, "surge": ss, "heave": hs, "lost_since_ns": None, "last_bearing_deg": t.bearing_deg,
+            "last_fish_heading_deg": (inputs.heading_deg + t.bearing_deg) % 360.0, "last_range_m": t.range_m,
+        }  # fmt: skip
+        return finish(state, port, stbd, vert, mode, yaw, surge, heave, changes=changes)
 
     # target lost (or no telemetry to servo against): decay, then search, then stop
     s = state

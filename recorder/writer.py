@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import logging
+import struct
 import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -18,13 +19,18 @@ from pathlib import Path
 from typing import BinaryIO
 
 import zstandard
-from mcap.records import Chunk, ChunkIndex
+from mcap.opcode import Opcode
+from mcap.records import Chunk, ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
 from recorder.errors import UnwritableOutput
 from recorder.logformat import METADATA_NAME, PROFILE, TopicSpec
 
 log = logging.getLogger(__name__)
+
+# opcode, record length; then the Message's channel id, sequence, log time and publish time
+_MESSAGE_RECORD_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length; channel id, byte length of the entries
 
 COMPRESSIONS: Mapping[str, CompressionType] = {
     "zstd": CompressionType.ZSTD,
@@ -47,6 +53,41 @@ class _LevelledWriter(Writer):
     def __init__(self, output: BinaryIO, *, zstd_level: int, **kwargs: object) -> None:
         super().__init__(output, **kwargs)  # type: ignore[arg-type]
         self._zstd = zstandard.ZstdCompressor(level=zstd_level)
+
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
+    ) -> None:
+        """mcap's ``add_message``, the same bookkeeping and bytes, with the Message record written by one
+        ``struct`` call into the open chunk: mcap builds a record object and writes it field by field
+        through its data stream (a quarter of the engine's own time per replayed frame)."""
+        builder = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        if builder is None:  # an unchunked file: mcap's own path
+            super().add_message(channel_id, log_time, data, publish_time, sequence)
+            return
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        if stats.message_count == 0:
+            stats.message_start_time = log_time
+        else:
+            stats.message_start_time = min(log_time, stats.message_start_time)
+        stats.message_end_time = max(log_time, stats.message_end_time)
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        # ChunkBuilder.add_message
+        if builder.num_messages == 0:
+            builder.message_start_time = log_time
+        else:
+            builder.message_start_time = min(builder.message_start_time, log_time)
+        builder.message_end_time = max(builder.message_end_time, log_time)
+        index = builder.message_indices.get(channel_id)
+        if index is None:
+            index = builder.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        out = builder.record_writer._buffer  # the chunk's BytesIO, positioned at its end
+        index.records.append((log_time, out.tell()))
+        builder.num_messages += 1
+        out.write(_MESSAGE_RECORD_HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time,
+                                            publish_time))  # fmt: skip
+        out.write(data)
+        self._Writer__maybe_finalize_chunk()  # type: ignore[attr-defined]
 
     def _Writer__finalize_chunk(self) -> None:
         builder = self._Writer__chunk_builder  # type: ignore[attr-defined]
@@ -87,11 +128,21 @@ class _LevelledWriter(Writer):
         if self._Writer__index_types & IndexType.MESSAGE:  # type: ignore[attr-defined]
             for channel_id, message_index in builder.message_indices.items():
                 index.message_index_offsets[channel_id] = index_start + records.count
-                message_index.write(records)
+                records.write(_message_index_record(channel_id, message_index.records))
         index.message_index_length = records.count
         self._Writer__flush()  # type: ignore[attr-defined]
         self._Writer__chunk_indices.append(index)  # type: ignore[attr-defined]
         builder.reset()
+
+
+def _message_index_record(channel_id: int, entries: list[tuple[int, int]]) -> bytes:
+    """A MessageIndex record, byte for byte what mcap's ``MessageIndex.write`` makes (opcode, length,
+    channel id, entries' byte length, then (log time, offset) pairs), in three ``struct`` calls instead
+    of two per entry."""
+    flat = [v for entry in entries for v in entry]
+    body = 2 + 4 + 8 * len(flat)
+    head = _MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, body, channel_id, 8 * len(flat))
+    return head + struct.pack(f"<{len(flat)}Q", *flat)
 
 
 @dataclass(frozen=True, slots=True)
