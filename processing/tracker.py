@@ -460,10 +460,16 @@ def ego_rotate(state: TrackState, yaw_change_deg: float) -> TrackState:
     if state.hits == 0 or yaw_change_deg == 0.0 or not math.isfinite(yaw_change_deg):
         return state
     c, s_ = math.cos(math.radians(yaw_change_deg)), math.sin(math.radians(yaw_change_deg))
-    rot = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
-    T = np.zeros((6, 6))
-    T[:3, :3] = rot
-    T[3:, 3:] = rot
+    T = np.array(  # [[rot, 0], [0, rot]], rot = [[c, s], [−s, c]] ⊕ 1
+        [
+            [c, s_, 0.0, 0.0, 0.0, 0.0],
+            [-s_, c, 0.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, c, s_, 0.0],
+            [0.0, 0.0, 0.0, -s_, c, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        ]
+    )
     return replace(state, x=T @ state.x, P=T @ state.P @ T.T)
 
 
@@ -727,7 +733,7 @@ def _estimate(
     """A confirmed track's estimate fields of :class:`TrackOutput`: polar position, its standard deviations
     (with the fish-size and aspect terms and the measurement floor, module docstring), velocities and rates."""
     pol = cartesian_to_polar(x, P)
-    var = np.diag(pol.cov)
+    var = pol.cov.diagonal()
     if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
         var = var + cfg.range_scale_sd**2 * np.array([pol.range_m**2, 0.0, pol.z_m**2])
     if cfg.aspect_bias_deg > 0.0:  # C_out[ψ] += b², b = L²·sin 2α_s / (8ρ̂²) (module docstring, "Aspect")
@@ -735,7 +741,7 @@ def _estimate(
         var = var + np.array([0.0, b * b, 0.0])
     if cfg.measurement_sd_floor and meas_var is not None:
         var = np.maximum(var, (meas_var[0], meas_var[1], 0.0))  # range and bearing only
-    range_sd, bearing_sd, z_sd = np.sqrt(np.clip(var, 0.0, None)).tolist()
+    range_sd, bearing_sd, z_sd = np.sqrt(np.maximum(var, 0.0)).tolist()  # np.clip(var, 0, None) is this
     forward, right, down, v_forward, v_right, v_down = x.tolist()
     return {
         "range_m": pol.range_m,

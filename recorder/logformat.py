@@ -681,17 +681,7 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
             else:
                 inner = [record]
             for rec in inner:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                    heads.clear()
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                    heads.pop(rec.id, None)
-                elif isinstance(rec, Metadata):
-                    report.metadata[rec.name] = dict(rec.metadata)
-                    if rec.name == METADATA_NAME:
-                        check_version(path, rec.metadata)
-                elif isinstance(rec, tuple):  # a message inside a chunk, parsed by _chunk_records
+                if type(rec) is tuple:  # a message inside a chunk, parsed by _chunk_records (the common case)
                     ch_id, seq, log_time, publish_time, data = rec
                     head = heads.get(ch_id)
                     if head is None:
@@ -705,6 +695,16 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
                         continue
                     report.messages += 1
                     yield LogMessage(head[0], head[1], head[2], log_time, publish_time, seq, data)
+                elif isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                    heads.clear()
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                    heads.pop(rec.id, None)
+                elif isinstance(rec, Metadata):
+                    report.metadata[rec.name] = dict(rec.metadata)
+                    if rec.name == METADATA_NAME:
+                        check_version(path, rec.metadata)
                 elif isinstance(rec, Message):  # an unchunked file's message
                     ch = channels.get(rec.channel_id)
                     if ch is None:
