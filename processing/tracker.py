@@ -491,6 +491,7 @@ def aspect_bearing_bias_deg(line_len_m: float, aspect_deg: float, range_m: float
     return math.degrees(line_len_m**2 * math.sin(math.radians(2.0 * aspect_deg)) / (8.0 * rho * rho))
 
 
+@functools.lru_cache(maxsize=64)
 def _transition(dt: float, tau: float = 0.0) -> np.ndarray:
     """F over dt seconds (module docstring): Gauss–Markov velocity with time constant ``tau`` s, or
     constant velocity for ``tau`` = 0."""
