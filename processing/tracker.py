@@ -609,8 +609,12 @@ def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[n
 
 
 def _finite(a: np.ndarray, b: np.ndarray) -> bool:
-    # a sum is finite only if every element is (an overflowing sum of finite values also counts as not)
-    return math.isfinite(a.sum()) and math.isfinite(b.sum())
+    # a sum is finite only if every element is (an overflowing sum of finite values also counts as not);
+    # np.add.reduce over all axes is what ndarray.sum() calls, without its Python wrapper
+    return math.isfinite(_add_reduce(a, None)) and math.isfinite(_add_reduce(b, None))
+
+
+_add_reduce = np.add.reduce
 
 
 def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput]:
