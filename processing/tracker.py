@@ -483,7 +483,6 @@ def initial_state(config: TrackerConfig | None = None) -> TrackState:
 # --------------------------------------------------------------------------------------------------------
 
 
-@functools.lru_cache(maxsize=64)
 def aspect_bearing_bias_deg(line_len_m: float, aspect_deg: float, range_m: float) -> float:
     """Perspective bias of the bearing of a body line ``line_len_m`` long, turned ``aspect_deg`` off
     broadside at ``range_m``, in degrees: b = L²·sin 2α / (8ρ²) rad (module docstring, "Aspect")."""
