@@ -4,7 +4,9 @@
 
 1. A 640×480, 20 Hz log through the seed-000 pipeline on one core: replay speed as a multiple of real
    time (target ≥ 20×), and the engine's overhead: replay time ÷ the time of the estimator alone on the
-   same frames in the same process (target ≤ 1.10).
+   same frames in the same process (target ≤ 1.10). Two dives: the vehicle still while the fish wanders
+   off and back (most frames without a fish, the estimator's cheap case), and the vehicle following the
+   fish (the fish in view: the estimator's full work on most frames).
 2. Telemetry-only replay: messages per second (target ≥ 200,000/s).
 3. ``--jobs 2`` speed-up over ``--jobs 1`` on four logs (target ≥ 1.8×; the machine has 2 cores).
 4. ``rovlog view`` conversion speed as a multiple of real time (target ≥ 5×).
@@ -24,9 +26,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hwlink.camera_model import NOMINAL_PRO_CAMERA  # noqa: E402
-from hwlink.messages import STOP, Telemetry  # noqa: E402
+from hwlink.messages import STOP, Telemetry, ThrusterCommand  # noqa: E402
 from hwlink.sim.render import Renderer  # noqa: E402
 from hwlink.sim.world import World, WorldConfig, relative_truth, sensors  # noqa: E402
+from processing import controller as ctl  # noqa: E402
 from processing.config import CameraModel, RovlogConfig  # noqa: E402
 from processing.estimator import estimate  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
@@ -39,9 +42,15 @@ FPS = 20
 
 
 def make_log(path: Path, seconds: float, seed: int, codec: str = "jpeg", telemetry_hz: float = 20.0,
-             frames: bool = True) -> int:  # fmt: skip
-    """A simulator dive written straight to a log (no real time): frames, compass, depth, truth."""
+             frames: bool = True, follow: bool = False) -> int:  # fmt: skip
+    """A simulator dive written straight to a log (no real time): frames, compass, depth, truth.
+
+    The vehicle holds still, and the fish wanders off and back; with ``follow`` it follows the fish with
+    the visual-servo controller fed the *true* relative position, so the fish stays in view (the
+    estimator's work per frame is then that of a dive where it finds the fish)."""
     world = World(WorldConfig(seed=seed))
+    cstate, ccfg = ctl.initial_state(), ctl.ControllerConfig()
+    command = STOP
     renderer = Renderer(NOMINAL_PRO_CAMERA, seed=seed)
     c = lf.get_image_codec(codec)
     topics = {**lf.JSON_TOPICS, lf.TOPIC_IMAGE: c.spec, lf.TOPIC_CALIBRATION: lf.CALIBRATION}
@@ -53,13 +62,19 @@ def make_log(path: Path, seconds: float, seed: int, codec: str = "jpeg", telemet
     per_frame = max(1, round(telemetry_hz / FPS))
     for k in range(steps):
         t = 1 + k * round(1e9 / telemetry_hz)
-        world.step(1 / telemetry_hz, STOP)
+        if follow and k % per_frame == 0:
+            rel = relative_truth(world)
+            target = ctl.Target("tracking", rel.range_m, rel.bearing_deg, rel.z_m) if rel.fish_in_view else None
+            cstate, out = ctl.step(cstate, ctl.ControlInput(t, k, target, world.vehicle.heading_deg,
+                                                            world.vehicle.depth_m), ccfg)  # fmt: skip
+            command = ThrusterCommand(out.port, out.starboard, out.vertical, 0.5)
+        world.step(1 / telemetry_hz, command)
         tel: Telemetry = sensors(world)
         for topic, data in ((lf.TOPIC_COMPASS, lf.encode_compass(tel)), (lf.TOPIC_DEPTH, lf.encode_depth(tel))):
             assert data is not None
             w.write(topic, t, t, k, data)
             n += 1
-        w.write(lf.TOPIC_THRUSTERS, t, t, k, lf.encode_thrusters(STOP, "idle"))
+        w.write(lf.TOPIC_THRUSTERS, t, t, k, lf.encode_thrusters(command, "auto" if follow else "idle"))
         n += 1
         if frames and k % per_frame == 0:
             img = renderer.render(world)
@@ -82,21 +97,26 @@ def main() -> None:
         log = dd / "dive.mcap"
         make_log(log, args.seconds, seed=1)
         cfg = RovlogConfig()
-
-        # the estimator alone, on the same decoded frames, in the same process
-        frames = [m for m in lf.iter_log(log, topics={lf.TOPIC_IMAGE})]
         cam = CameraModel.from_intrinsics(NOMINAL_PRO_CAMERA)
-        t0 = time.perf_counter()
-        for m in frames:
-            estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator)
-        t_est = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        res = replay([log], dd / "out.mcap")
-        t_rep = time.perf_counter() - t0
         print(f"== replay of a {args.seconds:g} s 640x480 20 Hz log (JPEG frames) through the seed-000 pipeline, one core ==")
-        print(f"frames {res.frames}; decode + estimator alone {t_est:.2f} s; full replay {t_rep:.2f} s")
-        print(f"replay speed: {args.seconds / t_rep:.1f}x real time (target >= 20x)")
-        print(f"engine overhead: replay / (decode + estimator alone) = {t_rep / t_est:.3f} (target <= 1.10)")
+        for label, path in (("vehicle still, the fish wanders off and back", log),
+                            ("vehicle following the fish (fish in view)", dd / "follow.mcap")):  # fmt: skip
+            if not path.exists():
+                make_log(path, args.seconds, seed=1, follow=True)
+            # the estimator alone, on the same decoded frames, in the same process
+            frames = [m for m in lf.iter_log(path, topics={lf.TOPIC_IMAGE})]
+            t0 = time.perf_counter()
+            found = sum(estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator).found for m in frames)
+            t_est = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            res = replay([path], dd / f"out-{path.stem}.mcap")
+            t_rep = time.perf_counter() - t0
+            print(f"-- {label}: fish found in {100 * found / len(frames):.0f} % of the frames --")
+            print(f"frames {res.frames}; decode + estimator alone {t_est:.2f} s "
+                  f"({1e3 * t_est / len(frames):.2f} ms/frame); full replay {t_rep:.2f} s")  # fmt: skip
+            print(f"replay speed: {args.seconds / t_rep:.1f}x real time (target >= 20x)")
+            print(f"engine overhead: replay / (decode + estimator alone) = {t_rep / t_est:.3f} (target <= 1.10); "
+                  f"the engine's own {1e3 * (t_rep - t_est) / len(frames):.2f} ms/frame")  # fmt: skip
 
         tel = dd / "telemetry.mcap"
         n = make_log(tel, args.seconds * 5, seed=2, telemetry_hz=100.0, frames=False)
