@@ -269,7 +269,7 @@ def swim(
     times: list[int] = []
     headings: list[float] = []
     cstate = ctl.initial_state()
-    ccfg = ctl.ControllerConfig()
+    ccfg = ctl.ControllerConfig(desired_range_m=1.0)  # the fish at 1 m, whatever the controller's tuning
     for k in range(int(duration_s * rate_hz)):
         t_ns = k * round(1e9 / rate_hz)
         truth = relative_truth(world)

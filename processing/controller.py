@@ -53,7 +53,7 @@ class PidGains:
 class ControllerConfig:
     """Every gain and limit of the controller. Errors: degrees (yaw), metres (surge, heave)."""
 
-    desired_range_m: float = 1.0
+    desired_range_m: float = 1.15  # ρ*: 1.15 m holds the fish 12 pts more of the dive than 1.0 (docs/control.md)
     yaw: PidGains = field(default_factory=lambda: PidGains(kp=0.025, ki=0.004, kd=0.004, i_limit=0.15, out_limit=0.8))
     surge: PidGains = field(default_factory=lambda: PidGains(kp=0.9, ki=0.08, kd=0.0, i_limit=0.2, out_limit=0.8))
     heave: PidGains = field(default_factory=lambda: PidGains(kp=1.5, ki=0.2, kd=0.4, i_limit=0.3, out_limit=0.8))

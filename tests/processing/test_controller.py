@@ -24,8 +24,9 @@ def run(targets: list[C.Target | None], cfg: C.ControllerConfig = CFG, heading: 
     return outs
 
 
-def tracking(r: float = 1.0, b: float = 0.0, z: float = 0.0) -> C.Target:
-    return C.Target("tracking", r, b, z)
+def tracking(r: float | None = None, b: float = 0.0, z: float = 0.0) -> C.Target:
+    """A tracked fish; at the desired range unless ``r`` is given."""
+    return C.Target("tracking", CFG.desired_range_m if r is None else r, b, z)
 
 
 def test_fish_to_the_right_turns_right_and_far_fish_surges() -> None:
