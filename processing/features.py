@@ -334,13 +334,9 @@ class LineStrip:
         vals = windows[r0, u.astype(np.int64)].astype(np.float64)
         return LineStrip(u=u, row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
 
-    def at(self, v: np.ndarray) -> np.ndarray:
-        """Linear interpolation down each column at rows ``v`` (float, one per column, or (k, n) for k
-        rows per column); clamped."""
-        return self._at_offset(v - self.row0)
-
-    def _at_offset(self, k: np.ndarray) -> np.ndarray:
-        """:meth:`at` for offsets ``k = v − row0`` from each column's first row."""
+    def at_offset(self, k: np.ndarray) -> np.ndarray:
+        """Linear interpolation down each column at offsets ``k = v − row0`` from its first row (float,
+        one per column, or (j, n) for j rows per column); clamped."""
         n, m = self.values.shape
         k0 = k.astype(np.int64)
         np.maximum(k0, 0, out=k0)
@@ -359,41 +355,19 @@ class LineStrip:
         return b  # a + f·(b − a)
 
     def pooled_derivative(
-        self, fit: LineFit, group: np.ndarray, n_groups: int, reach: float, bin_px: float = 0.25
+        self, fit: LineFit, ranges: list[tuple[int, int]], reach: float, bin_px: float = 0.25
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """The derivative across the line, pooled per group of columns and binned by the sub-pixel offset
-        from ``fit``: ``(y, dI/dy, filled)`` with bin centres y (nb,) in [−reach, reach] px, dI/dy
-        (n_groups, nb) in grey levels per px and ``filled`` (n_groups, nb) bool, the bins that received
-        samples. ``group`` (n,) int gives each column's group (−1: unused).
+        """The derivative across the line, pooled per group of consecutive columns and binned by the
+        sub-pixel offset from ``fit``: ``(y, dI/dy, filled)`` with bin centres y (nb,) in [−reach, reach]
+        px, dI/dy (n_groups, nb) in grey levels per px and ``filled`` (n_groups, nb) bool, the bins that
+        received samples; ``ranges[g] = (first, last + 1)`` are the groups' columns, in increasing order.
+        None if a group fills fewer than 3 bins.
 
         Each column's central differences at offsets y = r − v_line(u) are averaged per ``bin_px`` bin;
         empty bins are filled by linear interpolation. Differencing removes each column's brightness;
-        pooling many sub-pixel phases samples the blurred edge profile finely.
-        """
-        m = self.deriv.shape[1]
-        y = (self.row0 - (fit.slope * self.u + fit.intercept))[:, None] + np.arange(1, m + 1)
-        nb = int(round(2.0 * reach / bin_px))
-        idx = np.floor((y + reach) * (1.0 / bin_px)).astype(np.int64)
-        ok = (idx >= 0) & (idx < nb) & (group >= 0)[:, None]
-        flat = (idx + (group * nb)[:, None])[ok]
-        cnt = np.bincount(flat, minlength=n_groups * nb).reshape(n_groups, nb)
-        tot = np.bincount(flat, weights=self.deriv[ok], minlength=n_groups * nb).reshape(n_groups, nb)
-        yc = -reach + (np.arange(nb) + 0.5) * bin_px
-        out = np.empty((n_groups, nb))
-        for g in range(n_groups):
-            has = cnt[g] > 0
-            if int(has.sum()) < 3:
-                return None
-            out[g] = np.interp(yc, yc[has], tot[g, has] / cnt[g, has])
-        return yc, out, cnt > 0
-
-    def _pooled(
-        self, fit: LineFit, ranges: list[tuple[int, int]], reach: float, bin_px: float = 0.25
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """:meth:`pooled_derivative` for groups of consecutive columns, ``ranges[g] = (first, last + 1)``
-        in increasing order: only their columns are read, and samples outside [−reach, reach] go to an
-        overflow bin at each end of their group's bins instead of being selected out (the same samples
-        reach each bin in the same order, so the result is the same)."""
+        pooling many sub-pixel phases samples the blurred edge profile finely. Only the groups' columns
+        are read, and samples outside [−reach, reach] go to an overflow bin at each end of their group's
+        bins, which is dropped."""
         lo, hi = ranges[0][0], ranges[-1][1]
         n_groups = len(ranges)
         m = self.deriv.shape[1]
@@ -643,7 +617,7 @@ def extract_features(
     i08, i55, i20 = (bisect.bisect_left(rl, x) for x in (0.08, 0.55, 0.2))
     i45, i92, i80 = (bisect.bisect_right(rl, x) for x in (0.45, 0.92, 0.8))
     g0, g1 = (i08, max(i08, i45)), (i55, max(i55, i92))
-    pooled = strip._pooled(body_fit, [g0, g1], reach + 2.0)
+    pooled = strip.pooled_derivative(body_fit, [g0, g1], reach + 2.0)
     cs = dip_centre(pooled[0], pooled[1], reach) if pooled is not None else None
     if cs is None:
         return Rejection("features", "no intensity dip across the body line")
@@ -658,7 +632,7 @@ def extract_features(
         return Rejection("features", f"body line {math.degrees(math.atan(slope)):.1f}° from horizontal")
     body_fit = LineFit(slope, va - slope * ua, body_fit.n, body_fit.rms)
     # width: edge separation of the derivative pooled over the plateau's central 60 %, blur-corrected
-    pooled = strip._pooled(body_fit, [(i20, max(i20, i80))], reach)
+    pooled = strip.pooled_derivative(body_fit, [(i20, max(i20, i80))], reach)
     edges = edge_separation(pooled[0], pooled[1][0], reach, pooled[2][0]) if pooled is not None else None
     if edges is None:
         return Rejection("features", "no edges across the body line")
@@ -675,7 +649,7 @@ def extract_features(
     inside = (vq[0] >= 0) & (vq[1] <= strip.values.shape[1] - 1)
     if np.count_nonzero(inside) < fc.min_body_columns:
         return Rejection("features", "body line profile out of its strip")
-    iq = strip._at_offset(vq)
+    iq = strip.at_offset(vq)
     c = 0.5 * (iq[0] + iq[1]) - iq[2]
     c = np.where(inside, c, 0.0)
     k_s = max(3, 2 * round(0.015 * length_guess / col_step) + 1)

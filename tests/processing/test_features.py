@@ -88,12 +88,12 @@ def test_body_width_and_centre_are_measured_to_sub_pixel(width: float) -> None:
     reach = 1.0 * width + 2 * PSF + 3.0
     strip = feat.LineStrip.sample(grey, fit, 20, 180, int(math.ceil(reach)) + 4)
     assert strip is not None
-    group = np.zeros(strip.u.size, np.int64)
-    yc, d, _filled = strip.pooled_derivative(fit, group, 1, reach + 2.0)
+    every_column = [(0, strip.u.size)]
+    yc, d, _filled = strip.pooled_derivative(fit, every_column, reach + 2.0)
     c = feat.dip_centre(yc, d, reach)
     assert c is not None and c[0] == pytest.approx(0.3, abs=0.15)
     fit = feat.LineFit(0.0, 100.0 + float(c[0]), 2, 0.0)
-    yc, d, filled = strip.pooled_derivative(fit, group, 1, reach)
+    yc, d, filled = strip.pooled_derivative(fit, every_column, reach)
     sep = feat.edge_separation(yc, d[0], reach, filled[0])  # a single sub-pixel phase: every 4th bin
     assert sep is not None
     w, _gain = feat.width_table(PSF).width(sep[0])
