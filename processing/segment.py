@@ -222,15 +222,14 @@ def threshold(response: np.ndarray, tau: float) -> np.ndarray:
 
 def vertical_histogram(mask: np.ndarray) -> np.ndarray:
     """``H_v(y)``: row sums of an H×W 0/1 uint8 mask, float64 (H,)."""
-    return cv2.reduce(mask, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.float64)
+    return _row_sums(mask, 0, mask.shape[1] - 1).astype(np.float64)
 
 
 def horizontal_histogram(mask: np.ndarray, rows: tuple[int, int]) -> np.ndarray:
     """``H_h(x)``: column sums of an H×W 0/1 uint8 mask over rows ``rows`` (inclusive), float64 (W,)."""
-    sub = mask[rows[0] : rows[1] + 1]
-    if sub.shape[0] == 0:
+    if mask[rows[0] : rows[1] + 1].shape[0] == 0:
         return np.zeros(mask.shape[1])
-    return cv2.reduce(sub, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.float64)
+    return _column_sums(mask, rows[0], rows[1]).astype(np.float64)
 
 
 def sheared_histograms(mask: np.ndarray, shears: tuple[float, ...], x_ref: float) -> np.ndarray:
@@ -461,20 +460,10 @@ def _tail_extent(row_sums: np.ndarray, core: tuple[int, int], y_max: int, half_m
     return i_max - top, bottom - i_max
 
 
-def _column_shifts(rows: RowSegment, prior: SegmentPrior, height: int, width: int) -> np.ndarray | None:
-    """The row shift round((x − x_ref)·shear) of every column for the rows' shear, from the prior's
-    table when it has this shear; None for shear 0."""
+def _column_shifts(rows: RowSegment, width: int) -> np.ndarray | None:
+    """The row shift round((x − x_ref)·shear) of every column for the rows' shear; None for shear 0."""
     if not rows.shear:
         return None
-    st = prior.shear_table
-    if (
-        st is not None
-        and rows.shear in st.shears
-        and rows.x_ref == 0.5 * (width - 1)
-        and st.height == height
-        and st.shift.shape[1] == width
-    ):
-        return st.shift[st.shears.index(rows.shear)]
     return np.rint((np.arange(width) - rows.x_ref) * rows.shear).astype(np.int64)
 
 
@@ -499,11 +488,13 @@ def segment_columns(
     prior: SegmentPrior,
     cfg: SegmentConfig,
     weight: np.ndarray | None = None,
+    shift: np.ndarray | None = None,
 ) -> ColumnSegment | Rejection:
     """Body plateau and tail spike in H_h over the tail interval; the fish's column interval.
 
     ``weight`` (H×W float32, e.g. the Gabor response) ranks competing tail spikes by the summed weight of
-    their pixels instead of their pixel count."""
+    their pixels instead of their pixel count. ``shift``: the rows' column shifts when the caller has them
+    (:class:`ShearTable`), else derived from ``rows``."""
     height, width = mask.shape
     a, b = rows.core
     h_body = _column_sums(mask, a, b)
@@ -520,7 +511,10 @@ def segment_columns(
     win = max(2, round(cfg.tail_window_frac * lp))
     gap = max(1, round(0.06 * lp))
     half_max = math.ceil(prior.tail_half_max_px)
-    shift = _column_shifts(rows, prior, height, width) if weight is not None else None
+    if weight is None:
+        shift = None
+    elif shift is None:
+        shift = _column_shifts(rows, width)
     row_sums: dict[tuple[int, int], np.ndarray] = {}  # per tail group, shared with _finish
 
     expect_lp = prior.tail_per_body * lp
@@ -731,7 +725,7 @@ def segment(
         if isinstance(rows, Rejection):
             first = first or rows
             continue
-        cols = segment_columns(m, rows, prior, cfg, weight)
+        cols = segment_columns(m, rows, prior, cfg, weight, table.shift[i] if t != 0.0 else None)
         if isinstance(cols, Rejection):
             first = first or cols
             if cols.region is not None:
