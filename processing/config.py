@@ -38,6 +38,7 @@ __all__ = [
     "SegmentConfig",
     "FeatureConfig",
     "PositionConfig",
+    "BlobConfig",
     "EstimatorConfig",
     "RovlogConfig",
     "load_config",
@@ -279,6 +280,34 @@ class FeatureConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class BlobConfig:
+    """Not in the paper: the end-on fallback. A fish turned towards or away from the camera shows neither
+    its tail band nor its body line (§4.3 needs a fish near broadside), yet its stripes still pass the
+    Gabor threshold as a compact region. When stages 4–6 reject a frame, the estimator reports the
+    largest 8-connected region of the thresholded response (:class:`processing.observation.Blob`): where
+    the fish is in the image, without a range. The tracker applies it, as a bearing and elevation
+    measurement, only to a confirmed track it falls within the gate of — never to start one."""
+
+    enabled: bool = True
+    min_area_px: float = 48.0
+    """Smallest region kept, full-resolution pixels (12 pixels at pyramid level 1). Snow and weed leave
+    specks of 1–6 level-1 pixels; an end-on fish at 2 m, 15–30."""
+    sd_floor_px: float = 3.0
+    """Standard deviation of the region's centroid, pixels, before the extent term."""
+    sd_extent_frac: float = 0.35
+    """Further standard deviation per pixel of the region's extent (its width for u, its height for v):
+    the region may be the fish's head half or its tail half (simulated end-on fish: centroid within
+    ±0.5 of the width of the fish's centre)."""
+    height_m: float = 0.115
+    """Height of the region a fish leaves in the mask, m: its range is f_y·height_m/h_px (h_px the
+    region's height). The fish's height does not change as it turns about its vertical axis, unlike its
+    length and area. Measured: median 0.115 m over 80 in-view end-on frames of a simulated dive, at
+    1–1.8 m (shorter beyond: the region then misses the fish's edges)."""
+    range_sd_frac: float = 0.3
+    """Relative standard deviation of that range (measured: 0.26 in log range on the same frames)."""
+
+
+@dataclass(frozen=True, slots=True)
 class PositionConfig:
     """Stage 6 (§5, eqs. 10–14): feature scaling, fusion, pinhole geometry and error propagation."""
 
@@ -333,6 +362,7 @@ class EstimatorConfig:
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     position: PositionConfig = field(default_factory=PositionConfig)
+    blob: BlobConfig = field(default_factory=BlobConfig)
 
     def __post_init__(self) -> None:
         _validate(self, "estimator")
@@ -348,6 +378,7 @@ class EstimatorConfig:
 
 DEFAULT_TRACKER = TrackerConfig(
     init_hits=2,
+    blob_updates=True,
     range_scale_sd=0.075,
     velocity_tau_s=2.0,
     measurement_sd_floor=True,

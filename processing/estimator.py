@@ -13,6 +13,9 @@ Pipeline (each stage a pure function in its own module; arrays are C-contiguous,
  6    position (§5)                :mod:`processing.position` — eqs. 10–14
 ====  ===========================  ===============================================================
 
+A frame rejected by stages 4–6 may still carry a :class:`~processing.observation.Blob` (not in the
+paper; :mod:`processing.blob`): the largest region of the stage-3 mask, where an end-on fish is.
+
 Stages 1–4 run at pyramid level ℓ (derived from the expected stripe width, :func:`design_gabor`);
 stage 5 measures lengths on the full-resolution grey frame around the lines found at level ℓ.
 
@@ -38,6 +41,7 @@ import numpy as np
 
 from processing import features as feat
 from processing import gabor, scaling, segment
+from processing.blob import find_blob
 from processing.config import NOMINAL_CAMERA, CameraModel, EstimatorConfig
 from processing.observation import Line, Observation
 from processing.position import estimate_position
@@ -164,8 +168,15 @@ class Trace:
     """Centre points of eq. 9 (level ℓ): ``tail_u0``, ``tail_v0``, ``body_u0``, ``body_v0``."""
 
 
-def _reject(rej: segment.Rejection) -> Observation:
-    return Observation.not_found(rej.stage, rej.reason)
+def _reject(rej: segment.Rejection, mask: np.ndarray | None = None, plan: EstimatorPlan | None = None) -> Observation:
+    """The rejection as an observation; with the level-ℓ ``mask`` (stages 4–6), with the end-on
+    fallback's :class:`~processing.observation.Blob` where the mask holds one."""
+    obs = Observation.not_found(rej.stage, rej.reason)
+    if mask is None or plan is None:
+        return obs
+    fish = plan.config.fish
+    span = (fish.range_min_m, fish.range_max_m)
+    return obs.with_blob(find_blob(mask, plan.design.level, plan.camera, plan.config.blob, span))
 
 
 def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> Observation:
@@ -197,7 +208,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
     if isinstance(seg, segment.Rejection):
         if trace is not None and tr is not None:
             trace.append(tr)
-        return _reject(seg)
+        return _reject(seg, mask, plan)
     rows, cols, smask = seg.rows, seg.cols, seg.mask
     # stage 5 — features
     feats = feat.extract_features(grey, smask, level, rows, cols, cfg, plan.width_table)
@@ -228,7 +239,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
             )
         )
     if isinstance(feats, segment.Rejection):
-        return _reject(feats)
+        return _reject(feats, mask, plan)
     # stage 6 — position
     body_len = math.hypot(feats.body_rear[0] - feats.body_front[0], feats.body_rear[1] - feats.body_front[1])
     pos = estimate_position(
@@ -236,7 +247,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
         feats.l_body_gain,
     )
     if isinstance(pos, segment.Rejection):
-        return _reject(pos)
+        return _reject(pos, mask, plan)
     s = 1 << level
     x_mid = 0.5 * (cols.interval[0] + cols.interval[1])  # the kept rows, as image rows at the fish's middle
     return Observation(

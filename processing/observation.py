@@ -35,11 +35,35 @@ class Line:
 
 
 @dataclass(frozen=True, slots=True)
+class Blob:
+    """Where a fish the estimator could not measure is in the image (the end-on fallback,
+    :class:`processing.config.BlobConfig`): the largest connected region of the thresholded Gabor
+    response, in full-resolution pixels, and its direction through the pinhole model.
+
+    ``bearing_deg`` = atan2(u − c_x, f_x) (as eq. 13's ψ), ``elevation`` = (v − c_y)/f_y = Z/forward, the
+    down offset per metre ahead; their standard deviations from the region's extent. ``range_m``: a
+    coarse range from the region's height (``BlobConfig.height_m``), with ``range_sd_m``.
+    """
+
+    u_px: float
+    v_px: float
+    width_px: float
+    height_px: float
+    area_px: float
+    bearing_deg: float
+    elevation: float
+    bearing_sd_deg: float
+    elevation_sd: float
+    range_m: float
+    range_sd_m: float
+
+
+@dataclass(frozen=True, slots=True)
 class Observation:
     """One frame's estimate, or why there is none.
 
     ``found`` False: ``stage`` names the stage that rejected the frame and ``reason`` says why; the
-    numeric fields are NaN. ``cov`` is the 3×3 covariance of (range_m, bearing_deg, z_m) from error
+    numeric fields are NaN; ``blob`` may still say where in the image an unmeasurable fish is. ``cov`` is the 3×3 covariance of (range_m, bearing_deg, z_m) from error
     propagation (eq. 14); the standard deviations are the square roots of its diagonal.
     """
 
@@ -65,6 +89,7 @@ class Observation:
     d_tail_sd_m: float = float("nan")
     d_body_sd_m: float = float("nan")
     fusion_gain: float = float("nan")
+    blob: Blob | None = None
 
     @property
     def range_sd_m(self) -> float:
@@ -83,3 +108,9 @@ class Observation:
         if stage not in STAGES:
             raise ValueError(f"unknown stage {stage!r}")
         return Observation(found=False, stage=stage, reason=reason)
+
+    def with_blob(self, blob: Blob | None) -> Observation:
+        """This (not-found) observation with ``blob`` set."""
+        if blob is None:
+            return self
+        return Observation(found=False, stage=self.stage, reason=self.reason, blob=blob)

@@ -64,6 +64,19 @@ filter cannot average it away. With ``aspect_bias_deg`` = α_s > 0 the tracker r
 variance C_out[ψ] = C_filter[ψ] + b(α_s, ρ̂)² (in degrees²), the bias of a fish held at α_s; 0 (the
 default) turns this off.
 
+End-on fish
+-----------
+Turned end-on, a fish shows the estimator neither tail band nor body line, and the frame has no
+measurement; the estimator may still report where its stripes are in the image (``Observation.blob``).
+With ``blob_updates`` a confirmed track takes that as a measurement of bearing, elevation and a coarse
+range (from the region's height, ±30 %), h(x) = (atan2(r, f), d/f, √(f² + r²)), in an extended Kalman
+update with H = ∂h/∂x at the prediction (H_ψ = (−r, f, 0, 0, 0, 0)/(f² + r²)·180/π,
+H_w = (−d/f², 0, 1/f, 0, 0, 0), H_ρ = (f, r, 0, 0, 0, 0)/ρ), gated at ``blob_gate_chi2`` (χ², 3 dof).
+It is not the paper's measurement: the status stays ``coasting``, ``time_since_update_s`` counts from
+the last full measurement (the controller does not charge at a coarse range), and the track is dropped
+``blob_hold_s`` after that even while blobs keep coming. A blob never starts a track (one frame cannot
+tell a fish from weed).
+
 A measurement whose innovation has a squared Mahalanobis distance d² = yᵀS⁻¹y above ``gate_chi2``
 (χ², 3 dof) is not applied to a confirmed track: ``gated`` is set and ``n_gated`` counts it.
 
@@ -87,7 +100,7 @@ from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import predict as kalman_predict
 from filterpy.kalman import update as kalman_update
 
-from processing.observation import Observation
+from processing.observation import Blob, Observation
 
 __all__ = (
     "TrackStatus",
@@ -176,6 +189,17 @@ class TrackerConfig:
     is not floored: its persistent part is the fish-size scale (``range_scale_sd``); the rest is pixel
     noise, which averaging does shrink (ten seeded swims: Z within 1σ 78 % floored, 72 % not)."""
 
+    blob_updates: bool = False
+    """Apply the estimator's end-on fallback (``Observation.blob``: a bearing and an elevation, no range) to
+    a confirmed track (module docstring, "End-on fish"); False: ignore it."""
+
+    blob_gate_chi2: float = 11.345
+    """Gate on a blob's squared Mahalanobis distance (χ², 3 degrees of freedom; 11.345: 99 %)."""
+
+    blob_hold_s: float = 6.0
+    """A track kept by blobs alone is dropped this long after its last full measurement, s: its range is
+    a prediction, and the longer it runs the less it is worth."""
+
     min_range_sd_m: float = 0.005
     """Floor added (in quadrature, to the diagonal) to a measurement's range variance, m: keeps the
     measurement covariance positive definite whatever the estimator reports."""
@@ -211,7 +235,7 @@ class TrackerConfig:
                 if not math.isfinite(value):
                     raise ValueError(f"TrackerConfig.{f.name} must be finite, got {value!r}")
                 object.__setattr__(self, f.name, float(value))
-        positive = ("gate_chi2", "drop_after_s", "init_max_gap_s", "init_velocity_sd_mps")
+        positive = ("gate_chi2", "drop_after_s", "init_max_gap_s", "init_velocity_sd_mps", "blob_gate_chi2", "blob_hold_s")
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"TrackerConfig.{name} must be > 0, got {getattr(self, name)!r}")
@@ -385,6 +409,8 @@ class TrackState:
     """Confirmed tracks dropped so far."""
     meas_var: tuple[float, float, float] | None = None
     """Variances of (range, bearing, Z) of the last accepted measurement (``measurement_sd_floor``)."""
+    last_blob_ns: int | None = None
+    """Time of the last blob (end-on fallback) applied to the confirmed track."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "x", _frozen_array(self.x, (6,)))
@@ -435,6 +461,9 @@ class TrackOutput:
     """Gated measurements so far (all tracks)."""
     time_since_update_s: float | None = None
     """Seconds since the last accepted measurement; None if there has been none."""
+    blob_update: bool = False
+    """This frame's end-on blob (bearing and elevation only) was applied; ``status`` is then ``coasting``
+    (the range is still a prediction)."""
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain ``str``/``int``/``float``/``bool``/None values; a non-finite float becomes None."""
@@ -635,14 +664,22 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     last_update_ns = state.last_update_ns
     n_tracks, n_gated, n_drops = state.n_tracks, state.n_gated, state.n_drops
     meas_var = state.meas_var
+    last_blob_ns = state.last_blob_ns if confirmed else None
 
-    # 1. Drop a stale filter (before predicting: no need to propagate over a long gap).
+    # 1. Drop a stale filter (before predicting: no need to propagate over a long gap). A confirmed
+    #    track kept by blobs lives drop_after_s past its last blob, and blob_hold_s past its last full
+    #    measurement at most.
     if hits > 0 and last_update_ns is not None:
         limit_s = cfg.drop_after_s if confirmed else cfg.init_max_gap_s
-        if (t_now - last_update_ns) / _NS_PER_S > limit_s:
+        age_s = (t_now - last_update_ns) / _NS_PER_S
+        if last_blob_ns is not None and last_blob_ns > last_update_ns:
+            stale = (t_now - last_blob_ns) / _NS_PER_S > limit_s or age_s > max(cfg.blob_hold_s, limit_s)
+        else:
+            stale = age_s > limit_s
+        if stale:
             if confirmed:
                 n_drops += 1
-            hits, confirmed = 0, False
+            hits, confirmed, last_blob_ns = 0, False, None
 
     # 2. Predict with filterpy's functional Kalman equations (pure: arrays in, arrays out):
     #    x⁻ = F x,  P⁻ = F P Fᵀ + Q.
@@ -697,6 +734,21 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
                 confirmed = True
                 n_tracks += 1
 
+    # 4. No measurement: an end-on blob may still correct a confirmed track's bearing and elevation.
+    blob_used = False
+    blob = inputs.observation.blob if inputs.observation is not None and not accepted else None
+    if blob is not None and confirmed and cfg.blob_updates and meas is None:
+        upd = _blob_update(x, P, blob, cfg)
+        if upd is not None:
+            d2, new = upd
+            if new is not None:
+                x, P = new
+                blob_used = True
+                last_blob_ns = t_now
+            else:
+                gated = True
+                n_gated += 1
+
     status: TrackStatus
     if confirmed:
         status = "tracking" if accepted else "coasting"
@@ -716,6 +768,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         n_gated=n_gated,
         n_drops=n_drops,
         meas_var=meas_var if hits > 0 else None,
+        last_blob_ns=last_blob_ns if confirmed else None,
     )
     since = None if last_update_ns is None else (t_now - last_update_ns) / _NS_PER_S
     out = TrackOutput(
@@ -726,9 +779,64 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         innovation_d2=d2,
         n_gated=n_gated,
         time_since_update_s=since,
+        blob_update=blob_used,
         **(_estimate(x, P, cfg, meas_var) if confirmed else {}),
     )
     return new_state, out
+
+
+def _blob_update(
+    x: np.ndarray, P: np.ndarray, blob: Blob, cfg: TrackerConfig
+) -> tuple[float, tuple[np.ndarray, np.ndarray] | None] | None:
+    """An extended Kalman update of (x, P) with an end-on blob's bearing ψ and elevation w (module
+    docstring, "End-on fish"): (d², (x⁺, P⁺)), or (d², None) when the gate rejects it, or None when it
+    cannot be applied (non-finite, or the track not ahead of the camera)."""
+    psi, w, rho = float(blob.bearing_deg), float(blob.elevation), float(blob.range_m)
+    sd_psi, sd_w, sd_rho = float(blob.bearing_sd_deg), float(blob.elevation_sd), float(blob.range_sd_m)
+    if not all(map(math.isfinite, (psi, w, rho, sd_psi, sd_w, sd_rho))):
+        return None
+    f, r, d = float(x[0]), float(x[1]), float(x[2])
+    if f < cfg.min_range_m:
+        return None
+    q = f * f + r * r
+    h_rho = math.sqrt(q)
+    g = 180.0 / math.pi
+    # h(x) = (ψ, w, ρ) = (atan2(r, f) in degrees, d / f, √(f² + r²)); H = ∂h/∂x at the prediction
+    h_psi, h_w = math.degrees(math.atan2(r, f)), d / f
+    H = np.array(
+        [
+            [-r / q * g, f / q * g, 0.0, 0.0, 0.0, 0.0],
+            [-d / (f * f), 0.0, 1.0 / f, 0.0, 0.0, 0.0],
+            [f / h_rho, r / h_rho, 0.0, 0.0, 0.0, 0.0],
+        ]
+    )
+    R = np.diag(
+        [
+            sd_psi * sd_psi + max(cfg.min_bearing_sd_deg**2, _VAR_EPS),
+            sd_w * sd_w + _VAR_EPS,
+            sd_rho * sd_rho + max(cfg.min_range_sd_m**2, _VAR_EPS),
+        ]
+    )
+    y = np.array([(psi - h_psi + 180.0) % 360.0 - 180.0, w - h_w, rho - h_rho])  # innovation, ψ wrapped
+    PHt = P @ H.T
+    S = H @ PHt + R  # S = H P⁻ Hᵀ + R
+    try:
+        Si = np.linalg.inv(S)
+    except np.linalg.LinAlgError:
+        return None
+    d2 = float(y @ Si @ y)
+    if not math.isfinite(d2):
+        return None
+    if d2 > cfg.blob_gate_chi2:
+        return d2, None
+    K = PHt @ Si  # K = P⁻ Hᵀ S⁻¹
+    x_new = x + K @ y
+    ikh = np.eye(6) - K @ H
+    P_new = ikh @ P @ ikh.T + K @ R @ K.T  # Joseph form, as the full update
+    P_new = 0.5 * (P_new + P_new.T)
+    if not _finite(x_new, P_new):
+        return None
+    return d2, (x_new, P_new)
 
 
 def _estimate(

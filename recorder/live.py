@@ -92,6 +92,26 @@ def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
         "body_line": line(obs.body_line),
         "row_interval": list(obs.row_interval) if obs.row_interval is not None else None,
         "col_interval": list(obs.col_interval) if obs.col_interval is not None else None,
+        "blob": _blob_json(obs.blob),
+    }
+
+
+def _blob_json(b: Any | None) -> dict[str, float | None] | None:
+    if b is None:
+        return None
+    f = _finite_or_none
+    return {
+        "u_px": f(b.u_px),
+        "v_px": f(b.v_px),
+        "width_px": f(b.width_px),
+        "height_px": f(b.height_px),
+        "area_px": f(b.area_px),
+        "bearing_deg": f(b.bearing_deg),
+        "elevation": f(b.elevation),
+        "bearing_sd_deg": f(b.bearing_sd_deg),
+        "elevation_sd": f(b.elevation_sd),
+        "range_m": f(b.range_m),
+        "range_sd_m": f(b.range_sd_m),
     }
 
 

@@ -270,6 +270,13 @@ OBSERVATION = JsonTopic(
         "body_line": {"type": ["array", "null"], "description": "[u0, v0, u1, v1] pixels"},
         "row_interval": {"type": ["array", "null"], "description": "[first, last] image rows kept by segmentation"},
         "col_interval": {"type": ["array", "null"], "description": "[first, last] image columns kept"},
+        "blob": {
+            "type": ["object", "null"],
+            "description": "When not found: where an unmeasurable (end-on) fish is, the largest region of the "
+            "thresholded response: u_px, v_px (centroid), width_px, height_px, area_px, bearing_deg, "
+            "elevation (down offset per metre ahead), bearing_sd_deg, elevation_sd, range_m and range_sd_m "
+            "(coarse, from the region's height); null if none",
+        },
     },
     ("frame_seq", "found"),
 )
@@ -292,6 +299,8 @@ TRACK = JsonTopic(
         "v_down_mps": _num("Velocity downwards, m/s"),
         "range_rate_mps": _num("d(range)/dt, m/s"),
         "bearing_rate_dps": _num("d(bearing)/dt, degrees/s"),
+        "blob_update": {"type": "boolean", "description": "An end-on blob (bearing and elevation only) "
+                        "was applied this frame; the range is a prediction"},
     },
     ("frame_seq", "status"),
 )

@@ -287,3 +287,42 @@ def test_a_turned_fish_is_found_with_honest_uncertainty() -> None:
     assert found >= 6
     assert max(errs) < 0.25
     assert np.median(sd_turned) > 1.5 * np.median(sd_broad)
+
+
+def test_an_end_on_fish_is_located_by_the_fallback_blob() -> None:
+    """Turned 75–85° from broadside, the fish shows no tail band or body line (not found), but the
+    fallback still says where it is: bearing within 2.5°, elevation within 0.02, range within 45 %."""
+    renderer = Renderer(NOMINAL_PRO_CAMERA, seed=5)
+    rng = np.random.default_rng(11)
+    located = 0
+    n = 8
+    for k in range(n):
+        veh = VehicleState(float(k), 0.0, 2.0, 0.5 * k, lights=0.5)
+        sign = 1.0 if k % 2 else -1.0
+        fish = place_fish(veh, range_m=float(rng.uniform(0.9, 1.6)), bearing_deg=float(rng.uniform(-10, 10)),
+                          z_m=float(rng.uniform(-0.1, 0.1)), aspect_deg=sign * float(rng.uniform(75, 85)),
+                          swims_right=bool(k % 3), tail_phase_rad=float(rng.uniform(0, 6.28)))  # fmt: skip
+        truth = truth_from_states(veh, fish)
+        obs = estimate(renderer.render_scene(veh, fish, 1.0, BOTTOM), NOMINAL_CAMERA, CFG)
+        if obs.found or obs.blob is None:
+            continue
+        b = obs.blob
+        forward = truth.range_m * math.cos(math.radians(truth.bearing_deg))
+        assert abs(b.bearing_deg - truth.bearing_deg) < 2.5
+        assert abs(b.elevation - truth.z_m / forward) < 0.02
+        assert abs(b.range_m - truth.range_m) < 0.45 * truth.range_m
+        located += 1
+    assert located >= n // 2
+
+
+def test_fish_free_frames_have_no_blob_or_a_small_one() -> None:
+    renderer = Renderer(NOMINAL_PRO_CAMERA, seed=6)
+    veh = VehicleState(0.0, 0.0, 2.0, 0.0, lights=0.5)
+    far = place_fish(veh, range_m=30.0, bearing_deg=0.0, aspect_deg=0.0, swims_right=True)  # beyond visibility
+    blobs = 0
+    for k in range(6):
+        veh = VehicleState(float(k), 0.0, 2.0, 10.0 * k, lights=0.5)
+        obs = estimate(renderer.render_scene(veh, far, 1.0, BOTTOM), NOMINAL_CAMERA, CFG)
+        assert not obs.found
+        blobs += obs.blob is not None
+    assert blobs <= 1

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from processing.observation import Observation
+from processing.observation import Blob, Observation
 from processing.tracker import (
     TrackerConfig,
     TrackInput,
@@ -766,3 +766,95 @@ def test_aspect_bias_is_reported_and_not_averaged_away() -> None:
     assert outs[22.0].bearing_deg == outs[0.0].bearing_deg  # reported, not fed back into the filter
     with pytest.raises(ValueError, match="aspect_bias_deg"):
         TrackerConfig(aspect_bias_deg=-1.0)
+
+
+# -- end-on blobs -------------------------------------------------------------------------------------------
+
+BLOB_CFG = TrackerConfig(blob_updates=True, blob_hold_s=3.0)
+
+
+def blob_obs(pos: np.ndarray, bearing_sd: float = 1.0, elev_sd: float = 0.01, range_frac: float = 0.3) -> Observation:
+    """A not-found frame whose fallback blob sees the fish at ``pos`` (f, r, d) exactly."""
+    f, r, d = (float(a) for a in pos)
+    rho = math.hypot(f, r)
+    blob = Blob(u_px=0.0, v_px=0.0, width_px=10.0, height_px=30.0, area_px=200.0,
+                bearing_deg=math.degrees(math.atan2(r, f)), elevation=d / f, bearing_sd_deg=bearing_sd,
+                elevation_sd=elev_sd, range_m=rho, range_sd_m=range_frac * rho)  # fmt: skip
+    return Observation.not_found("columns", "no body plateau").with_blob(blob)
+
+
+def test_blobs_keep_a_coasting_track_on_a_fish_crossing_the_view() -> None:
+    """Measured for 2 s, then end-on for 2 s while it swims right at 0.3 m/s: with blobs the track follows it
+    (still ``coasting``: the range is not measured by the paper's features), without it drifts off."""
+    p0, v = np.array([1.2, 0.0, 0.05]), np.array([0.0, 0.3, 0.0])
+    results = {}
+    for use in (True, False):
+        cfg = dataclasses.replace(BLOB_CFG, blob_updates=use)
+        s = initial_state(cfg)
+        out = None
+        for k in range(80):
+            t = k * FRAME_NS / 1e9
+            pos = p0 + (v * (t - 2.0) if k >= 40 else 0.0)
+            obs = exact_obs(*to_polar(pos)) if k < 40 else blob_obs(pos)
+            s, out = step(s, TrackInput(k * FRAME_NS, k, obs))
+            if k >= 40:
+                assert out.status == "coasting"
+                assert out.blob_update is use
+        assert out is not None and out.bearing_deg is not None
+        results[use] = abs(out.bearing_deg - to_polar(p0 + v * 39 * FRAME_NS / 1e9)[1])
+        if use:
+            assert out.time_since_update_s == pytest.approx(40 * FRAME_NS / 1e9)  # from the last full measurement
+            assert s.last_blob_ns == 79 * FRAME_NS
+    assert results[True] < 1.0 < results[False]
+
+
+def test_a_blob_never_starts_a_track() -> None:
+    s = initial_state(BLOB_CFG)
+    for k in range(10):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, blob_obs(np.array([1.0, 0.1, 0.0]))))
+        assert out.status == "none" and not out.blob_update and out.range_m is None
+    assert s.hits == 0
+
+
+def test_a_blob_far_from_the_track_is_gated() -> None:
+    s, _ = steady_track(config=BLOB_CFG)  # the fish at (1 m, 5°, 0.1 m)
+    far = np.array([1.0 * math.cos(math.radians(-25.0)), 1.0 * math.sin(math.radians(-25.0)), 0.1])
+    s2, out = step(s, TrackInput(40 * FRAME_NS, 40, blob_obs(far, bearing_sd=0.5)))
+    assert out.gated and not out.blob_update and out.innovation_d2 is not None
+    assert out.innovation_d2 > BLOB_CFG.blob_gate_chi2
+    assert s2.n_gated == s.n_gated + 1
+    assert out.bearing_deg == pytest.approx(5.0, abs=0.5)
+
+
+def test_blobs_hold_a_track_for_blob_hold_s_after_the_last_measurement() -> None:
+    s, _ = steady_track(config=BLOB_CFG)  # last full measurement at frame 39
+    pos = np.array([1.0 * math.cos(math.radians(5.0)), 1.0 * math.sin(math.radians(5.0)), 0.1])
+    statuses = []
+    for k in range(40, 40 + 70):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, blob_obs(pos)))
+        statuses.append(out.status)
+    # drop_after_s (2 s) alone would have dropped it at frame 80; blobs hold it to 3 s (frame 99)
+    assert statuses[: 99 - 40] == ["coasting"] * (99 - 40)
+    assert statuses[100 - 40] == "lost" and s.n_drops == 1
+    # and once the blobs stop, drop_after_s counts from the last one
+    s, _ = steady_track(config=BLOB_CFG)
+    for k in range(40, 60):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, blob_obs(pos)))
+    for k in range(60, 100):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, None))
+    assert out.status == "coasting"  # 3 s after the last full measurement, 2 s after the last blob: held
+    assert s.last_blob_ns == 59 * FRAME_NS
+    s, out = step(s, TrackInput(100 * FRAME_NS, 100, None))
+    assert out.status == "lost"
+
+
+def test_blob_update_is_in_the_json_and_pure() -> None:
+    s, _ = steady_track(config=BLOB_CFG)
+    pos = np.array([1.0, 0.12, 0.1])
+    inp = TrackInput(40 * FRAME_NS, 40, blob_obs(pos))
+    s1, out1 = step(s, inp)
+    s2, out2 = step(s, inp)
+    assert out1 == out2 and np.array_equal(s1.P, s2.P)
+    d = out1.to_json_dict()
+    assert d["blob_update"] is True
+    json.dumps(d, allow_nan=False)
