@@ -71,7 +71,9 @@ Time: dt ≤ 0 (a repeated or backwards timestamp) is treated as 0 — no predic
 goes backwards, and such a measurement is applied at the filter's current time.
 
 :func:`step` is pure and deterministic: the state is an immutable value (its arrays are read-only copies);
-filterpy's functional Kalman equations (``filterpy.kalman.predict``, ``update``) are applied to it in each step.
+filterpy's functional Kalman equations (``filterpy.kalman.predict``, ``update``) are applied to it in each step
+— written out in :func:`_predict` and :func:`_update` as the same numpy operations in the same order (so the
+same floats), without filterpy's per-call handling of scalars, control inputs and fading memory.
 """
 
 from __future__ import annotations
@@ -84,8 +86,6 @@ from typing import Any, Literal
 
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
-from filterpy.kalman import predict as kalman_predict
-from filterpy.kalman import update as kalman_update
 
 from processing.observation import Observation
 
@@ -114,6 +114,9 @@ _RHO_EPS_M = 1e-6
 _VAR_EPS = 1e-12
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
 _H.setflags(write=False)
+_H_T = _H.T  # a read-only view
+_I6 = np.eye(6)
+_I6.setflags(write=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -607,6 +610,33 @@ def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[n
     return x, P
 
 
+_dot = np.dot  # filterpy's ``dot``: the same BLAS calls (``@`` may take other ones)
+
+
+def _predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``filterpy.kalman.predict(x, P, F, Q)`` (u = 0, B = 1, alpha = 1): its operations, in its order."""
+    x_pred = _dot(F, x) + 0  # x⁻ = F x + B u   (filterpy: dot(F, x) + dot(B, u), dot(1, 0) = 0)
+    # P⁻ = α² F P Fᵀ + Q   (filterpy: (alpha * alpha) * dot(dot(F, P), F.T) + Q; α² = 1: exact, left out)
+    P_pred = _dot(_dot(F, P), F.T) + Q
+    return x_pred, P_pred
+
+
+def _update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``filterpy.kalman.update(x, P, z, R, H)`` with H = [I₃ 0₃], z of shape (3,): its operations, in its
+    order (filterpy's reshaping of z and of Hx leaves their values as they are)."""
+    y = z - _dot(_H, x)  # y = z − H x
+    S = _dot(_dot(_H, P), _H_T) + R  # S = H P Hᵀ + R
+    try:
+        K = _dot(_dot(P, _H_T), np.linalg.inv(S))  # K = P Hᵀ S⁻¹
+    except np.linalg.LinAlgError:  # filterpy's fallback (never taken here: the gate's solve failed first)
+        K = _dot(_dot(P, _H_T), 1.0 / S)
+    x_upd = x + _dot(K, y)  # x = x⁻ + K y
+    I_KH = _I6 - _dot(K, _H)  # I − K H
+    # P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ   (the Joseph form)
+    P_upd = _dot(_dot(I_KH, P), I_KH.T) + _dot(_dot(K, R), K.T)
+    return x_upd, P_upd
+
+
 def _finite(a: np.ndarray, b: np.ndarray) -> bool:
     # a sum is finite only if every element is (an overflowing sum of finite values also counts as not);
     # np.add.reduce over all axes is what ndarray.sum() calls, without its Python wrapper
@@ -648,10 +678,9 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     #    x⁻ = F x,  P⁻ = F P Fᵀ + Q.
     have_filter = hits > 0
     if have_filter and dt > 0.0:
-        x_pred, P_pred = kalman_predict(
-            x, P, F=_transition(dt, cfg.velocity_tau_s), Q=_process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
-        )
-        x_pred, P_pred = np.asarray(x_pred, dtype=float).reshape(6), 0.5 * (P_pred + P_pred.T)
+        F, Q = _transition(dt, cfg.velocity_tau_s), _process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
+        x_pred, P_pred = _predict(x, P, F, Q)
+        P_pred = 0.5 * (P_pred + P_pred.T)
         if _finite(x_pred, P_pred):
             x, P = x_pred, P_pred
         else:  # only on overflow: never let a non-finite value into the state
@@ -675,8 +704,8 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
                 d2 = math.inf
             if math.isfinite(d2) and d2 <= cfg.gate_chi2:
                 # K = P⁻Hᵀ S⁻¹, x = x⁻ + K y, P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's Joseph form)
-                x_upd, P_upd = kalman_update(x, P, z, R, H=_H)
-                x_upd, P_upd = np.asarray(x_upd, dtype=float).reshape(6), 0.5 * (P_upd + P_upd.T)
+                x_upd, P_upd = _update(x, P, z, R)
+                P_upd = 0.5 * (P_upd + P_upd.T)
                 if _finite(x_upd, P_upd):
                     x, P = x_upd, P_upd
                     hits += 1
