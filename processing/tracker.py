@@ -323,14 +323,7 @@ def cartesian_to_polar(x: np.ndarray, P: np.ndarray) -> PolarEstimate:
     f, r, d, vf, vr, _vd = np.asarray(x, dtype=float).tolist()
     rho = math.hypot(f, r)
     rho_safe = max(rho, _RHO_EPS_M)
-    g = np.array(
-        [
-            [f / rho_safe, r / rho_safe, 0.0],
-            [-r / rho_safe**2 / _DEG, f / rho_safe**2 / _DEG, 0.0],
-            [0.0, 0.0, 1.0],
-        ]
-    )
-    cov = g @ np.asarray(P, dtype=float)[:3, :3] @ g.T
+    cov = _polar_cov(f, r, rho_safe, np.asarray(P, dtype=float))
     return PolarEstimate(
         range_m=rho,
         bearing_deg=math.degrees(math.atan2(r, f)),
@@ -339,6 +332,18 @@ def cartesian_to_polar(x: np.ndarray, P: np.ndarray) -> PolarEstimate:
         range_rate_mps=(f * vf + r * vr) / rho_safe,
         bearing_rate_dps=(f * vr - r * vf) / rho_safe**2 / _DEG,
     )
+
+
+def _polar_cov(f: float, r: float, rho_safe: float, P: np.ndarray) -> np.ndarray:
+    """G P_pos Gᵀ of :func:`cartesian_to_polar`, before symmetrising."""
+    g = np.array(
+        (
+            (f / rho_safe, r / rho_safe, 0.0),
+            (-r / rho_safe**2 / _DEG, f / rho_safe**2 / _DEG, 0.0),
+            (0.0, 0.0, 1.0),
+        )
+    )
+    return g @ P[:3, :3] @ g.T
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -352,6 +357,12 @@ def _frozen_array(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     out = np.array(a, dtype=float, copy=True)
     out.setflags(write=False)
     return out.reshape(shape)
+
+
+def _freeze(a: np.ndarray) -> np.ndarray:
+    """``a``, made read-only: for an array just made here, that nothing else holds (no copy needed)."""
+    a.setflags(write=False)
+    return a
 
 
 def _frozen(a: np.ndarray) -> bool:
@@ -464,16 +475,16 @@ def ego_rotate(state: TrackState, yaw_change_deg: float) -> TrackState:
         return state
     c, s_ = math.cos(math.radians(yaw_change_deg)), math.sin(math.radians(yaw_change_deg))
     T = np.array(  # [[rot, 0], [0, rot]], rot = [[c, s], [−s, c]] ⊕ 1
-        [
-            [c, s_, 0.0, 0.0, 0.0, 0.0],
-            [-s_, c, 0.0, 0.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-            [0.0, 0.0, 0.0, c, s_, 0.0],
-            [0.0, 0.0, 0.0, -s_, c, 0.0],
-            [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-        ]
+        (
+            (c, s_, 0.0, 0.0, 0.0, 0.0),
+            (-s_, c, 0.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0, c, s_, 0.0),
+            (0.0, 0.0, 0.0, -s_, c, 0.0),
+            (0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+        )
     )
-    return replace(state, x=T @ state.x, P=T @ state.P @ T.T)
+    return replace(state, x=_freeze(T @ state.x), P=_freeze(T @ state.P @ T.T))
 
 
 def initial_state(config: TrackerConfig | None = None) -> TrackState:
@@ -682,7 +693,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         x_pred, P_pred = _predict(x, P, F, Q)
         P_pred = 0.5 * (P_pred + P_pred.T)
         if _finite(x_pred, P_pred):
-            x, P = x_pred, P_pred
+            x, P = _freeze(x_pred), _freeze(P_pred)
         else:  # only on overflow: never let a non-finite value into the state
             hits, confirmed, have_filter = 0, False, False
 
@@ -707,7 +718,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
                 x_upd, P_upd = _update(x, P, z, R)
                 P_upd = 0.5 * (P_upd + P_upd.T)
                 if _finite(x_upd, P_upd):
-                    x, P = x_upd, P_upd
+                    x, P = _freeze(x_upd), _freeze(P_upd)
                     hits += 1
                     accepted = True
             elif confirmed:
@@ -716,7 +727,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
             else:
                 start_new = True  # the tentative filter was inconsistent: restart it from here
         if start_new:
-            x, P = _initial_filter(z, R, cfg)
+            x, P = map(_freeze, _initial_filter(z, R, cfg))
             hits, confirmed, accepted = 1, False, True
         if accepted:
             last_update_ns = t_now
@@ -765,30 +776,40 @@ def _estimate(
 ) -> dict[str, float]:
     """A confirmed track's estimate fields of :class:`TrackOutput`: polar position, its standard deviations
     (with the fish-size and aspect terms and the measurement floor, module docstring), velocities and rates."""
-    pol = cartesian_to_polar(x, P)
-    var = pol.cov.diagonal()
-    if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
-        var = var + cfg.range_scale_sd**2 * np.array([pol.range_m**2, 0.0, pol.z_m**2])
-    if cfg.aspect_bias_deg > 0.0:  # C_out[ψ] += b², b = L²·sin 2α_s / (8ρ̂²) (module docstring, "Aspect")
-        b = aspect_bearing_bias_deg(cfg.body_line_len_m, cfg.aspect_bias_deg, pol.range_m)
-        var = var + np.array([0.0, b * b, 0.0])
-    if cfg.measurement_sd_floor and meas_var is not None:
-        var = np.maximum(var, (meas_var[0], meas_var[1], 0.0))  # range and bearing only
-    range_sd, bearing_sd, z_sd = np.sqrt(np.maximum(var, 0.0)).tolist()  # np.clip(var, 0, None) is this
+    # cartesian_to_polar(x, P) and the diagonal of its covariance, element by element in plain floats (the
+    # same IEEE operations numpy would do on each element: a 3-vector is too small for numpy's per-call cost)
     forward, right, down, v_forward, v_right, v_down = x.tolist()
+    rho = math.hypot(forward, right)
+    rho_safe = max(rho, _RHO_EPS_M)
+    (c00, _, _), (_, c11, _), (_, _, c22) = _polar_cov(forward, right, rho_safe, P).tolist()
+    var_r, var_b, var_z = 0.5 * (c00 + c00), 0.5 * (c11 + c11), 0.5 * (c22 + c22)  # of ½(C + Cᵀ)
+    if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
+        s2 = cfg.range_scale_sd**2
+        var_r, var_b, var_z = var_r + s2 * rho**2, var_b + s2 * 0.0, var_z + s2 * down**2
+    if cfg.aspect_bias_deg > 0.0:  # C_out[ψ] += b², b = L²·sin 2α_s / (8ρ̂²) (module docstring, "Aspect")
+        b = aspect_bearing_bias_deg(cfg.body_line_len_m, cfg.aspect_bias_deg, rho)
+        var_r, var_b, var_z = var_r + 0.0, var_b + b * b, var_z + 0.0
+    if cfg.measurement_sd_floor and meas_var is not None:  # range and bearing only
+        var_r, var_b, var_z = _maximum(var_r, meas_var[0]), _maximum(var_b, meas_var[1]), _maximum(var_z, 0.0)
     return {
-        "range_m": pol.range_m,
-        "bearing_deg": pol.bearing_deg,
-        "z_m": pol.z_m,
-        "range_sd_m": range_sd,
-        "bearing_sd_deg": bearing_sd,
-        "z_sd_m": z_sd,
+        "range_m": rho,
+        "bearing_deg": math.degrees(math.atan2(right, forward)),
+        "z_m": down,
+        "range_sd_m": math.sqrt(_maximum(var_r, 0.0)),  # np.clip(var, 0, None) is this
+        "bearing_sd_deg": math.sqrt(_maximum(var_b, 0.0)),
+        "z_sd_m": math.sqrt(_maximum(var_z, 0.0)),
         "forward_m": forward,
         "right_m": right,
         "down_m": down,
         "v_forward_mps": v_forward,
         "v_right_mps": v_right,
         "v_down_mps": v_down,
-        "range_rate_mps": pol.range_rate_mps,
-        "bearing_rate_dps": pol.bearing_rate_dps,
+        "range_rate_mps": (forward * v_forward + right * v_right) / rho_safe,
+        "bearing_rate_dps": (forward * v_right - right * v_forward) / rho_safe**2 / _DEG,
     }
+
+
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum`` of two floats: NaN if either is NaN, ``b`` when they compare equal (as numpy's
+    vectorised loop gives for 0.0 and −0.0)."""
+    return a if a > b or a != a else b
