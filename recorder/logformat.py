@@ -69,11 +69,20 @@ LIVE_OUTPUT_TOPICS = (TOPIC_OBSERVATION, TOPIC_TRACK, TOPIC_CONTROL)
 _CANONICAL_ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False)
 """Configured once, never changed: ``json.dumps`` with these options would build an encoder per call
 (a tenth of the cost of a replayed frame's three output messages). ``encode`` keeps no state between calls."""
+_C_MAKE_ENCODER = getattr(json.encoder, "c_make_encoder", None)
+_ENCODE_STR = json.encoder.encode_basestring_ascii
 
 
 def canonical_json(obj: Mapping[str, Any]) -> bytes:
     """Deterministic JSON bytes: sorted keys, compact separators, no NaN (use null)."""
-    return _CANONICAL_ENCODER.encode(obj).encode()
+    if _C_MAKE_ENCODER is None:  # a Python without the C accelerator
+        return _CANONICAL_ENCODER.encode(obj).encode()
+    # What _CANONICAL_ENCODER.encode(obj) runs — json's C encoder with the same options (ensure_ascii, no
+    # indent, ":" and ",", sort_keys, no skipkeys, no NaN) and a fresh dict of markers for the circular
+    # reference check — without the Python layers of encode/iterencode around it (they cost a tenth of it).
+    c = _CANONICAL_ENCODER
+    encoder = _C_MAKE_ENCODER({}, c.default, _ENCODE_STR, None, c.key_separator, c.item_separator, True, False, False)
+    return "".join(encoder(obj, 0)).encode()
 
 
 def _num(description: str, nullable: bool = True) -> dict[str, Any]:
