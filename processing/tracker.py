@@ -278,13 +278,13 @@ def polar_to_cartesian(
     """
     psi = bearing_deg * _DEG
     c, s = math.cos(psi), math.sin(psi)
-    mean = np.array([range_m * c, range_m * s, z_m], dtype=float)
+    mean = np.array((range_m * c, range_m * s, z_m), dtype=float)
     jac = np.array(
-        [
-            [c, -range_m * s * _DEG, 0.0],
-            [s, range_m * c * _DEG, 0.0],
-            [0.0, 0.0, 1.0],
-        ]
+        (
+            (c, -range_m * s * _DEG, 0.0),
+            (s, range_m * c * _DEG, 0.0),
+            (0.0, 0.0, 1.0),
+        )
     )
     cart = jac @ np.asarray(cov, dtype=float) @ jac.T
     return mean, 0.5 * (cart + cart.T)
@@ -452,11 +452,11 @@ class TrackOutput:
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain ``str``/``int``/``float``/``bool``/None values; a non-finite float becomes None."""
-        out = dict(zip(_TRACK_OUTPUT_FIELDS, _track_output_values(self), strict=True))
-        for name, value in out.items():
-            if isinstance(value, float) and not math.isfinite(value):
-                out[name] = None
-        return out
+        isfinite = math.isfinite
+        return {
+            name: None if isinstance(value, float) and not isfinite(value) else value
+            for name, value in zip(_TRACK_OUTPUT_FIELDS, _track_output_values(self), strict=True)
+        }
 
 
 _TRACK_OUTPUT_FIELDS = tuple(f.name for f in fields(TrackOutput))
@@ -558,7 +558,7 @@ def _measurement(
         return None
     try:
         rho, psi, down = float(obs.range_m), float(obs.bearing_deg), float(obs.z_m)
-        cov = np.array(obs.cov, dtype=float)
+        cov = np.asarray(obs.cov, dtype=float)  # only read below
     except (TypeError, ValueError):
         return None
     if not (math.isfinite(rho) and math.isfinite(psi) and math.isfinite(down)):

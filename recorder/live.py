@@ -60,6 +60,20 @@ def _line_json(ln: Any) -> list[float] | None:
     return None if ln is None else [float(ln.u0), float(ln.v0), float(ln.u1), float(ln.v1)]
 
 
+def _sqrt_finite_or_none(v: float) -> float | None:
+    # np.sqrt and math.sqrt are both the correctly rounded square root; np.sqrt of a negative is NaN
+    return _finite_or_none(math.sqrt(v)) if v >= 0.0 else None
+
+
+def _standard_deviations(obs: Any, cov: list[float]) -> tuple[float | None, float | None, float | None]:
+    """``_finite_or_none`` of the observation's ``range_sd_m``, ``bearing_sd_deg`` and ``z_sd_m``; for a
+    float64 3×3 covariance from the diagonal of ``cov`` (its elements, raveled) in plain floats."""
+    c = obs.cov
+    if type(c) is np.ndarray and c.dtype == np.float64 and c.shape == (3, 3):
+        return _sqrt_finite_or_none(cov[0]), _sqrt_finite_or_none(cov[4]), _sqrt_finite_or_none(cov[8])
+    return _finite_or_none(obs.range_sd_m), _finite_or_none(obs.bearing_sd_deg), _finite_or_none(obs.z_sd_m)
+
+
 def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
     """``/track/observation`` body. ``obs`` None: the frame was skipped."""
     if obs is None:
@@ -69,20 +83,22 @@ def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
 
     f = _finite_or_none
     line = _line_json
-    cov = np.asarray(obs.cov, dtype=float).ravel().tolist()
+    found = bool(obs.found)
+    cov = np.asarray(obs.cov, dtype=float).ravel().tolist() if found else None
+    range_sd, bearing_sd, z_sd = _standard_deviations(obs, cov) if cov is not None else (None, None, None)
     return {
         "frame_seq": frame_seq,
-        "found": bool(obs.found),
+        "found": found,
         "skipped": False,
         "stage": obs.stage,
         "reason": obs.reason,
         "range_m": f(obs.range_m),
         "bearing_deg": f(obs.bearing_deg),
         "z_m": f(obs.z_m),
-        "range_sd_m": f(obs.range_sd_m) if obs.found else None,
-        "bearing_sd_deg": f(obs.bearing_sd_deg) if obs.found else None,
-        "z_sd_m": f(obs.z_sd_m) if obs.found else None,
-        "cov": [f(x) for x in cov] if obs.found else None,
+        "range_sd_m": range_sd,
+        "bearing_sd_deg": bearing_sd,
+        "z_sd_m": z_sd,
+        "cov": [f(x) for x in cov] if cov is not None else None,
         "l_tail_px": f(obs.l_tail_px),
         "l_body_px": f(obs.l_body_px),
         "d_tail_m": f(obs.d_tail_m),
