@@ -84,7 +84,9 @@ Time: dt ≤ 0 (a repeated or backwards timestamp) is treated as 0 — no predic
 goes backwards, and such a measurement is applied at the filter's current time.
 
 :func:`step` is pure and deterministic: the state is an immutable value (its arrays are read-only copies);
-filterpy's functional Kalman equations (``filterpy.kalman.predict``, ``update``) are applied to it in each step.
+filterpy's functional Kalman equations (``filterpy.kalman.predict``, ``update``) are applied to it in each step
+— written out in :func:`_predict` and :func:`_update` as the same numpy operations in the same order (so the
+same floats), without filterpy's per-call handling of scalars, control inputs and fading memory.
 """
 
 from __future__ import annotations
@@ -97,8 +99,6 @@ from typing import Any, Literal
 
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
-from filterpy.kalman import predict as kalman_predict
-from filterpy.kalman import update as kalman_update
 
 from processing.observation import Blob, Observation
 
@@ -127,6 +127,9 @@ _RHO_EPS_M = 1e-6
 _VAR_EPS = 1e-12
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
 _H.setflags(write=False)
+_H_T = _H.T  # a read-only view
+_I6 = np.eye(6)
+_I6.setflags(write=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -299,13 +302,13 @@ def polar_to_cartesian(
     """
     psi = bearing_deg * _DEG
     c, s = math.cos(psi), math.sin(psi)
-    mean = np.array([range_m * c, range_m * s, z_m], dtype=float)
+    mean = np.array((range_m * c, range_m * s, z_m), dtype=float)
     jac = np.array(
-        [
-            [c, -range_m * s * _DEG, 0.0],
-            [s, range_m * c * _DEG, 0.0],
-            [0.0, 0.0, 1.0],
-        ]
+        (
+            (c, -range_m * s * _DEG, 0.0),
+            (s, range_m * c * _DEG, 0.0),
+            (0.0, 0.0, 1.0),
+        )
     )
     cart = jac @ np.asarray(cov, dtype=float) @ jac.T
     return mean, 0.5 * (cart + cart.T)
@@ -344,14 +347,7 @@ def cartesian_to_polar(x: np.ndarray, P: np.ndarray) -> PolarEstimate:
     f, r, d, vf, vr, _vd = np.asarray(x, dtype=float).tolist()
     rho = math.hypot(f, r)
     rho_safe = max(rho, _RHO_EPS_M)
-    g = np.array(
-        [
-            [f / rho_safe, r / rho_safe, 0.0],
-            [-r / rho_safe**2 / _DEG, f / rho_safe**2 / _DEG, 0.0],
-            [0.0, 0.0, 1.0],
-        ]
-    )
-    cov = g @ np.asarray(P, dtype=float)[:3, :3] @ g.T
+    cov = _polar_cov(f, r, rho_safe, np.asarray(P, dtype=float))
     return PolarEstimate(
         range_m=rho,
         bearing_deg=math.degrees(math.atan2(r, f)),
@@ -360,6 +356,18 @@ def cartesian_to_polar(x: np.ndarray, P: np.ndarray) -> PolarEstimate:
         range_rate_mps=(f * vf + r * vr) / rho_safe,
         bearing_rate_dps=(f * vr - r * vf) / rho_safe**2 / _DEG,
     )
+
+
+def _polar_cov(f: float, r: float, rho_safe: float, P: np.ndarray) -> np.ndarray:
+    """G P_pos Gᵀ of :func:`cartesian_to_polar`, before symmetrising."""
+    g = np.array(
+        (
+            (f / rho_safe, r / rho_safe, 0.0),
+            (-r / rho_safe**2 / _DEG, f / rho_safe**2 / _DEG, 0.0),
+            (0.0, 0.0, 1.0),
+        )
+    )
+    return g @ P[:3, :3] @ g.T
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -373,6 +381,12 @@ def _frozen_array(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     out = np.array(a, dtype=float, copy=True)
     out.setflags(write=False)
     return out.reshape(shape)
+
+
+def _freeze(a: np.ndarray) -> np.ndarray:
+    """``a``, made read-only: for an array just made here, that nothing else holds (no copy needed)."""
+    a.setflags(write=False)
+    return a
 
 
 def _frozen(a: np.ndarray) -> bool:
@@ -467,11 +481,11 @@ class TrackOutput:
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain ``str``/``int``/``float``/``bool``/None values; a non-finite float becomes None."""
-        out = dict(zip(_TRACK_OUTPUT_FIELDS, _track_output_values(self), strict=True))
-        for name, value in out.items():
-            if isinstance(value, float) and not math.isfinite(value):
-                out[name] = None
-        return out
+        isfinite = math.isfinite
+        return {
+            name: None if isinstance(value, float) and not isfinite(value) else value
+            for name, value in zip(_TRACK_OUTPUT_FIELDS, _track_output_values(self), strict=True)
+        }
 
 
 _TRACK_OUTPUT_FIELDS = tuple(f.name for f in fields(TrackOutput))
@@ -490,16 +504,16 @@ def ego_rotate(state: TrackState, yaw_change_deg: float) -> TrackState:
         return state
     c, s_ = math.cos(math.radians(yaw_change_deg)), math.sin(math.radians(yaw_change_deg))
     T = np.array(  # [[rot, 0], [0, rot]], rot = [[c, s], [−s, c]] ⊕ 1
-        [
-            [c, s_, 0.0, 0.0, 0.0, 0.0],
-            [-s_, c, 0.0, 0.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-            [0.0, 0.0, 0.0, c, s_, 0.0],
-            [0.0, 0.0, 0.0, -s_, c, 0.0],
-            [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-        ]
+        (
+            (c, s_, 0.0, 0.0, 0.0, 0.0),
+            (-s_, c, 0.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0, c, s_, 0.0),
+            (0.0, 0.0, 0.0, -s_, c, 0.0),
+            (0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+        )
     )
-    return replace(state, x=T @ state.x, P=T @ state.P @ T.T)
+    return replace(state, x=_freeze(T @ state.x), P=_freeze(T @ state.P @ T.T))
 
 
 def initial_state(config: TrackerConfig | None = None) -> TrackState:
@@ -573,7 +587,7 @@ def _measurement(
         return None
     try:
         rho, psi, down = float(obs.range_m), float(obs.bearing_deg), float(obs.z_m)
-        cov = np.array(obs.cov, dtype=float)
+        cov = np.asarray(obs.cov, dtype=float)  # only read below
     except (TypeError, ValueError):
         return None
     if not (math.isfinite(rho) and math.isfinite(psi) and math.isfinite(down)):
@@ -636,6 +650,33 @@ def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[n
     return x, P
 
 
+_dot = np.dot  # filterpy's ``dot``: the same BLAS calls (``@`` may take other ones)
+
+
+def _predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``filterpy.kalman.predict(x, P, F, Q)`` (u = 0, B = 1, alpha = 1): its operations, in its order."""
+    x_pred = _dot(F, x) + 0  # x⁻ = F x + B u   (filterpy: dot(F, x) + dot(B, u), dot(1, 0) = 0)
+    # P⁻ = α² F P Fᵀ + Q   (filterpy: (alpha * alpha) * dot(dot(F, P), F.T) + Q; α² = 1: exact, left out)
+    P_pred = _dot(_dot(F, P), F.T) + Q
+    return x_pred, P_pred
+
+
+def _update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``filterpy.kalman.update(x, P, z, R, H)`` with H = [I₃ 0₃], z of shape (3,): its operations, in its
+    order (filterpy's reshaping of z and of Hx leaves their values as they are)."""
+    y = z - _dot(_H, x)  # y = z − H x
+    S = _dot(_dot(_H, P), _H_T) + R  # S = H P Hᵀ + R
+    try:
+        K = _dot(_dot(P, _H_T), np.linalg.inv(S))  # K = P Hᵀ S⁻¹
+    except np.linalg.LinAlgError:  # filterpy's fallback (never taken here: the gate's solve failed first)
+        K = _dot(_dot(P, _H_T), 1.0 / S)
+    x_upd = x + _dot(K, y)  # x = x⁻ + K y
+    I_KH = _I6 - _dot(K, _H)  # I − K H
+    # P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ   (the Joseph form)
+    P_upd = _dot(_dot(I_KH, P), I_KH.T) + _dot(_dot(K, R), K.T)
+    return x_upd, P_upd
+
+
 def _finite(a: np.ndarray, b: np.ndarray) -> bool:
     # a sum is finite only if every element is (an overflowing sum of finite values also counts as not);
     # np.add.reduce over all axes is what ndarray.sum() calls, without its Python wrapper
@@ -685,12 +726,11 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     #    x⁻ = F x,  P⁻ = F P Fᵀ + Q.
     have_filter = hits > 0
     if have_filter and dt > 0.0:
-        x_pred, P_pred = kalman_predict(
-            x, P, F=_transition(dt, cfg.velocity_tau_s), Q=_process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
-        )
-        x_pred, P_pred = np.asarray(x_pred, dtype=float).reshape(6), 0.5 * (P_pred + P_pred.T)
+        F, Q = _transition(dt, cfg.velocity_tau_s), _process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
+        x_pred, P_pred = _predict(x, P, F, Q)
+        P_pred = 0.5 * (P_pred + P_pred.T)
         if _finite(x_pred, P_pred):
-            x, P = x_pred, P_pred
+            x, P = _freeze(x_pred), _freeze(P_pred)
         else:  # only on overflow: never let a non-finite value into the state
             hits, confirmed, have_filter = 0, False, False
 
@@ -712,10 +752,10 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
                 d2 = math.inf
             if math.isfinite(d2) and d2 <= cfg.gate_chi2:
                 # K = P⁻Hᵀ S⁻¹, x = x⁻ + K y, P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's Joseph form)
-                x_upd, P_upd = kalman_update(x, P, z, R, H=_H)
-                x_upd, P_upd = np.asarray(x_upd, dtype=float).reshape(6), 0.5 * (P_upd + P_upd.T)
+                x_upd, P_upd = _update(x, P, z, R)
+                P_upd = 0.5 * (P_upd + P_upd.T)
                 if _finite(x_upd, P_upd):
-                    x, P = x_upd, P_upd
+                    x, P = _freeze(x_upd), _freeze(P_upd)
                     hits += 1
                     accepted = True
             elif confirmed:
@@ -724,7 +764,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
             else:
                 start_new = True  # the tentative filter was inconsistent: restart it from here
         if start_new:
-            x, P = _initial_filter(z, R, cfg)
+            x, P = map(_freeze, _initial_filter(z, R, cfg))
             hits, confirmed, accepted = 1, False, True
         if accepted:
             last_update_ns = t_now
@@ -844,30 +884,40 @@ def _estimate(
 ) -> dict[str, float]:
     """A confirmed track's estimate fields of :class:`TrackOutput`: polar position, its standard deviations
     (with the fish-size and aspect terms and the measurement floor, module docstring), velocities and rates."""
-    pol = cartesian_to_polar(x, P)
-    var = pol.cov.diagonal()
-    if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
-        var = var + cfg.range_scale_sd**2 * np.array([pol.range_m**2, 0.0, pol.z_m**2])
-    if cfg.aspect_bias_deg > 0.0:  # C_out[ψ] += b², b = L²·sin 2α_s / (8ρ̂²) (module docstring, "Aspect")
-        b = aspect_bearing_bias_deg(cfg.body_line_len_m, cfg.aspect_bias_deg, pol.range_m)
-        var = var + np.array([0.0, b * b, 0.0])
-    if cfg.measurement_sd_floor and meas_var is not None:
-        var = np.maximum(var, (meas_var[0], meas_var[1], 0.0))  # range and bearing only
-    range_sd, bearing_sd, z_sd = np.sqrt(np.maximum(var, 0.0)).tolist()  # np.clip(var, 0, None) is this
+    # cartesian_to_polar(x, P) and the diagonal of its covariance, element by element in plain floats (the
+    # same IEEE operations numpy would do on each element: a 3-vector is too small for numpy's per-call cost)
     forward, right, down, v_forward, v_right, v_down = x.tolist()
+    rho = math.hypot(forward, right)
+    rho_safe = max(rho, _RHO_EPS_M)
+    (c00, _, _), (_, c11, _), (_, _, c22) = _polar_cov(forward, right, rho_safe, P).tolist()
+    var_r, var_b, var_z = 0.5 * (c00 + c00), 0.5 * (c11 + c11), 0.5 * (c22 + c22)  # of ½(C + Cᵀ)
+    if cfg.range_scale_sd > 0.0:  # C_out = C_filter + s²·ĝ ĝᵀ (diagonal: the reported sds)
+        s2 = cfg.range_scale_sd**2
+        var_r, var_b, var_z = var_r + s2 * rho**2, var_b + s2 * 0.0, var_z + s2 * down**2
+    if cfg.aspect_bias_deg > 0.0:  # C_out[ψ] += b², b = L²·sin 2α_s / (8ρ̂²) (module docstring, "Aspect")
+        b = aspect_bearing_bias_deg(cfg.body_line_len_m, cfg.aspect_bias_deg, rho)
+        var_r, var_b, var_z = var_r + 0.0, var_b + b * b, var_z + 0.0
+    if cfg.measurement_sd_floor and meas_var is not None:  # range and bearing only
+        var_r, var_b, var_z = _maximum(var_r, meas_var[0]), _maximum(var_b, meas_var[1]), _maximum(var_z, 0.0)
     return {
-        "range_m": pol.range_m,
-        "bearing_deg": pol.bearing_deg,
-        "z_m": pol.z_m,
-        "range_sd_m": range_sd,
-        "bearing_sd_deg": bearing_sd,
-        "z_sd_m": z_sd,
+        "range_m": rho,
+        "bearing_deg": math.degrees(math.atan2(right, forward)),
+        "z_m": down,
+        "range_sd_m": math.sqrt(_maximum(var_r, 0.0)),  # np.clip(var, 0, None) is this
+        "bearing_sd_deg": math.sqrt(_maximum(var_b, 0.0)),
+        "z_sd_m": math.sqrt(_maximum(var_z, 0.0)),
         "forward_m": forward,
         "right_m": right,
         "down_m": down,
         "v_forward_mps": v_forward,
         "v_right_mps": v_right,
         "v_down_mps": v_down,
-        "range_rate_mps": pol.range_rate_mps,
-        "bearing_rate_dps": pol.bearing_rate_dps,
+        "range_rate_mps": (forward * v_forward + right * v_right) / rho_safe,
+        "bearing_rate_dps": (forward * v_right - right * v_forward) / rho_safe**2 / _DEG,
     }
+
+
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum`` of two floats: NaN if either is NaN, ``b`` when they compare equal (as numpy's
+    vectorised loop gives for 0.0 and −0.0)."""
+    return a if a > b or a != a else b
