@@ -103,10 +103,12 @@ def main() -> None:
                             ("vehicle following the fish (fish in view)", dd / "follow.mcap")):  # fmt: skip
             if not path.exists():
                 make_log(path, args.seconds, seed=1, follow=True)
-            # the estimator alone, on the same decoded frames, in the same process
+            # the estimator alone (the paper's stages, without the end-on fallback, which the pipeline runs
+            # only for a confirmed track: its cost is counted as the engine's), same frames, same process
             frames = [m for m in lf.iter_log(path, topics={lf.TOPIC_IMAGE})]
             t0 = time.perf_counter()
-            found = sum(estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator).found for m in frames)
+            found = sum(estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator, blob=False).found
+                        for m in frames)  # fmt: skip
             t_est = time.perf_counter() - t0
             t0 = time.perf_counter()
             res = replay([path], dd / f"out-{path.stem}.mcap")

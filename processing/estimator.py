@@ -179,7 +179,7 @@ def _reject(rej: segment.Rejection, mask: np.ndarray | None = None, plan: Estima
     return obs.with_blob(find_blob(mask, plan.design.level, plan.camera, plan.config.blob, span))
 
 
-def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> Observation:
+def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob: bool = True) -> Observation:
     cfg = plan.config
     img = check_image(image, plan.camera)
     level = plan.design.level
@@ -208,7 +208,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
     if isinstance(seg, segment.Rejection):
         if trace is not None and tr is not None:
             trace.append(tr)
-        return _reject(seg, mask, plan)
+        return _reject(seg, mask if blob else None, plan)
     rows, cols, smask = seg.rows, seg.cols, seg.mask
     # stage 5 — features
     feats = feat.extract_features(grey, smask, level, rows, cols, cfg, plan.width_table)
@@ -239,7 +239,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
             )
         )
     if isinstance(feats, segment.Rejection):
-        return _reject(feats, mask, plan)
+        return _reject(feats, mask if blob else None, plan)
     # stage 6 — position
     body_len = math.hypot(feats.body_rear[0] - feats.body_front[0], feats.body_rear[1] - feats.body_front[1])
     pos = estimate_position(
@@ -247,7 +247,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
         feats.l_body_gain,
     )
     if isinstance(pos, segment.Rejection):
-        return _reject(pos, mask, plan)
+        return _reject(pos, mask if blob else None, plan)
     s = 1 << level
     x_mid = 0.5 * (cols.interval[0] + cols.interval[1])  # the kept rows, as image rows at the fish's middle
     return Observation(
@@ -275,12 +275,16 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None) -> O
     )
 
 
-def estimate(image_bgr_or_gray: np.ndarray, camera: CameraModel, config: EstimatorConfig) -> Observation:
+def estimate(
+    image_bgr_or_gray: np.ndarray, camera: CameraModel, config: EstimatorConfig, *, blob: bool = True
+) -> Observation:
     """Stages 1–6 on one frame: the fish's range, bearing and height with their covariance, or why not.
 
     ``image_bgr_or_gray``: H×W×3 uint8 BGR or H×W uint8 grey (or float in [0, 1]), H×W = the camera's.
+    ``blob`` False: no end-on fallback for a rejected frame (its labelling costs ~0.25 ms on a frame of
+    snow; the pipeline asks for it only while the tracker holds a track that could use it).
     """
-    return _run(image_bgr_or_gray, _cached_plan(config, camera), None)
+    return _run(image_bgr_or_gray, _cached_plan(config, camera), None, blob)
 
 
 def estimate_with_trace(

@@ -61,7 +61,9 @@ def target_of(track: tracker.TrackOutput) -> controller.Target:
 def step(
     state: PipelineState, inputs: FrameInput, config: RovlogConfig, camera: CameraModel
 ) -> tuple[PipelineState, FrameOutput]:
-    obs = estimate(inputs.image, camera, config.estimator) if inputs.image is not None else None
+    # the end-on fallback is only of use to a confirmed track (a blob never starts one): asked for only then
+    want_blob = config.tracker.blob_updates and state.track.confirmed
+    obs = estimate(inputs.image, camera, config.estimator, blob=want_blob) if inputs.image is not None else None
     track_prior = state.track
     if state.heading_deg is not None and inputs.heading_deg is not None:
         # the vehicle's own turn since the last frame, from the compass, taken out of the relative track

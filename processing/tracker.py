@@ -782,7 +782,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         if upd is not None:
             d2, new = upd
             if new is not None:
-                x, P = new
+                x, P = _freeze(new[0]), _freeze(new[1])
                 blob_used = True
                 last_blob_ns = t_now
             else:
