@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -79,3 +80,17 @@ def test_level_zero_mask_is_full_resolution() -> None:
     b = find_blob(m, 0, CAM, CFG, SPAN)
     assert b is not None
     assert (b.u_px, b.v_px, b.width_px, b.height_px) == (309.5, 229.5, 20.0, 60.0)
+
+
+def test_the_largest_region_is_the_default_labelling_s() -> None:
+    """find_blob labels with BBDT (faster on one thread); on random masks its largest region is the one
+    OpenCV's default labelling finds."""
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        m = (rng.random((CAM.height >> 1, CAM.width >> 1)) < rng.uniform(0.002, 0.2)).astype(np.uint8)
+        m[100:130, 200:200 + int(rng.integers(3, 12))] = 1
+        b = find_blob(m, 1, CAM, CFG, (0.0, 1e9))
+        n, _, stats, cents = cv2.connectedComponentsWithStats(m, connectivity=8, ltype=cv2.CV_32S)
+        i = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        assert b is not None
+        assert b.u_px == 2 * (float(cents[i][0]) + 0.5) - 0.5 and b.area_px == 4.0 * float(stats[i, cv2.CC_STAT_AREA])
