@@ -55,13 +55,15 @@ class ControllerConfig:
 
     desired_range_m: float = 1.15  # ρ*: 1.15 m holds the fish 12 pts more of the dive than 1.0 (docs/control.md)
     yaw: PidGains = field(default_factory=lambda: PidGains(kp=0.025, ki=0.004, kd=0.004, i_limit=0.15, out_limit=0.8))
-    surge: PidGains = field(default_factory=lambda: PidGains(kp=0.9, ki=0.08, kd=0.0, i_limit=0.2, out_limit=0.8))
+    # surge kp 1.3, kd 0.8 (on the tracker's filtered range, +kd·dρ/dt): |ρ − ρ*| ≤ 0.15 m 64.6 → 78.7 % (docs/control.md)
+    surge: PidGains = field(default_factory=lambda: PidGains(kp=1.3, ki=0.08, kd=0.8, i_limit=0.2, out_limit=0.8))
     heave: PidGains = field(default_factory=lambda: PidGains(kp=1.5, ki=0.2, kd=0.4, i_limit=0.3, out_limit=0.8))
     max_thrust: float = 1.0  # no thruster command ever exceeds this magnitude
     slew_per_s: float = 3.0  # largest change of any thruster command per second
     range_deadband_m: float = 0.03
     coast_surge_limit: float = 0.0  # forward surge while coasting is at most this (backing off is not limited)
     coast_surge_after_s: float = 0.25  # ... once the track has gone this long without a measurement
+    blob_surge_limit: float = 0.0  # ... but this while an end-on blob measures the range (coarsely)
     lost_decay_s: float = 1.0  # after the target is lost, the last command reaches zero within this time
     search: bool = True
     search_yaw: float = 0.25  # largest yaw command while searching
@@ -106,6 +108,7 @@ class Target:
     bearing_deg: float = math.nan
     z_m: float = math.nan
     since_update_s: float = 0.0  # seconds since the tracker last accepted a measurement
+    blob: bool = False  # this step's estimate was corrected by an end-on blob (bearing, elevation, coarse range)
 
 
 @dataclass(frozen=True, slots=True)
@@ -296,14 +299,17 @@ def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig)
         assert t is not None
         # yaw: heading set-point = heading + ψ, error = ψ; derivative on the compass heading
         ys, yaw = pid_step(c.yaw, state.yaw, t.bearing_deg, inputs.heading_deg, integrate_dt, wrap=True)
-        # surge: range error, with a small dead band; no derivative on a noisy monocular range
+        # surge: range error, with a small dead band; the derivative on the tracker's filtered range
         err_r = t.range_m - c.desired_range_m
         err_r = 0.0 if abs(err_r) < c.range_deadband_m else err_r
-        ss, surge = pid_step(c.surge, state.surge, err_r, t.range_m, integrate_dt)
+        # derivative on measurement: the error grows with the range, so the "measurement" handed to the PID
+        # (whose D term is −kd·dm/dt, for errors that fall as m rises) is −ρ: D = +kd·dρ/dt, the fish's
+        # recession met by surge
+        ss, surge = pid_step(c.surge, state.surge, err_r, -t.range_m, integrate_dt)
         if t.status == "coasting" and t.since_update_s > c.coast_surge_after_s:
             # no fresh measurement: the predicted range may be running the wrong way (a fish turned end-on
             # towards the vehicle looks like one swimming away): do not charge at a prediction
-            surge = min(surge, c.coast_surge_limit)
+            surge = min(surge, c.blob_surge_limit if t.blob else c.coast_surge_limit)
         # heave: depth set-point = depth + Z, error = Z; derivative on the depth gauge
         hs, heave = pid_step(c.heave, state.heave, t.z_m, inputs.depth_m, integrate_dt)
         port, stbd, vert = mix(surge, yaw, heave, c.max_thrust)

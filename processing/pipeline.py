@@ -55,7 +55,9 @@ def _nan(x: float | None) -> float:
 def target_of(track: tracker.TrackOutput) -> controller.Target:
     """The tracker's output as the controller's target (the tracker says None where it has no estimate)."""
     since = track.time_since_update_s if track.time_since_update_s is not None else 0.0
-    return controller.Target(track.status, _nan(track.range_m), _nan(track.bearing_deg), _nan(track.z_m), since)
+    return controller.Target(
+        track.status, _nan(track.range_m), _nan(track.bearing_deg), _nan(track.z_m), since, track.blob_update
+    )
 
 
 def step(

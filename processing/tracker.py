@@ -199,9 +199,10 @@ class TrackerConfig:
     blob_gate_chi2: float = 11.345
     """Gate on a blob's squared Mahalanobis distance (χ², 3 degrees of freedom; 11.345: 99 %)."""
 
-    blob_hold_s: float = 6.0
-    """A track kept by blobs alone is dropped this long after its last full measurement, s: its range is
-    a prediction, and the longer it runs the less it is worth."""
+    blob_hold_s: float = 15.0
+    """A track kept by blobs alone is dropped this long after its last full measurement, s: the blob's
+    range is coarse (±30 %), and a fish can stay end-on for long. Closed loop, held on seeds 0–9 / 10–19:
+    6 s 85.8 / 91.7 %, 10 s 89.8 / 93.9 %, 15 s 92.7 / 93.8 % (docs/control.md)."""
 
     min_range_sd_m: float = 0.005
     """Floor added (in quadrature, to the diagonal) to a measurement's range variance, m: keeps the

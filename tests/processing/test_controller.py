@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -168,6 +169,12 @@ def test_coasting_does_not_charge_at_a_predicted_range() -> None:
     assert near[-1].surge_cmd < 0  # too close: backing off is still allowed
     slow = C.ControllerConfig(coast_surge_limit=0.2)
     assert run([C.Target("coasting", 1.8, 0.0, 0.0, 1.0)] * 10, slow)[-1].surge_cmd == pytest.approx(0.2)
+    # a track an end-on blob measures (coarsely) has its own limit
+    blob = C.Target("coasting", 1.8, 0.0, 0.0, 1.0, blob=True)
+    assert run([blob] * 10)[-1].surge_cmd <= CFG.blob_surge_limit + 1e-12
+    eager = C.ControllerConfig(blob_surge_limit=0.3)
+    assert run([blob] * 10, eager)[-1].surge_cmd == pytest.approx(0.3)
+    assert run([C.Target("coasting", 1.8, 0.0, 0.0, 1.0)] * 10, eager)[-1].surge_cmd <= CFG.coast_surge_limit + 1e-12
 
 
 def test_triangle_wave() -> None:
@@ -238,3 +245,16 @@ def test_closed_loop_on_the_simulated_vehicle_with_perfect_tracking() -> None:
         ranges.append(abs(rel["range_m"] - CFG.desired_range_m))
     assert sum(b <= 5 for b in bearings) / len(bearings) >= 0.9
     assert sum(r <= 0.15 for r in ranges) / len(ranges) >= 0.8
+
+
+def test_surge_derivative_meets_a_receding_fish() -> None:
+    """With kd on the surge, a fish moving away (range rising) gets more surge than one held at the same
+    range, and one approaching gets less: the derivative damps the range, it does not fight it."""
+    cfg = dataclasses.replace(CFG, surge=dataclasses.replace(CFG.surge, kd=0.5, ki=0.0),
+                              slew_per_s=100.0)  # fmt: skip
+    r0 = CFG.desired_range_m + 0.2
+    still = run([tracking(r=r0)] * 20, cfg)[-1].surge_cmd
+    away = run([tracking(r=r0 - 0.01 * (19 - k)) for k in range(20)], cfg)[-1].surge_cmd
+    towards = run([tracking(r=r0 + 0.01 * (19 - k)) for k in range(20)], cfg)[-1].surge_cmd
+    assert towards < still < away
+    assert away - still == pytest.approx(0.5 * 0.01 * 20, rel=0.1)  # kd × dρ/dt (0.2 m/s at 20 Hz)
