@@ -269,7 +269,11 @@ def swim(
     times: list[int] = []
     headings: list[float] = []
     cstate = ctl.initial_state()
-    ccfg = ctl.ControllerConfig(desired_range_m=1.0)  # the fish at 1 m, whatever the controller's tuning
+    # the fish at 1 m, and the surge of the swims the figures were first taken on, whatever the controller's
+    # tuning: the swims measure the estimator and the tracker, and must not change with the follower
+    ccfg = ctl.ControllerConfig(
+        desired_range_m=1.0, surge=ctl.PidGains(kp=0.9, ki=0.08, kd=0.0, i_limit=0.2, out_limit=0.8)
+    )
     for k in range(int(duration_s * rate_hz)):
         t_ns = k * round(1e9 / rate_hz)
         truth = relative_truth(world)

@@ -345,6 +345,13 @@ class PositionConfig:
     1.0 calls every sixth broadside fish turned, inflating its covariance (1000 fish frames within ±20°:
     height within 1σ 76.5 % at 1.0, 75.5 % at 1.645)."""
     tail_offset_m: float = 0.12
+    tail_near_frac: float = 0.64
+    """Expected tail-depth offset among the fish found, as a fraction β of ``tail_offset_m``·sin α̂ (α̂ from
+    the image proportions): D_t += β·tail_offset_m·sin α̂. A fish turned with its tail away shows a
+    smaller, fainter band and is found less often than one turned tail-near, so the found ones read
+    closer: on ten seeded 120 s follower dives (17,000 measured frames, each dive's broadside error
+    taken out) range was 2.5 % short at α̂ 10–20°, 4.7 % at 30–40°, 6 % at 50–70°; least squares gives
+    β = 0.64. 0: the paper's unbiased δ_t."""
     """Distance along the body from the centre point to the tail band, m (0.34 of a 35 cm bass): the
     tail's depth differs from the centre's by this × sin(aspect)."""
     gate_sigmas: float = 3.0
@@ -436,6 +443,7 @@ _MAY_BE_ZERO = {
     ("PositionConfig", "sigma_u_frac"),
     ("PositionConfig", "sigma_lt_frac"),
     ("PositionConfig", "sigma_lb_frac"),
+    ("PositionConfig", "tail_near_frac"),
 }
 _MAY_BE_NEGATIVE = {
     ("GaborConfig", "carrier_deg"),

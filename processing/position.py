@@ -190,7 +190,9 @@ def measurement_variances(
     var_lb = (pc.sigma_lb_px * max(lb_gain, 1.0)) ** 2 + (pc.sigma_lb_frac * l_b) ** 2
     var_big_lt = fish.tail_len_var_cm2 * 1e-4
     var_big_lb = fish.body_width_var_cm2 * 1e-4
-    var_delta = (pc.tail_offset_m * math.sin(math.radians(aspect))) ** 2
+    # δ_t = ±tail_offset·sin α with mean β·tail_offset·sin α̂ among the fish found (tail_near_frac, applied
+    # to D_t in estimate_position): what is left of the sign's spread is the variance (1 − β²)
+    var_delta = (pc.tail_offset_m * math.sin(math.radians(aspect))) ** 2 * (1.0 - min(pc.tail_near_frac, 1.0) ** 2)
     return (var_u, var_v, var_lt, var_lb, var_big_lt, var_big_lb, var_delta)
 
 
@@ -235,7 +237,12 @@ def estimate_position(
     fish = config.fish
     c = measurement_variances(l_t, l_b, body_len_px, camera, config, lb_gain)
     f = camera.fy
-    d_t = depth_from_size(f, fish.tail_len_m, l_t)
+    # the turned fish's tail band is nearer than its centre more often than not, among the fish found
+    # (PositionConfig.tail_near_frac): E[δ_t] = β·tail_offset_m·sin α̂, α̂ from the image proportions
+    shift = config.position.tail_near_frac * config.position.tail_offset_m * math.sin(
+        math.radians(aspect_from_proportions_deg(l_t, body_len_px, config))
+    )
+    d_t = depth_from_size(f, fish.tail_len_m, l_t) + shift  # eq. 10, plus the expected offset δ_t
     d_b = depth_from_size(f, fish.body_width_m, l_b)
     var_t = depth_variance(f, fish.tail_len_m, c[4], l_t, c[2]) + c[6]
     var_b = depth_variance(f, fish.body_width_m, c[5], l_b, c[3])
@@ -248,7 +255,7 @@ def estimate_position(
         )
     d_k, var_k, gain = fuse_depths(d_t, var_t, d_b, var_b)
     forward, right, down, rho, psi, z = pinhole_position(u, v, d_k, camera)
-    x = np.array([u, v, l_t, l_b, fish.tail_len_m, fish.body_width_m, 0.0])
+    x = np.array([u, v, l_t, l_b, fish.tail_len_m, fish.body_width_m, shift])
     cov = propagate_diagonal(jacobian(x, camera, gain), np.array(c))
     return PositionEstimate(
         d_tail_m=d_t,

@@ -786,6 +786,8 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
                 x, P = _freeze(new[0]), _freeze(new[1])
                 blob_used = True
                 last_blob_ns = t_now
+                if cfg.measurement_sd_floor:  # a blob's errors persist too (head or tail half, its height)
+                    meas_var = (float(blob.range_sd_m) ** 2, float(blob.bearing_sd_deg) ** 2, 0.0)
             else:
                 gated = True
                 n_gated += 1

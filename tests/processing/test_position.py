@@ -136,7 +136,10 @@ def test_measurement_covariance_terms() -> None:
     assert c[0, 0] == pytest.approx(pc.sigma_u_px**2 + (pc.sigma_u_frac * 200) ** 2 + persp**2)
     assert c[3, 3] == pytest.approx((2.0 * pc.sigma_lb_px) ** 2 + (pc.sigma_lb_frac * 4.0) ** 2)
     assert c[4, 4] == pytest.approx(0.5e-4) and c[5, 5] == pytest.approx(0.05e-4)
-    assert c[6, 6] == pytest.approx((pc.tail_offset_m * math.sin(math.radians(pc.aspect_sd_deg))) ** 2)
+    # δ_t's spread about its mean (tail_near_frac β): (tail_offset·sin α)²·(1 − β²)
+    assert c[6, 6] == pytest.approx(
+        (pc.tail_offset_m * math.sin(math.radians(pc.aspect_sd_deg))) ** 2 * (1 - pc.tail_near_frac**2)
+    )
 
 
 def test_aspect_from_proportions() -> None:
@@ -162,7 +165,9 @@ def test_turned_fish_gets_the_aspect_terms_of_its_aspect() -> None:
     assert alpha > 50.0
     persp = line**2 * math.tan(math.radians(alpha)) / (4 * CAM.fx)
     assert c_turned[0, 0] == pytest.approx(pc.sigma_u_px**2 + (pc.sigma_u_frac * line) ** 2 + persp**2)
-    assert c_turned[6, 6] == pytest.approx((pc.tail_offset_m * math.sin(math.radians(alpha))) ** 2)
+    assert c_turned[6, 6] == pytest.approx(
+        (pc.tail_offset_m * math.sin(math.radians(alpha))) ** 2 * (1 - pc.tail_near_frac**2)
+    )
     # switched off: the fixed prior spread, whatever the proportions
     off = dataclasses.replace(CFG, position=dataclasses.replace(pc, aspect_from_image=False))
     assert position.effective_aspect_deg(60.0, line, off) == pc.aspect_sd_deg
@@ -176,3 +181,24 @@ def test_diagonal_propagation_equals_the_full_product() -> None:
         np.testing.assert_allclose(position.propagate_diagonal(jac, c), position.propagate(jac, np.diag(c)), rtol=1e-12, atol=1e-15)
     c = position.measurement_variances(50.0, 4.0, 200.0, CAM, CFG, lb_gain=2.0)
     np.testing.assert_array_equal(np.diag(c), position.measurement_covariance(50.0, 4.0, 200.0, CAM, CFG, lb_gain=2.0))
+
+
+def test_a_turned_fish_tail_depth_carries_the_expected_offset() -> None:
+    """D_t = f·L_t/l_t + β·tail_offset·sin α̂ (α̂ from the proportions); β = 0 is eq. 10 alone, and a
+    fish of nominal proportions (α̂ = 0) is not shifted."""
+    fish, pc = CFG.fish, CFG.position
+    l_t = CAM.fy * fish.tail_len_m / 1.2
+    nominal_len = CAM.fy * fish.body_line_len_m / 1.2
+    for body_len, expect_shift in ((nominal_len, False), (0.5 * nominal_len, True)):
+        alpha = position.aspect_from_proportions_deg(l_t, body_len, CFG)
+        l_b = CAM.fy * fish.body_width_m / 1.2
+        est = position.estimate_position(320.0, 240.0, l_t, l_b, body_len, CAM, CFG)
+        plain = position.estimate_position(
+            320.0, 240.0, l_t, l_b, body_len, CAM,
+            dataclasses.replace(CFG, position=dataclasses.replace(pc, tail_near_frac=0.0)),
+        )  # fmt: skip
+        assert not isinstance(est, Rejection) and not isinstance(plain, Rejection)
+        assert plain.d_tail_m == pytest.approx(1.2)
+        shift = pc.tail_near_frac * pc.tail_offset_m * math.sin(math.radians(alpha))
+        assert est.d_tail_m == pytest.approx(1.2 + shift)
+        assert (shift > 0.01) is expect_shift
