@@ -168,11 +168,11 @@ class Trace:
     """Centre points of eq. 9 (level ℓ): ``tail_u0``, ``tail_v0``, ``body_u0``, ``body_v0``."""
 
 
-def _reject(rej: segment.Rejection, mask: np.ndarray | None = None, plan: EstimatorPlan | None = None) -> Observation:
-    """The rejection as an observation; with the level-ℓ ``mask`` (stages 4–6), with the end-on
-    fallback's :class:`~processing.observation.Blob` where the mask holds one."""
+def _reject(rej: segment.Rejection, plan: EstimatorPlan, mask: np.ndarray | None) -> Observation:
+    """The rejection as an observation; with the level-ℓ ``mask`` (stages 4–6, end-on fallback asked
+    for), with its :class:`~processing.observation.Blob` where the mask holds one."""
     obs = Observation.not_found(rej.stage, rej.reason)
-    if mask is None or plan is None:
+    if mask is None:
         return obs
     fish = plan.config.fish
     span = (fish.range_min_m, fish.range_max_m)
@@ -204,11 +204,12 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob
         if trace is not None and tr is not None:
             trace.append(tr)
         return Observation.not_found("threshold", "no pixel of the Gabor response above the threshold")
+    blob_mask = mask if blob else None  # where stages 4–6 reject, the end-on fallback looks here
     seg = segment.segment(mask, plan.prior, cfg.segment, response)
     if isinstance(seg, segment.Rejection):
         if trace is not None and tr is not None:
             trace.append(tr)
-        return _reject(seg, mask if blob else None, plan)
+        return _reject(seg, plan, blob_mask)
     rows, cols, smask = seg.rows, seg.cols, seg.mask
     # stage 5 — features
     feats = feat.extract_features(grey, smask, level, rows, cols, cfg, plan.width_table)
@@ -239,7 +240,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob
             )
         )
     if isinstance(feats, segment.Rejection):
-        return _reject(feats, mask if blob else None, plan)
+        return _reject(feats, plan, blob_mask)
     # stage 6 — position
     body_len = math.hypot(feats.body_rear[0] - feats.body_front[0], feats.body_rear[1] - feats.body_front[1])
     pos = estimate_position(
@@ -247,7 +248,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob
         feats.l_body_gain,
     )
     if isinstance(pos, segment.Rejection):
-        return _reject(pos, mask if blob else None, plan)
+        return _reject(pos, plan, blob_mask)
     s = 1 << level
     x_mid = 0.5 * (cols.interval[0] + cols.interval[1])  # the kept rows, as image rows at the fish's middle
     return Observation(

@@ -668,12 +668,20 @@ def _update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple
     y = z - _dot(_H, x)  # y = z − H x
     S = _dot(_dot(_H, P), _H_T) + R  # S = H P Hᵀ + R
     try:
-        K = _dot(_dot(P, _H_T), np.linalg.inv(S))  # K = P Hᵀ S⁻¹
+        S_inv = np.linalg.inv(S)
     except np.linalg.LinAlgError:  # filterpy's fallback (never taken here: the gate's solve failed first)
-        K = _dot(_dot(P, _H_T), 1.0 / S)
+        S_inv = 1.0 / S
+    return _joseph(x, P, y, _H, R, _dot(P, _H_T), S_inv)
+
+
+def _joseph(
+    x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R: np.ndarray, PHt: np.ndarray, S_inv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The update from the innovation y, with P Hᵀ and S⁻¹ already at hand (filterpy's order):
+    K = P Hᵀ S⁻¹, x = x⁻ + K y, P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (the Joseph form)."""
+    K = _dot(PHt, S_inv)  # K = P Hᵀ S⁻¹
     x_upd = x + _dot(K, y)  # x = x⁻ + K y
-    I_KH = _I6 - _dot(K, _H)  # I − K H
-    # P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ   (the Joseph form)
+    I_KH = _I6 - _dot(K, H)  # I − K H
     P_upd = _dot(_dot(I_KH, P), I_KH.T) + _dot(_dot(K, R), K.T)
     return x_upd, P_upd
 
@@ -777,8 +785,8 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
 
     # 4. No measurement: an end-on blob may still correct a confirmed track's bearing and elevation.
     blob_used = False
-    blob = inputs.observation.blob if inputs.observation is not None and not accepted else None
-    if blob is not None and confirmed and cfg.blob_updates and meas is None:
+    blob = inputs.observation.blob if inputs.observation is not None and meas is None else None
+    if blob is not None and confirmed and cfg.blob_updates:
         upd = _blob_update(x, P, blob, cfg)
         if upd is not None:
             d2, new = upd
@@ -872,10 +880,7 @@ def _blob_update(
         return None
     if d2 > cfg.blob_gate_chi2:
         return d2, None
-    K = PHt @ Si  # K = P⁻ Hᵀ S⁻¹
-    x_new = x + K @ y
-    ikh = np.eye(6) - K @ H
-    P_new = ikh @ P @ ikh.T + K @ R @ K.T  # Joseph form, as the full update
+    x_new, P_new = _joseph(x, P, y, H, R, PHt, Si)  # as the full update
     P_new = 0.5 * (P_new + P_new.T)
     if not _finite(x_new, P_new):
         return None

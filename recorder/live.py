@@ -21,7 +21,7 @@ import math
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -113,22 +113,10 @@ def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
 
 
 def _blob_json(b: Any | None) -> dict[str, float | None] | None:
+    """``Observation.blob`` as JSON: every field of :class:`processing.observation.Blob` (all floats)."""
     if b is None:
         return None
-    f = _finite_or_none
-    return {
-        "u_px": f(b.u_px),
-        "v_px": f(b.v_px),
-        "width_px": f(b.width_px),
-        "height_px": f(b.height_px),
-        "area_px": f(b.area_px),
-        "bearing_deg": f(b.bearing_deg),
-        "elevation": f(b.elevation),
-        "bearing_sd_deg": f(b.bearing_sd_deg),
-        "elevation_sd": f(b.elevation_sd),
-        "range_m": f(b.range_m),
-        "range_sd_m": f(b.range_sd_m),
-    }
+    return {f.name: _finite_or_none(getattr(b, f.name)) for f in fields(b)}
 
 
 def output_messages(
