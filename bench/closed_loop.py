@@ -75,6 +75,8 @@ class DiveResult:
     found: int
     held: int = 0
     broadside: int = 0
+    range_ok_est: int = 0  # |ρ̂ − ρ*| ≤ 0.15 m on the tracker's own range: the loop's part of the band
+    tail_dev: float = 0.0  # the fish's tail size against the estimator's prior, relative
 
 
 def dive(seed: int, seconds: float, which: str, config_path: str | None = None) -> DiveResult:
@@ -88,6 +90,8 @@ def dive(seed: int, seconds: float, which: str, config_path: str | None = None) 
     renderer = Renderer(NOMINAL_PRO_CAMERA, seed=seed)
     state = pipeline.initial_state(cfg)
     r = DiveResult(seed, which, 0, 0, 0, 0, 0, 0.0, ctl.max_thrust, 0, 0, 0)
+    # the range from feature scaling reads short by the fish's size over the prior's (seed 000, eq. 10)
+    r.tail_dev = world.fish.tail_len_m / cfg.estimator.fish.tail_len_m - 1.0
     lost_since: int | None = None
     was_tracked = False
     for k in range(int(seconds * FPS)):
@@ -120,6 +124,7 @@ def dive(seed: int, seconds: float, which: str, config_path: str | None = None) 
                 r.tracked += 1
                 r.bearing_ok += int(abs(truth["relative"]["bearing_deg"]) <= 5.0)
                 r.range_ok += int(abs(truth["relative"]["range_m"] - ctl.desired_range_m) <= 0.15)
+                r.range_ok_est += int(out.track.range_m is not None and abs(out.track.range_m - ctl.desired_range_m) <= 0.15)
         # after a loss, within lost_decay_s the thrust must be zero or searching
         visible = out.track.status in ("tracking", "coasting")
         if was_tracked and not visible:
@@ -146,12 +151,13 @@ def report(results: list[DiveResult], which: str) -> None:
     tracked = sum(r.tracked for r in rs)
     print(f"\n-- {which} controller, {len(rs)} dives, {frames / FPS:.0f} s --")
     print(f"{'seed':>5} {'in view':>8} {'<=60deg':>8} {'measured':>9} {'held':>7} {'|psi|<=5':>9} "
-          f"{'|rho-rho*|<=.15':>16} {'losses':>7}")  # fmt: skip
+          f"{'|rho-rho*|<=.15':>16} {'losses':>7} {'fish size':>10} {'est. band':>10}")  # fmt: skip
     for r in rs:
         iv = max(1, r.in_view)
         print(f"{r.seed:>5} {100 * r.in_view / r.frames:7.1f}% {100 * r.broadside / iv:7.1f}% {100 * r.tracked / iv:8.1f}% "
               f"{100 * r.held / iv:6.1f}% {100 * r.bearing_ok / max(1, r.tracked):8.1f}% "
-              f"{100 * r.range_ok / max(1, r.tracked):15.1f}% {r.losses:>7}")  # fmt: skip
+              f"{100 * r.range_ok / max(1, r.tracked):15.1f}% {r.losses:>7} {100 * r.tail_dev:+9.1f}% "
+              f"{100 * r.range_ok_est / max(1, r.tracked):9.1f}%")  # fmt: skip
     held = sum(r.held for r in rs)
     broadside = sum(r.broadside for r in rs)
     print(f"in view and tracked (measured this frame): {100 * tracked / frames:.1f} % of the time; "
@@ -159,7 +165,9 @@ def report(results: list[DiveResult], which: str) -> None:
     print(f"fish in view {100 * in_view / frames:.1f} % of the time, within 60 deg of broadside {100 * broadside / frames:.1f} %; "
           f"of the in-view time: measured {100 * tracked / max(1, in_view):.1f} %, held {100 * held / max(1, in_view):.1f} %")  # fmt: skip
     print(f"|psi| <= 5 deg: {100 * sum(r.bearing_ok for r in rs) / max(1, tracked):.1f} % of tracked time (target >= 90 %)")
-    print(f"|rho - rho*| <= 0.15 m: {100 * sum(r.range_ok for r in rs) / max(1, tracked):.1f} % (target >= 80 %)")
+    print(f"|rho - rho*| <= 0.15 m: {100 * sum(r.range_ok for r in rs) / max(1, tracked):.1f} % (target >= 80 %); "
+          f"on the tracker's own range {100 * sum(r.range_ok_est for r in rs) / max(1, tracked):.1f} % (the loop's part; "
+          f"'fish size': the fish's tail against the estimator's prior, which the range reads short by)")  # fmt: skip
     print(f"largest thrust {max(r.max_thrust for r in rs):.3f} (limit {rs[0].thrust_limit:.3f}); "
           f"losses {sum(r.losses for r in rs)}, frames not stopped/searching after the hold: "
           f"{sum(r.loss_violations for r in rs)}")  # fmt: skip

@@ -49,11 +49,14 @@ def find_blob(
     width = float(stats[i + 1, cv2.CC_STAT_WIDTH] * s)
     height = float(stats[i + 1, cv2.CC_STAT_HEIGHT] * s)
     xn = (u - camera.cx) / camera.fx
-    sd_u = math.hypot(cfg.sd_floor_px, cfg.sd_extent_frac * width)
-    sd_v = math.hypot(cfg.sd_floor_px, cfg.sd_extent_frac * height)
-    rng = camera.fy * cfg.height_m / height * math.sqrt(1.0 + xn * xn)  # forward = f_y·H/h; ρ = forward·√(1 + x_n²)
+    forward = camera.fy * cfg.height_m / height  # forward = f_y·H/h
+    rng = forward * math.sqrt(1.0 + xn * xn)  # ρ = forward·√(1 + x_n²)
     if not range_span_m[0] <= rng <= range_span_m[1]:  # outside the estimator's working range: not this fish
         return None
+    # σ_u² = σ_0² + (k·w)² + (f_x·σ_lat/forward)²: centroid, extent, and the centre's offset across the line
+    # of sight (the region may be the fish's near end alone)
+    sd_u = math.sqrt(cfg.sd_floor_px**2 + (cfg.sd_extent_frac * width) ** 2 + (camera.fx * cfg.lateral_sd_m / forward) ** 2)
+    sd_v = math.hypot(cfg.sd_floor_px, cfg.sd_extent_frac * height)
     return Blob(
         u_px=u,
         v_px=v,

@@ -298,6 +298,13 @@ class BlobConfig:
     """Further standard deviation per pixel of the region's extent (its width for u, its height for v):
     the region may be the fish's head half or its tail half (simulated end-on fish: centroid within
     ±0.5 of the width of the fish's centre)."""
+    lateral_sd_m: float = 0.025
+    """Further standard deviation of where the fish's centre lies across the line of sight, m, at the
+    region's range: the region of an end-on fish may be its near end alone, and that end lies off the
+    centre by up to half the fish's length times the sine of its small angle off end-on. Ten seeded 60 s
+    swims (bench/estimator_accuracy.py), 2,655 blobs: lateral error of the centroid median 1.8 cm, 68th
+    percentile 2.4 cm, 95th 4.4 cm; with the pixel terms alone, 77 % of the bearing errors were within
+    2σ (a heavy tail of narrow regions off the fish's centre), with 0.025 m 97 %."""
     height_m: float = 0.115
     """Height of the region a fish leaves in the mask, m: its range is f_y·height_m/h_px (h_px the
     region's height). The fish's height does not change as it turns about its vertical axis, unlike its
@@ -391,6 +398,7 @@ DEFAULT_TRACKER = TrackerConfig(
     measurement_sd_floor=True,
     aspect_bias_deg=22.0,
     body_line_len_m=FishModel().body_line_len_m,
+    replace_hits=3,
 )
 """The tracker as rovlog runs it (``TrackerConfig()`` alone is the plain constant-velocity filter):
 
@@ -409,7 +417,13 @@ DEFAULT_TRACKER = TrackerConfig(
   frame tells (:mod:`processing.tracker`, "Aspect"), is reported as a systematic term. Ten seeded 60 s
   swims: bearing within 1σ/2σ 41/89 % → 66/97 % (61/96 at 20°, 71/99 at 24°; a fish turning evenly
   through 0–70° has the RMS bias of 25°). ``body_line_len_m`` is the estimator's fish model's: keep the
-  two equal when changing the fish.
+  two equal when changing the fish;
+* ``replace_hits = 3`` — three measurements in a row that the confirmed track's gate rejects, but that
+  agree with one another, replace the track (:mod:`processing.tracker`, "Replacement"). A track pulled
+  off its fish by coarse blob ranges (reading long while the fish came at the camera) had gated the fish
+  until it was dropped, and the fish was gone. Closed loop (bench/closed_loop.py, with the blob's lateral
+  σ): seeds 0–9 held 93.5 → 93.8 %, band 86.0 → 86.3 %, losses 18 → 14; seeds 10–19 held 82.0 → 92.3 %,
+  losses 13 → 10.
 """
 
 

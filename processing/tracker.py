@@ -80,6 +80,16 @@ tell a fish from weed).
 A measurement whose innovation has a squared Mahalanobis distance d² = yᵀS⁻¹y above ``gate_chi2``
 (χ², 3 dof) is not applied to a confirmed track: ``gated`` is set and ``n_gated`` counts it.
 
+Replacement
+-----------
+A gate protects a confirmed track from a stray measurement, but a track that has drifted off its fish
+(coasting through a turn, or pulled by coarse blob ranges) then rejects the fish itself, frame after
+frame, until it is dropped. With ``replace_hits`` = N ≥ 2 the measurements it gates grow a candidate
+filter beside it (started as a new track would be, each further one gated against the candidate and at
+most ``init_max_gap_s`` after the last); the N-th consistent one replaces the track by the candidate
+(``replaced``; status ``tracking``; ``n_replaced`` counts them). A measurement the track accepts
+discards the candidate. The candidate is ego-rotated with the track.
+
 Time: dt ≤ 0 (a repeated or backwards timestamp) is treated as 0 — no prediction; the filter's time never
 goes backwards, and such a measurement is applied at the filter's current time.
 
@@ -103,6 +113,7 @@ from filterpy.common import Q_continuous_white_noise
 from processing.observation import Blob, Observation
 
 __all__ = (
+    "Candidate",
     "TrackStatus",
     "TrackerConfig",
     "TrackState",
@@ -204,6 +215,12 @@ class TrackerConfig:
     range is coarse (±30 %), and a fish can stay end-on for long. Closed loop, held on seeds 0–9 / 10–19:
     6 s 85.8 / 91.7 %, 10 s 89.8 / 93.9 %, 15 s 92.7 / 93.8 % (docs/control.md)."""
 
+    replace_hits: int = 0
+    """Track replacement (module docstring, "Replacement"): a confirmed track whose gate rejects this many
+    full measurements in a row that agree with one another is replaced by a filter started from them
+    (the first starts a candidate filter, each further one must pass its gate within ``init_max_gap_s``
+    of the last). 0: off — a confirmed track then coasts on until it is dropped, whatever it gates."""
+
     min_range_sd_m: float = 0.005
     """Floor added (in quadrature, to the diagonal) to a measurement's range variance, m: keeps the
     measurement covariance positive definite whatever the estimator reports."""
@@ -257,6 +274,8 @@ class TrackerConfig:
         for name in non_negative:
             if getattr(self, name) < 0.0:
                 raise ValueError(f"TrackerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.replace_hits < 0 or self.replace_hits == 1:
+            raise ValueError(f"TrackerConfig.replace_hits must be 0 (off) or >= 2, got {self.replace_hits!r}")
         if self.max_range_m <= self.min_range_m:
             raise ValueError(
                 f"TrackerConfig.max_range_m ({self.max_range_m!r}) must be > min_range_m ({self.min_range_m!r})"
@@ -426,10 +445,25 @@ class TrackState:
     """Variances of (range, bearing, Z) of the last accepted measurement (``measurement_sd_floor``)."""
     last_blob_ns: int | None = None
     """Time of the last blob (end-on fallback) applied to the confirmed track."""
+    candidate: Candidate | None = None
+    """The filter started from measurements a confirmed track's gate rejected (``replace_hits``)."""
+    n_replaced: int = 0
+    """Confirmed tracks replaced by a candidate so far."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "x", _frozen_array(self.x, (6,)))
         object.__setattr__(self, "P", _frozen_array(self.P, (6, 6)))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Candidate:
+    """A filter grown beside a confirmed track from the measurements its gate rejected: mean ``x`` (6,)
+    and covariance ``P`` (6×6) at ``t_ns``, the time of its last measurement; ``hits`` measurements."""
+
+    x: np.ndarray
+    P: np.ndarray
+    t_ns: int
+    hits: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -479,6 +513,9 @@ class TrackOutput:
     blob_update: bool = False
     """This frame's end-on blob (bearing and elevation only) was applied; ``status`` is then ``coasting``
     (the range is still a prediction)."""
+    replaced: bool = False
+    """This frame's measurement completed a candidate that replaced the confirmed track (``replace_hits``):
+    the estimate jumps to the candidate's."""
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain ``str``/``int``/``float``/``bool``/None values; a non-finite float becomes None."""
@@ -514,7 +551,10 @@ def ego_rotate(state: TrackState, yaw_change_deg: float) -> TrackState:
             (0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
         )
     )
-    return replace(state, x=_freeze(T @ state.x), P=_freeze(T @ state.P @ T.T))
+    cand = state.candidate
+    if cand is not None:
+        cand = Candidate(_freeze(T @ cand.x), _freeze(T @ cand.P @ T.T), cand.t_ns, cand.hits)
+    return replace(state, x=_freeze(T @ state.x), P=_freeze(T @ state.P @ T.T), candidate=cand)
 
 
 def initial_state(config: TrackerConfig | None = None) -> TrackState:
@@ -715,6 +755,9 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     n_tracks, n_gated, n_drops = state.n_tracks, state.n_gated, state.n_drops
     meas_var = state.meas_var
     last_blob_ns = state.last_blob_ns if confirmed else None
+    candidate = state.candidate
+    n_replaced = state.n_replaced
+    replaced = False
 
     # 1. Drop a stale filter (before predicting: no need to propagate over a long gap). A confirmed
     #    track kept by blobs lives drop_after_s past its last blob, and blob_hold_s past its last full
@@ -729,7 +772,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         if stale:
             if confirmed:
                 n_drops += 1
-            hits, confirmed, last_blob_ns = 0, False, None
+            hits, confirmed, last_blob_ns, candidate = 0, False, None, None
 
     # 2. Predict with filterpy's functional Kalman equations (pure: arrays in, arrays out):
     #    x⁻ = F x,  P⁻ = F P Fᵀ + Q.
@@ -770,12 +813,20 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
             elif confirmed:
                 gated = True
                 n_gated += 1
+                if cfg.replace_hits:
+                    candidate = _grow_candidate(candidate, z, R, t_now, cfg)
+                    if candidate.hits >= cfg.replace_hits:  # they agree with each other, not with the track
+                        x, P, hits = candidate.x, candidate.P, candidate.hits
+                        candidate, accepted, replaced = None, True, True
+                        n_replaced += 1
             else:
                 start_new = True  # the tentative filter was inconsistent: restart it from here
         if start_new:
             x, P = map(_freeze, _initial_filter(z, R, cfg))
             hits, confirmed, accepted = 1, False, True
         if accepted:
+            if not replaced:
+                candidate = None  # the track took this measurement: what its gate rejected was an outlier
             last_update_ns = t_now
             if cfg.measurement_sd_floor:
                 meas_var = polar_var
@@ -820,6 +871,8 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         n_drops=n_drops,
         meas_var=meas_var if hits > 0 else None,
         last_blob_ns=last_blob_ns if confirmed else None,
+        candidate=candidate if confirmed else None,
+        n_replaced=n_replaced,
     )
     since = None if last_update_ns is None else (t_now - last_update_ns) / _NS_PER_S
     out = TrackOutput(
@@ -831,9 +884,35 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         n_gated=n_gated,
         time_since_update_s=since,
         blob_update=blob_used,
+        replaced=replaced,
         **(_estimate(x, P, cfg, meas_var) if confirmed else {}),
     )
     return new_state, out
+
+
+def _grow_candidate(cand: Candidate | None, z: np.ndarray, R: np.ndarray, t_ns: int, cfg: TrackerConfig) -> Candidate:
+    """The candidate after a measurement (z, R) the confirmed track gated at ``t_ns``: updated when the
+    measurement passes its gate within ``init_max_gap_s`` of its last one, else a new candidate from it."""
+    if cand is not None and (t_ns - cand.t_ns) / _NS_PER_S <= cfg.init_max_gap_s:
+        x, P = cand.x, cand.P
+        dt = (t_ns - cand.t_ns) / _NS_PER_S
+        if dt > 0.0:  # x⁻ = F x, P⁻ = F P Fᵀ + Q over the time since its last measurement
+            F, Q = _transition(dt, cfg.velocity_tau_s), _process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
+            x, P = _predict(x, P, F, Q)
+            P = 0.5 * (P + P.T)
+        y = z - x[:3]
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                d2 = float(y @ np.linalg.solve(P[:3, :3] + R, y))
+        except np.linalg.LinAlgError:
+            d2 = math.inf
+        if math.isfinite(d2) and d2 <= cfg.gate_chi2:
+            x_upd, P_upd = _update(x, P, z, R)
+            P_upd = 0.5 * (P_upd + P_upd.T)
+            if _finite(x_upd, P_upd):
+                return Candidate(_freeze(x_upd), _freeze(P_upd), t_ns, cand.hits + 1)
+    x0, P0 = _initial_filter(z, R, cfg)
+    return Candidate(_freeze(x0), _freeze(P0), t_ns, 1)
 
 
 def _blob_update(

@@ -310,6 +310,8 @@ TRACK = JsonTopic(
         "bearing_rate_dps": _num("d(bearing)/dt, degrees/s"),
         "blob_update": {"type": "boolean", "description": "An end-on blob (bearing and elevation only) "
                         "was applied this frame; the range is a prediction"},
+        "replaced": {"type": "boolean", "description": "Measurements the track's gate rejected, consistent "
+                     "with one another, replaced the track this frame (the estimate jumps)"},
     },
     ("frame_seq", "status"),
 )

@@ -94,3 +94,24 @@ def test_the_largest_region_is_the_default_labelling_s() -> None:
         i = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
         assert b is not None
         assert b.u_px == 2 * (float(cents[i][0]) + 0.5) - 0.5 and b.area_px == 4.0 * float(stats[i, cv2.CC_STAT_AREA])
+
+
+def test_bearing_sd_carries_the_centres_lateral_offset_at_the_regions_range() -> None:
+    m = _mask()
+    m[100:130, 200:210] = 1
+    b = find_blob(m, 1, CAM, CFG, SPAN)
+    b0 = find_blob(m, 1, CAM, dataclasses.replace(CFG, lateral_sd_m=0.0), SPAN)
+    assert b is not None and b0 is not None
+    xn = (b.u_px - CAM.cx) / CAM.fx
+    forward = b.range_m / math.sqrt(1 + xn * xn)
+    # σ_u² = σ_0² + (k·w)² + (f_x·σ_lat/forward)², through dψ/du = f_x/(f_x² + (u − c_x)²)
+    sd_u = math.sqrt(CFG.sd_floor_px**2 + (CFG.sd_extent_frac * b.width_px) ** 2 + (CAM.fx * CFG.lateral_sd_m / forward) ** 2)
+    assert b.bearing_sd_deg == pytest.approx(math.degrees(sd_u / (CAM.fx * (1 + xn * xn))))
+    assert b.bearing_sd_deg > b0.bearing_sd_deg
+    # the same region further away (shorter): the same lateral offset subtends less
+    far = _mask()
+    far[100:120, 200:207] = 1
+    bf = find_blob(far, 1, CAM, CFG, SPAN)
+    bf0 = find_blob(far, 1, CAM, dataclasses.replace(CFG, lateral_sd_m=0.0), SPAN)
+    assert bf is not None and bf0 is not None
+    assert bf.bearing_sd_deg**2 - bf0.bearing_sd_deg**2 < b.bearing_sd_deg**2 - b0.bearing_sd_deg**2

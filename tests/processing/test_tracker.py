@@ -134,6 +134,8 @@ def test_config_rejects_unknown_key_naming_it() -> None:
         {"drop_after_s": True},
         {"min_range_sd_m": "0.01"},
         {"max_range_m": 0.01},
+        {"replace_hits": 1},
+        {"replace_hits": -2},
     ],
 )
 def test_config_rejects_invalid_values(bad: dict[str, object]) -> None:
@@ -327,6 +329,81 @@ def test_persistent_outliers_end_in_a_drop_and_a_new_track_there() -> None:
     assert statuses[:10] == ["coasting"] * 10 and statuses[10:] == ["tracking"] * 10
     assert s.n_gated == 10 and s.n_drops == 1 and s.n_tracks == 2
     assert out.range_m == pytest.approx(1.9, abs=1e-3)
+
+
+# -- replacement --------------------------------------------------------------------------------------------
+
+REPLACE_CFG = TrackerConfig(replace_hits=3, drop_after_s=2.0)
+
+
+def test_consistent_gated_measurements_replace_the_track() -> None:
+    """The fish is at 1.6 m, the track (drifted) at 1.0 m: three gated measurements that agree with one
+    another replace the track well before it would be dropped."""
+    s, _ = steady_track(config=REPLACE_CFG)
+    outs = []
+    for k in range(40, 46):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, exact_obs(1.6, 5.0, 0.1)))
+        outs.append(out)
+    assert [o.gated for o in outs[:3]] == [True, True, True]
+    assert [o.replaced for o in outs] == [False, False, True, False, False, False]
+    assert [o.status for o in outs] == ["coasting", "coasting"] + ["tracking"] * 4
+    assert outs[2].range_m == pytest.approx(1.6, abs=1e-3) and outs[2].time_since_update_s == 0.0
+    assert s.n_replaced == 1 and s.n_tracks == 1 and s.n_drops == 0 and s.confirmed
+    assert s.candidate is None and not outs[3].gated  # the replacement takes the next one
+    assert outs[2].to_json_dict()["replaced"] is True and outs[3].to_json_dict()["replaced"] is False
+
+
+def test_without_replacement_the_track_coasts_on() -> None:
+    """Off: the same measurements are gated until the coasting track's own growing variance lets one in."""
+    s, _ = steady_track(config=dataclasses.replace(REPLACE_CFG, replace_hits=0))
+    gated = []
+    for k in range(40, 60):
+        s, out = step(s, TrackInput(k * FRAME_NS, k, exact_obs(1.6, 5.0, 0.1)))
+        gated.append(out.gated)
+        assert not out.replaced and s.candidate is None
+    assert gated[:10] == [True] * 10 and s.n_replaced == 0
+
+
+def test_an_accepted_measurement_discards_the_candidate() -> None:
+    s, _ = steady_track(config=REPLACE_CFG)
+    for k in range(40, 60):  # an outlier, then the fish again, in turn: never two outliers in a row
+        obs = exact_obs(1.6, 5.0, 0.1) if k % 2 == 0 else exact_obs(1.0, 5.0, 0.1)
+        s, out = step(s, TrackInput(k * FRAME_NS, k, obs))
+        assert not out.replaced
+        assert (s.candidate is not None) == (k % 2 == 0)
+    assert s.n_replaced == 0 and s.n_gated == 10
+
+
+def test_gated_measurements_that_disagree_do_not_replace() -> None:
+    s, _ = steady_track(config=REPLACE_CFG)
+    for k in range(40, 50):  # weed at 1.6 m and 0.5 m in turn: each restarts the candidate
+        r = 1.6 if k % 2 == 0 else 0.5
+        s, out = step(s, TrackInput(k * FRAME_NS, k, exact_obs(r, 5.0 if r > 1 else -20.0, 0.1)))
+        assert out.gated and not out.replaced
+        assert s.candidate is not None and s.candidate.hits == 1
+    assert s.n_replaced == 0
+
+
+def test_a_candidate_older_than_init_max_gap_restarts() -> None:
+    s, _ = steady_track(config=REPLACE_CFG)
+    k = 40
+    for gap in (0, 11, 22):  # 0.55 s apart: more than init_max_gap_s (0.5 s) each time
+        s, out = step(s, TrackInput((k + gap) * FRAME_NS, k + gap, exact_obs(3.0, 5.0, 0.1)))
+        assert out.gated
+        assert not out.replaced and s.candidate is not None and s.candidate.hits == 1
+
+
+def test_the_candidate_turns_with_the_vehicle() -> None:
+    from processing.tracker import ego_rotate
+
+    s, _ = steady_track(config=REPLACE_CFG)
+    s, _ = step(s, TrackInput(40 * FRAME_NS, 40, exact_obs(1.6, 0.0, 0.1)))
+    assert s.candidate is not None
+    turned = ego_rotate(s, 10.0)
+    assert turned.candidate is not None
+    f, r = turned.candidate.x[0], turned.candidate.x[1]
+    assert math.degrees(math.atan2(r, f)) == pytest.approx(-10.0, abs=1e-9)
+    assert math.hypot(f, r) == pytest.approx(1.6)
 
 
 # -- coasting -----------------------------------------------------------------------------------------------
