@@ -267,6 +267,44 @@ def search_command(
     return surge, yaw
 
 
+def _next_state(
+    s: ControllerState,
+    t_ns: int,
+    port: float,
+    starboard: float,
+    vertical: float,
+    mode: Mode,
+    pids: tuple[PidState, PidState, PidState] | None = None,
+    seen: tuple[float, float | None, float] | None = None,
+) -> ControllerState:
+    """``replace(s, t_ns=…, port=…, starboard=…, vertical=…, mode=…)``; with ``pids`` also the three axes'
+    PID states, and with ``seen`` (bearing, the fish's compass direction, range) the target seen this step
+    (``lost_since_ns`` then None). Built directly: ``dataclasses.replace`` costs twice as much, every step."""
+    yaw, surge, heave = (s.yaw, s.surge, s.heave) if pids is None else pids
+    lost_since_ns = s.lost_since_ns
+    bearing, fish_heading, range_m = s.last_bearing_deg, s.last_fish_heading_deg, s.last_range_m
+    if seen is not None:
+        lost_since_ns = None
+        bearing, fish_heading, range_m = seen
+    return ControllerState(
+        t_ns=t_ns,
+        yaw=yaw,
+        surge=surge,
+        heave=heave,
+        port=port,
+        starboard=starboard,
+        vertical=vertical,
+        mode=mode,
+        lost_since_ns=lost_since_ns,
+        lost_port=s.lost_port,
+        lost_starboard=s.lost_starboard,
+        lost_vertical=s.lost_vertical,
+        last_bearing_deg=bearing,
+        last_fish_heading_deg=fish_heading,
+        last_range_m=range_m,
+    )
+
+
 def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig) -> tuple[ControllerState, ControlOutput]:
     """One control step. Pure: the same state, inputs and config always give the same result."""
     c = config
@@ -276,18 +314,18 @@ def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig)
 
     def finish(s: ControllerState, port: float, stbd: float, vert: float, mode: Mode, yaw: float = 0.0,
                surge: float = 0.0, heave: float = 0.0, slew: bool = True,
-               changes: dict[str, Any] | None = None) -> tuple[ControllerState, ControlOutput]:  # fmt: skip
-        # ``changes``: further fields of the new state (one replace() per step: each copies the state)
+               pids: tuple[PidState, PidState, PidState] | None = None,
+               seen: tuple[float, float | None, float] | None = None) -> tuple[ControllerState, ControlOutput]:  # fmt: skip
+        # ``pids``, ``seen``: further fields of the new state (see _next_state)
         if slew:
             port, stbd, vert = (_slew(s.port, port, max_step), _slew(s.starboard, stbd, max_step),
                                 _slew(s.vertical, vert, max_step))  # fmt: skip
         port, stbd, vert = _clip(port, c.max_thrust), _clip(stbd, c.max_thrust), _clip(vert, c.max_thrust)
-        changes = changes or {}
-        ns = replace(s, t_ns=inputs.t_ns, port=port, starboard=stbd, vertical=vert, mode=mode, **changes)
+        ns = _next_state(s, inputs.t_ns, port, stbd, vert, mode, pids, seen)
         return ns, ControlOutput(inputs.frame_seq, port, stbd, vert, mode, yaw, surge, heave)
 
     if inputs.stop:  # the operator's stop: immediate, no slew, controller reset
-        return finish(replace(initial_state(), lost_since_ns=None), 0.0, 0.0, 0.0, "stopped", slew=False)
+        return finish(initial_state(), 0.0, 0.0, 0.0, "stopped", slew=False)
     if inputs.manual is not None:
         m = inputs.manual
         fresh = replace(state, yaw=PidState(), surge=PidState(), heave=PidState(), lost_since_ns=None)
@@ -314,11 +352,8 @@ def step(state: ControllerState, inputs: ControlInput, config: ControllerConfig)
         hs, heave = pid_step(c.heave, state.heave, t.z_m, inputs.depth_m, integrate_dt)
         port, stbd, vert = mix(surge, yaw, heave, c.max_thrust)
         mode: Mode = "tracking" if t.status == "tracking" else "coasting"
-        changes = {
-            "yaw": ys, "surge": ss, "heave": hs, "lost_since_ns": None, "last_bearing_deg": t.bearing_deg,
-            "last_fish_heading_deg": (inputs.heading_deg + t.bearing_deg) % 360.0, "last_range_m": t.range_m,
-        }  # fmt: skip
-        return finish(state, port, stbd, vert, mode, yaw, surge, heave, changes=changes)
+        seen = (t.bearing_deg, (inputs.heading_deg + t.bearing_deg) % 360.0, t.range_m)
+        return finish(state, port, stbd, vert, mode, yaw, surge, heave, pids=(ys, ss, hs), seen=seen)
 
     # target lost (or no telemetry to servo against): decay, then search, then stop
     s = state

@@ -66,11 +66,12 @@ def step(
     # the end-on fallback is only of use to a confirmed track (a blob never starts one): asked for only then
     want_blob = config.tracker.blob_updates and state.track.confirmed
     obs = estimate(inputs.image, camera, config.estimator, blob=want_blob) if inputs.image is not None else None
-    track_prior = state.track
+    yaw_change = 0.0
     if state.heading_deg is not None and inputs.heading_deg is not None:
         # the vehicle's own turn since the last frame, from the compass, taken out of the relative track
-        track_prior = tracker.ego_rotate(track_prior, controller.wrap_deg(inputs.heading_deg - state.heading_deg))
-    track_state, track_out = tracker.step(track_prior, tracker.TrackInput(inputs.t_ns, inputs.frame_seq, obs))
+        yaw_change = controller.wrap_deg(inputs.heading_deg - state.heading_deg)
+    track_in = tracker.TrackInput(inputs.t_ns, inputs.frame_seq, obs, yaw_change)
+    track_state, track_out = tracker.step(state.track, track_in)
     control_in = controller.ControlInput(
         t_ns=inputs.t_ns,
         frame_seq=inputs.frame_seq,

@@ -440,6 +440,9 @@ class TrackInput:
     t_ns: int
     frame_seq: int
     observation: Observation | None = None
+    yaw_change_deg: float = 0.0
+    """The vehicle's turn since the previous frame (compass heading change, degrees, positive clockwise
+    from above): the step first takes it out of the track, as :func:`ego_rotate` does."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -501,8 +504,19 @@ def ego_rotate(state: TrackState, yaw_change_deg: float) -> TrackState:
 
     and so do the velocities; P' = T P Tᵀ. The constant-velocity model alone cannot know that the
     vehicle turned, and a turning follower would otherwise look like a fish accelerating sideways."""
-    if state.hits == 0 or yaw_change_deg == 0.0 or not math.isfinite(yaw_change_deg):
+    if not _turned(state.hits, yaw_change_deg):
         return state
+    x, P = _rotate(state.x, state.P, yaw_change_deg)
+    return replace(state, x=x, P=P)
+
+
+def _turned(hits: int, yaw_change_deg: float) -> bool:
+    """A filter exists and the vehicle turned (by a finite, non-zero angle): the track must be rotated."""
+    return hits > 0 and yaw_change_deg != 0.0 and math.isfinite(yaw_change_deg)
+
+
+def _rotate(x: np.ndarray, P: np.ndarray, yaw_change_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """T x and T P Tᵀ of :func:`ego_rotate`, read-only."""
     c, s_ = math.cos(math.radians(yaw_change_deg)), math.sin(math.radians(yaw_change_deg))
     T = np.array(  # [[rot, 0], [0, rot]], rot = [[c, s], [−s, c]] ⊕ 1
         (
@@ -514,7 +528,7 @@ def ego_rotate(state: TrackState, yaw_change_deg: float) -> TrackState:
             (0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
         )
     )
-    return replace(state, x=_freeze(T @ state.x), P=_freeze(T @ state.P @ T.T))
+    return _freeze(T @ x), _freeze(T @ P @ T.T)
 
 
 def initial_state(config: TrackerConfig | None = None) -> TrackState:
@@ -595,7 +609,7 @@ def _measurement(
         return None
     if rho <= 0.0 or rho < cfg.min_range_m or rho > cfg.max_range_m or abs(down) > cfg.max_range_m:
         return None
-    if cov.shape != (3, 3) or not math.isfinite(float(cov.sum())):
+    if cov.shape != (3, 3) or not math.isfinite(_add_reduce(cov, None)):  # (cov.sum(), see _finite)
         return None
     cov, polar_var = _measurement_cov(cov, rho, down, cfg)
     with np.errstate(over="ignore", invalid="ignore"):  # absurd magnitudes: rejected just below
@@ -698,6 +712,7 @@ _add_reduce = np.add.reduce
 def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput]:
     """Advance the tracker by one frame. Pure: ``state`` and ``inputs`` are not modified.
 
+    0. Rotate the filter by the vehicle's turn, ``inputs.yaw_change_deg`` (:func:`ego_rotate`).
     1. Drop the filter if its last accepted measurement is older than ``drop_after_s`` (confirmed) or
        ``init_max_gap_s`` (tentative).
     2. Predict over dt = (t − t_prev)/1e9 s; dt ≤ 0 → no prediction.
@@ -711,6 +726,9 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
 
     x, P = state.x, state.P  # read-only: every step below makes new arrays
     hits, confirmed = state.hits, state.confirmed
+    if _turned(hits, inputs.yaw_change_deg):
+        # ego_rotate(state, yaw_change_deg)'s arrays, without building the rotated state in between
+        x, P = _rotate(x, P, inputs.yaw_change_deg)
     last_update_ns = state.last_update_ns
     n_tracks, n_gated, n_drops = state.n_tracks, state.n_gated, state.n_drops
     meas_var = state.meas_var
