@@ -14,6 +14,7 @@ from __future__ import annotations
 import bisect
 import io
 import json
+import json.scanner
 import logging
 import operator
 import os
@@ -83,6 +84,26 @@ def canonical_json(obj: Mapping[str, Any]) -> bytes:
     c = _CANONICAL_ENCODER
     encoder = _C_MAKE_ENCODER({}, c.default, _ENCODE_STR, None, c.key_separator, c.item_separator, True, False, False)
     return "".join(encoder(obj, 0)).encode()
+
+
+_JSON_SCAN = json.scanner.make_scanner(json.JSONDecoder())
+"""json's scanner with ``json.loads``'s default decoder options; keeps no state between calls."""
+
+
+def json_loads(data: bytes) -> Any:
+    """``json.loads(data)``, for one log message, without most of its Python layers (a third of the cost).
+
+    The common case — UTF-8 text that is one JSON value with no whitespace around it, as
+    :func:`canonical_json` writes — goes straight to the scanner ``json.loads`` ends in, with the same
+    options, so gives the same value. Anything else (another encoding or a byte-order mark, whose first
+    bytes cannot start a JSON value as UTF-8; surrounding whitespace; bad JSON) is left to ``json.loads``
+    itself, with its result or error."""
+    try:
+        text = data.decode()
+        value, end = _JSON_SCAN(text, 0)
+    except (UnicodeDecodeError, StopIteration, ValueError, RecursionError):
+        return json.loads(data)
+    return value if end == len(text) else json.loads(data)
 
 
 def _num(description: str, nullable: bool = True) -> dict[str, Any]:

@@ -64,20 +64,19 @@ class _LevelledWriter(Writer):
         if builder is None:  # an unchunked file: mcap's own path
             super().add_message(channel_id, log_time, data, publish_time, sequence)
             return
+        # (min and max of integer times written as comparisons: the same values, without two calls each)
         stats = self._Writer__statistics  # type: ignore[attr-defined]
-        if stats.message_count == 0:
+        if stats.message_count == 0 or log_time < stats.message_start_time:
             stats.message_start_time = log_time
-        else:
-            stats.message_start_time = min(log_time, stats.message_start_time)
-        stats.message_end_time = max(log_time, stats.message_end_time)
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
         stats.channel_message_counts[channel_id] += 1
         stats.message_count += 1
         # ChunkBuilder.add_message
-        if builder.num_messages == 0:
+        if builder.num_messages == 0 or log_time < builder.message_start_time:
             builder.message_start_time = log_time
-        else:
-            builder.message_start_time = min(builder.message_start_time, log_time)
-        builder.message_end_time = max(builder.message_end_time, log_time)
+        if log_time > builder.message_end_time:
+            builder.message_end_time = log_time
         index = builder.message_indices.get(channel_id)
         if index is None:
             index = builder.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
@@ -87,7 +86,9 @@ class _LevelledWriter(Writer):
         out.write(_MESSAGE_RECORD_HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time,
                                             publish_time))  # fmt: skip
         out.write(data)
-        self._Writer__maybe_finalize_chunk()  # type: ignore[attr-defined]
+        # mcap's __maybe_finalize_chunk: the chunk builder's count is its buffer's position
+        if out.tell() > self._Writer__chunk_size:  # type: ignore[attr-defined]
+            self._Writer__finalize_chunk()
 
     def _Writer__finalize_chunk(self) -> None:
         builder = self._Writer__chunk_builder  # type: ignore[attr-defined]

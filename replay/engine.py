@@ -89,8 +89,8 @@ def _frame_inputs(
     # telemetry is decoded only here, for the reading a frame actually uses (replay speed)
     fresh_c = compass is not None and frame.log_time - compass.log_time <= TELEMETRY_STALE_NS
     fresh_d = depth is not None and frame.log_time - depth.log_time <= TELEMETRY_STALE_NS
-    heading = json.loads(compass.data)["heading_deg"] if fresh_c and compass is not None else None
-    depth_m = json.loads(depth.data)["depth_m"] if fresh_d and depth is not None else None
+    heading = lf.json_loads(compass.data)["heading_deg"] if fresh_c and compass is not None else None
+    depth_m = lf.json_loads(depth.data)["depth_m"] if fresh_d and depth is not None else None
     inputs = {"heading_deg": heading, "depth_m": depth_m, "compass_seq": None, "depth_seq": None,
               "manual": None, "stop": False}  # fmt: skip
     return heading, depth_m, None, False, inputs
@@ -187,7 +187,7 @@ def replay(
             depth = m
         elif topic in live_topics:
             res.had_live_outputs = True
-            body = json.loads(m.data)
+            body = lf.json_loads(m.data)
             if keep_outputs:
                 res.logged[(m.topic, m.sequence)] = m.data
             if m.topic == lf.TOPIC_CONTROL:

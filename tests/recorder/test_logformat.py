@@ -72,6 +72,46 @@ def _conformance_files(reference: Path) -> list[Path]:
     return sorted((reference / "mcap-conformance").rglob("*.mcap"))
 
 
+def _loads_outcome(f: object, data: bytes) -> tuple[str, object]:
+    try:
+        return "value", f(data)  # type: ignore[operator]
+    except Exception as exc:
+        return "error", (type(exc), str(exc))
+
+
+_JSON_CASES = [
+    b'{"heading_deg":114.05466509338879,"pitch_deg":null,"roll_deg":null}',
+    b'{"a":[1,2.5,-0.0,1e400,NaN,Infinity,true,false,null],"b":{"c":"\\u00e9\\ud83d\\ude00"}}',
+    b'  {"a":1}',
+    b'{"a":1}  ',
+    b'{"a":1}x',
+    b'{"a":1,}',
+    b"",
+    b"1",
+    b'"\xc3\xa9"',
+    b'"\xed\xa0\x80"',  # an encoded surrogate: json.loads decodes it with surrogatepass
+    b"\xef\xbb\xbf{}",  # UTF-8 byte-order mark
+    '{"a":"b"}'.encode("utf-16"),
+    '{"a":"b"}'.encode("utf-16-le"),
+    '{"a":"b"}'.encode("utf-32-be"),
+    b'{"a":"\x00"}',
+    b"[" * 100_000 + b"]" * 100_000,
+]
+
+
+@pytest.mark.parametrize("data", _JSON_CASES)
+def test_json_loads_is_json_loads(data: bytes) -> None:
+    assert repr(_loads_outcome(lf.json_loads, data)) == repr(_loads_outcome(json.loads, data))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.recursive(st.none() | st.booleans() | st.floats() | st.integers() | st.text(),
+                    lambda c: st.lists(c) | st.dictionaries(st.text(), c), max_leaves=20))  # fmt: skip
+def test_json_loads_round_trips_like_json_loads(value: object) -> None:
+    for data in (json.dumps(value).encode(), json.dumps(value, ensure_ascii=False).encode()):
+        assert repr(lf.json_loads(data)) == repr(json.loads(data))
+
+
 def test_iter_log_matches_conformance_suite(reference: Path) -> None:
     files = _conformance_files(reference)
     assert len(files) > 400
