@@ -404,6 +404,13 @@ def test_the_candidate_turns_with_the_vehicle() -> None:
     f, r = turned.candidate.x[0], turned.candidate.x[1]
     assert math.degrees(math.atan2(r, f)) == pytest.approx(-10.0, abs=1e-9)
     assert math.hypot(f, r) == pytest.approx(1.6)
+    # the step's own rotation (TrackInput.yaw_change_deg) turns it the same way, bit for bit
+    obs = exact_obs(1.6, -10.0, 0.1)
+    a, out_a = step(turned, TrackInput(41 * FRAME_NS, 41, obs))
+    b, out_b = step(s, TrackInput(41 * FRAME_NS, 41, obs, 10.0))
+    assert a.candidate is not None and b.candidate is not None and a.candidate.hits == b.candidate.hits == 2
+    assert np.array_equal(a.candidate.x, b.candidate.x) and np.array_equal(a.candidate.P, b.candidate.P)
+    assert out_a == out_b
 
 
 # -- coasting -----------------------------------------------------------------------------------------------
