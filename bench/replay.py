@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 import time
@@ -30,6 +31,7 @@ from hwlink.messages import STOP, Telemetry, ThrusterCommand  # noqa: E402
 from hwlink.sim.render import Renderer  # noqa: E402
 from hwlink.sim.world import World, WorldConfig, relative_truth, sensors  # noqa: E402
 from processing import controller as ctl  # noqa: E402
+from processing import pipeline  # noqa: E402
 from processing.config import CameraModel, RovlogConfig  # noqa: E402
 from processing.estimator import estimate  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
@@ -87,6 +89,22 @@ def make_log(path: Path, seconds: float, seed: int, codec: str = "jpeg", telemet
     return n
 
 
+def _frame_steps(path: Path) -> list[tuple[lf.LogMessage, float | None, float | None]]:
+    """Each camera frame with the latest compass heading and depth at or before it (as the engine takes
+    them for a log without live outputs), decoded beforehand."""
+    heading = depth = None
+    out = []
+    topics = {lf.TOPIC_IMAGE, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH}
+    for m in lf.in_log_order(lf.iter_log(path, topics=topics)):
+        if m.topic == lf.TOPIC_COMPASS:
+            heading = json.loads(m.data)["heading_deg"]
+        elif m.topic == lf.TOPIC_DEPTH:
+            depth = json.loads(m.data)["depth_m"]
+        else:
+            out.append((m, heading, depth))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the benchmark dive")
@@ -110,6 +128,16 @@ def main() -> None:
             found = sum(estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator, blob=False).found
                         for m in frames)  # fmt: skip
             t_est = time.perf_counter() - t0
+            # the whole processing fold alone (decode, estimator, tracker, controller), on each frame's
+            # compass and depth taken beforehand as the engine does: what the engine adds beyond it is its own
+            # (reading, ordering, encoding and writing the outputs, hashing the input)
+            steps = _frame_steps(path)
+            t0 = time.perf_counter()
+            pstate = pipeline.initial_state(cfg)
+            for m, heading, depth in steps:
+                img = lf.decode_grey(m.schema_name, m.data)
+                pstate, _ = pipeline.step(pstate, pipeline.FrameInput(m.log_time, m.sequence, img, heading, depth), cfg, cam)
+            t_fold = time.perf_counter() - t0
             t0 = time.perf_counter()
             res = replay([path], dd / f"out-{path.stem}.mcap")
             t_rep = time.perf_counter() - t0
@@ -119,6 +147,8 @@ def main() -> None:
             print(f"replay speed: {args.seconds / t_rep:.1f}x real time (target >= 20x)")
             print(f"engine overhead: replay / (decode + estimator alone) = {t_rep / t_est:.3f} (target <= 1.10); "
                   f"the engine's own {1e3 * (t_rep - t_est) / len(frames):.2f} ms/frame")  # fmt: skip
+            print(f"  of which tracker + controller {1e3 * (t_fold - t_est) / len(frames):.2f} ms/frame; "
+                  f"replay / (decode + estimator + tracker + controller alone) = {t_rep / t_fold:.3f}")  # fmt: skip
 
         tel = dd / "telemetry.mcap"
         n = make_log(tel, args.seconds * 5, seed=2, telemetry_hz=100.0, frames=False)

@@ -53,7 +53,7 @@ class PidGains:
 class ControllerConfig:
     """Every gain and limit of the controller. Errors: degrees (yaw), metres (surge, heave)."""
 
-    desired_range_m: float = 1.2  # ρ*: with the unbiased turned-fish range, 1.2 m (docs/control.md)
+    desired_range_m: float = 1.1  # ρ*: 1.1 m with track replacement (docs/control.md)
     yaw: PidGains = field(default_factory=lambda: PidGains(kp=0.025, ki=0.004, kd=0.004, i_limit=0.15, out_limit=0.8))
     # surge kp 1.3, kd 0.8 (on the tracker's filtered range, +kd·dρ/dt): |ρ − ρ*| ≤ 0.15 m 64.6 → 78.7 % (docs/control.md)
     surge: PidGains = field(default_factory=lambda: PidGains(kp=1.3, ki=0.08, kd=0.8, i_limit=0.2, out_limit=0.8))
