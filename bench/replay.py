@@ -128,7 +128,8 @@ def main() -> None:
             found = sum(estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator, blob=False).found
                         for m in frames)  # fmt: skip
             t_est = time.perf_counter() - t0
-            # the whole processing fold alone (decode, estimator, tracker, controller), on each frame's
+            # the whole processing fold alone (decode, estimator with the end-on fallback where the pipeline
+            # asks for it, tracker, controller), on each frame's
             # compass and depth taken beforehand as the engine does: what the engine adds beyond it is its own
             # (reading, ordering, encoding and writing the outputs, hashing the input)
             steps = _frame_steps(path)
@@ -147,8 +148,9 @@ def main() -> None:
             print(f"replay speed: {args.seconds / t_rep:.1f}x real time (target >= 20x)")
             print(f"engine overhead: replay / (decode + estimator alone) = {t_rep / t_est:.3f} (target <= 1.10); "
                   f"the engine's own {1e3 * (t_rep - t_est) / len(frames):.2f} ms/frame")  # fmt: skip
-            print(f"  of which tracker + controller {1e3 * (t_fold - t_est) / len(frames):.2f} ms/frame; "
-                  f"replay / (decode + estimator + tracker + controller alone) = {t_rep / t_fold:.3f}")  # fmt: skip
+            print(f"  of which the pipeline's own beyond the estimator (end-on fallback, tracker, controller) "
+                  f"{1e3 * (t_fold - t_est) / len(frames):.2f} ms/frame; the engine's I/O alone: replay / (the "
+                  f"pipeline's fold alone) = {t_rep / t_fold:.3f}")  # fmt: skip
 
         tel = dd / "telemetry.mcap"
         n = make_log(tel, args.seconds * 5, seed=2, telemetry_hz=100.0, frames=False)
