@@ -214,13 +214,14 @@ def main() -> None:
     kinds = ("servo",) if args.no_baseline else ("servo", "baseline")
     seeds = range(args.first_seed, args.first_seed + args.dives)
     work = [(seed, args.seconds, which, args.config) for which in kinds for seed in seeds]
-    t0 = time.perf_counter()
-    print(f"== closed loop in simulated time: {args.dives} dives x {args.seconds:g} s, fish up to 0.4 m/s ==")
-    with ProcessPoolExecutor(args.jobs) as pool:
-        results = list(pool.map(_dive, work))
-    print(f"({time.perf_counter() - t0:.0f} s wall for {len(work) * args.seconds:.0f} s simulated)")
-    for which in kinds:
-        report(results, which)
+    if work:  # --dives 0: the live-latency run alone
+        t0 = time.perf_counter()
+        print(f"== closed loop in simulated time: {args.dives} dives x {args.seconds:g} s, fish up to 0.4 m/s ==")
+        with ProcessPoolExecutor(args.jobs) as pool:
+            results = list(pool.map(_dive, work))
+        print(f"({time.perf_counter() - t0:.0f} s wall for {len(work) * args.seconds:.0f} s simulated)")
+        for which in kinds:
+            report(results, which)
     if args.live_seconds > 0:
         live_latency(args.live_seconds)
 

@@ -217,7 +217,9 @@ class RovLink:
                 try:
                     if woken or not driven:
                         self._cycle(idle_aux)
-                    after_command = aux_due and not idle_aux and not self._wake.is_set()
+                    # only right after this iteration's command cycle: on a driven link's own timer tick the
+                    # slow read would sit where the next frame's command lands, and that command waits for it
+                    after_command = woken and aux_due and not idle_aux and not self._wake.is_set()
                     if after_command:
                         self._cycle(True)  # driven: the read goes right after the command
                     if idle_aux or after_command:
