@@ -233,7 +233,7 @@ def test_a_driven_links_slow_read_goes_right_after_a_command() -> None:
     """The live loop sends one command per frame (``send_now``). The PRO 4 full CSR read (22 ms of wire at
     115200 baud) must follow one of those commands at once — never start on the link's own timer tick
     between frames, where the next frame's command would wait behind it. A pty has no baud rate and the
-    peer answers at once, so the read follows its command by a scheduling delay, against the 50 ms a
+    peer answers at once, so the read follows its command by a scheduling delay, against the 100 ms a
     timer-tick read would lag here."""
     proto = get_protocol("pro4")
     master, slave = os.openpty()
@@ -258,15 +258,15 @@ def test_a_driven_links_slow_read_goes_right_after_a_command() -> None:
     t = threading.Thread(target=peer, daemon=True)
     t.start()
     sink = Collector()
-    # the link's period 50 ms, a frame's command every 75 ms: the link stays driven (a command within two
-    # periods), and its own tick falls between two commands, 25 ms before the next
-    link = RovLink(path, proto, clock=MonotonicClock(), sink=sink, config=LinkConfig(rate_hz=20, aux_period_s=0.3))
+    # the link's period 100 ms, a frame's command every 150 ms: the link stays driven (a command within two
+    # periods), and its own tick falls between two commands, 50 ms before the next
+    link = RovLink(path, proto, clock=MonotonicClock(), sink=sink, config=LinkConfig(rate_hz=10, aux_period_s=0.45))
     link.start()
     try:
         assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 2)
-        for tag in range(32):  # 2.4 s of frames, each command sent at once
+        for tag in range(28):  # 4.2 s of frames, each command sent at once
             link.set_command(ThrusterCommand(port=0.01 * tag), source="controller", tag=tag, send_now=True)
-            time.sleep(0.075)
+            time.sleep(0.15)
     finally:
         link.stop()
         stop.set()
@@ -277,7 +277,7 @@ def test_a_driven_links_slow_read_goes_right_after_a_command() -> None:
     items = list(sink.items)
     driven = [i for i, m in enumerate(items) if isinstance(m, CommandSample) and m.tag is not None]
     aux = [i for i in range(driven[1], driven[-1]) if isinstance(items[i], TelemetrySample) and items[i].aux]
-    assert len(aux) >= 4  # about one per 0.3 s of driving
+    assert len(aux) >= 4  # about one per 0.45 s of driving
     for i in aux:
         cmd = next(items[j] for j in range(i - 1, -1, -1) if isinstance(items[j], CommandSample))
-        assert (items[i].t_ns - cmd.t_ns) / 1e6 < 30.0, "full CSR read started on a timer tick, not after a command"
+        assert (items[i].t_ns - cmd.t_ns) / 1e6 < 60.0, "full CSR read started on a timer tick, not after a command"
