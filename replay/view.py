@@ -95,6 +95,7 @@ class _Viewer:
         self.truth_xyz: list[list[float]] = []
         self.vehicle_xyz: list[list[float]] = []
         self.est_xyz: dict[str, list[list[float]]] = {}
+        self.held: dict[str, bool] = {}  # per run: the tracker held a confirmed track at its last message
 
     def log(self, path: str, item: Any, static: bool = False) -> None:
         self.rr.log(path, item, recording=self.rec, static=static)
@@ -212,6 +213,14 @@ class _Viewer:
 
     def track(self, m: lf.LogMessage, label: str, primary: bool) -> None:
         t = json.loads(m.data)
+        held = t.get("status") in ("tracking", "coasting")
+        if held != self.held.get(label, False):  # the track's story as events beside the link's
+            what = "confirmed" if held else f"dropped ({t.get('status')})"
+            self.log("log/track", self.rr.TextLog(f"{label}: track {what} at frame {t.get('frame_seq')}"))
+        self.held[label] = held
+        if t.get("replaced"):
+            self.log("log/track", self.rr.TextLog(f"{label}: track replaced at frame {t.get('frame_seq')} by the "
+                                                  "measurements its gate had rejected"))  # fmt: skip
         for q, key, sd in (("range", "range_m", "range_sd_m"), ("bearing", "bearing_deg", "bearing_sd_deg"),
                            ("z", "z_m", "z_sd_m")):  # fmt: skip
             v, s = t.get(key), t.get(sd)

@@ -63,3 +63,13 @@ def test_the_default_blueprint_is_in_the_file(tmp_path: Path) -> None:
     for name in ("camera", "3D", "range (m)", "bearing (deg)", "thrusters"):
         assert name in text or "ViewBlueprint:display_name" in text
     assert text.count("ViewBlueprint:class_identifier") >= 8  # camera, 3D, four plots, three small plots
+
+
+def test_the_tracks_story_is_logged_as_events(tmp_path: Path) -> None:
+    """A ``rovlog run`` dive's /track/state: each time the track is confirmed or dropped is a TextLog
+    entry (with replacements), beside the link's events."""
+    rrd = tmp_path / "dive.rrd"
+    r = view(str(REPO / "tests" / "golden" / "dive-seed21.mcap"), "--save", str(rrd))
+    assert r.returncode == 0, r.stderr
+    ents = rrd_entities(rrd)
+    assert "TextLog" in ents["/log/track"]
