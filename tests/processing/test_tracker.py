@@ -666,6 +666,7 @@ config_st = st.builds(
     drop_after_s=st.floats(0.05, 5.0),
     gate_chi2=st.floats(0.5, 50.0),
     accel_psd_m2ps3=st.floats(0.0, 10.0),
+    replace_hits=st.sampled_from([0, 2, 3]),
 )
 
 
@@ -678,9 +679,12 @@ def test_random_sequences_never_nan_never_raise(
     t = t0
     for k, (dt_ns, obs) in enumerate(frames):
         t += dt_ns
-        s, out = step(s, TrackInput(t, k, obs))
+        yaw = 7.0 * math.sin(k)  # the vehicle turning as it follows
+        s, out = step(s, TrackInput(t, k, obs, yaw))
         assert out.status in ("tracking", "coasting", "lost", "none")
         assert out.frame_seq == k
+        assert s.candidate is None or (s.confirmed and np.all(np.isfinite(s.candidate.x)))
+        assert not out.replaced or out.status == "tracking"
         values = [getattr(out, f) for f in ESTIMATE_FIELDS]
         if out.status in ("tracking", "coasting"):
             assert all(isinstance(v, float) and math.isfinite(v) for v in values), out
