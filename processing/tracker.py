@@ -818,20 +818,11 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         z, R, polar_var = meas
         start_new = not have_filter
         if have_filter:
-            # Innovation y = z − Hx, S = HPHᵀ + R, d² = yᵀS⁻¹y (H selects the position).
-            y = z - x[:3]
-            S = P[:3, :3] + R
-            try:
-                with np.errstate(over="ignore", invalid="ignore"):
-                    d2 = float(y @ np.linalg.solve(S, y))
-            except np.linalg.LinAlgError:
-                d2 = math.inf
+            d2 = _gate_d2(x, P, z, R)
             if math.isfinite(d2) and d2 <= cfg.gate_chi2:
-                # K = P⁻Hᵀ S⁻¹, x = x⁻ + K y, P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's Joseph form)
-                x_upd, P_upd = _update(x, P, z, R)
-                P_upd = 0.5 * (P_upd + P_upd.T)
-                if _finite(x_upd, P_upd):
-                    x, P = _freeze(x_upd), _freeze(P_upd)
+                upd = _apply(x, P, z, R)
+                if upd is not None:
+                    x, P = upd
                     hits += 1
                     accepted = True
             elif confirmed:
@@ -914,6 +905,28 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     return new_state, out
 
 
+def _gate_d2(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> float:
+    """The innovation's squared Mahalanobis distance: y = z − Hx, S = HPHᵀ + R, d² = yᵀS⁻¹y (H selects
+    the position); ∞ when S is singular."""
+    y = z - x[:3]
+    S = P[:3, :3] + R
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            return float(y @ np.linalg.solve(S, y))
+    except np.linalg.LinAlgError:
+        return math.inf
+
+
+def _apply(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The update by (z, R), read-only, or None where it overflows: K = P⁻Hᵀ S⁻¹, x = x⁻ + K y,
+    P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's Joseph form), then P = ½(P + Pᵀ)."""
+    x_upd, P_upd = _update(x, P, z, R)
+    P_upd = 0.5 * (P_upd + P_upd.T)
+    if not _finite(x_upd, P_upd):
+        return None
+    return _freeze(x_upd), _freeze(P_upd)
+
+
 def _grow_candidate(cand: Candidate | None, z: np.ndarray, R: np.ndarray, t_ns: int, cfg: TrackerConfig) -> Candidate:
     """The candidate after a measurement (z, R) the confirmed track gated at ``t_ns``: updated when the
     measurement passes its gate within ``init_max_gap_s`` of its last one, else a new candidate from it."""
@@ -924,17 +937,10 @@ def _grow_candidate(cand: Candidate | None, z: np.ndarray, R: np.ndarray, t_ns: 
             F, Q = _transition(dt, cfg.velocity_tau_s), _process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
             x, P = _predict(x, P, F, Q)
             P = 0.5 * (P + P.T)
-        y = z - x[:3]
-        try:
-            with np.errstate(over="ignore", invalid="ignore"):
-                d2 = float(y @ np.linalg.solve(P[:3, :3] + R, y))
-        except np.linalg.LinAlgError:
-            d2 = math.inf
-        if math.isfinite(d2) and d2 <= cfg.gate_chi2:
-            x_upd, P_upd = _update(x, P, z, R)
-            P_upd = 0.5 * (P_upd + P_upd.T)
-            if _finite(x_upd, P_upd):
-                return Candidate(_freeze(x_upd), _freeze(P_upd), t_ns, cand.hits + 1)
+        d2 = _gate_d2(x, P, z, R)
+        upd = _apply(x, P, z, R) if math.isfinite(d2) and d2 <= cfg.gate_chi2 else None
+        if upd is not None:
+            return Candidate(upd[0], upd[1], t_ns, cand.hits + 1)
     x0, P0 = _initial_filter(z, R, cfg)
     return Candidate(_freeze(x0), _freeze(P0), t_ns, 1)
 
