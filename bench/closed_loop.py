@@ -1,6 +1,7 @@
 """Closed-loop quality of the visual-servo controller, against a proportional-yaw-only baseline.
 
-Prints; asserts nothing. ``.venv/bin/python bench/closed_loop.py [--dives 10] [--seconds 120] [--jobs 2]``
+Prints; asserts nothing. ``.venv/bin/python bench/closed_loop.py [--dives 10] [--seconds 120] [--jobs 2]
+[--first-seed K] [--config FILE.toml] [--no-baseline] [--live-seconds 30]`` (``--dives 0``: the latency run alone)
 
 1. Ten seeded dives in the simulator, the fish swimming at up to 0.4 m/s and starting in view, closed in
    simulated time (render → estimator → tracker → controller → vehicle dynamics, one frame of delay as on
@@ -15,7 +16,10 @@ Prints; asserts nothing. ``.venv/bin/python bench/closed_loop.py [--dives 10] [-
    through a few missed frames still follows the fish, a stale one pointing elsewhere does not count.
    The share of in-view time with the fish seen within 60° of broadside is printed beside them: the
    simulator draws the fish's pattern on its side plane, so a fish seen end-on shows nothing that a
-   broadside method (seed 000's stated limit) could find.
+   broadside method (seed 000's stated limit) could find. Per dive, "fish size" is the fish's tail
+   against the estimator's prior (feature scaling reads the range short by that much, eq. 10), and
+   "est. band" the range band measured on the tracker's own range: the loop's part of the band, without
+   the fish-size error no monocular range can see.
 2. Frame-to-command latency p50/p99 of the real live loop (``rovlog run`` against ``rovlog sim`` over a
    pty, in real time), from ``/rov/thrusters.latency_ms`` (target p99 ≤ 30 ms).
 """
