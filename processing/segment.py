@@ -59,6 +59,7 @@ __all__ = [
     "sheared_histograms",
     "segment_rows",
     "segment_columns",
+    "body_plateau",
     "Segmentation",
     "shear_image",
     "shear_angles",
@@ -108,6 +109,10 @@ class ShearTable:
     pixel_bin: np.ndarray
     """int32 (H·W, len(shears)): for the pixel at flat index y·W + x, its padded bin
     ``(pad + y − shift[i, x])·len(shears) + i`` along each direction i."""
+    warp_exact: tuple[bool, ...] = ()
+    """Per direction: whether :func:`shear_image` (``warpAffine``, about the table's x_ref) moves every
+    column by exactly ``shift[i]`` (checked on index images when the table is built). Then the sheared
+    image's row sums are the table's counts, and its pixels can be read from the unsheared mask."""
 
 
 def shear_table(shears: tuple[float, ...], height: int, width: int, x_ref: float | None = None) -> ShearTable:
@@ -122,7 +127,24 @@ def shear_table(shears: tuple[float, ...], height: int, width: int, x_ref: float
     pixel_bin = (rows * n + np.arange(n, dtype=np.int64)).reshape(height * width, n).astype(np.int32)
     shift.setflags(write=False)
     pixel_bin.setflags(write=False)
-    return ShearTable(shears=tuple(shears), height=height, pad=pad, shift=shift, pixel_bin=pixel_bin)
+    exact = tuple(_warp_is_shift(float(t), shift[i], height, width, x_ref) for i, t in enumerate(shears))
+    return ShearTable(shears=tuple(shears), height=height, pad=pad, shift=shift, pixel_bin=pixel_bin, warp_exact=exact)
+
+
+def _warp_is_shift(shear: float, shift: np.ndarray, height: int, width: int, x_ref: float) -> bool:
+    """Whether ``shear_image(·, shear, x_ref)`` of an H×W uint8 image is ``out[y, x] = image[y + shift[x], x]``
+    (0 where that row leaves the frame): warped images of the row and column indices (mod 255, + 1, so
+    that 0 marks outside; |shift| < 255) against the expected ones. Nearest-neighbour warping copies
+    pixels, so what holds for these holds for any image."""
+    ys = np.arange(height)[:, None] + shift[None, :]  # (H, W) source rows
+    inside = (ys >= 0) & (ys < height)
+    xs = np.broadcast_to(np.arange(width), (height, width))
+    for src, want in ((np.arange(height)[:, None], ys), (np.arange(width)[None, :], xs)):
+        image = np.ascontiguousarray(np.broadcast_to(src % 255 + 1, (height, width)).astype(np.uint8))
+        expect = np.where(inside, want % 255 + 1, 0).astype(np.uint8)
+        if not np.array_equal(shear_image(image, shear, x_ref), expect):
+            return False
+    return True
 
 
 def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> SegmentPrior:
@@ -482,22 +504,12 @@ def _strength(
     return float((sub * weight[src, xs]).sum())
 
 
-def segment_columns(
-    mask: np.ndarray,
-    rows: RowSegment,
-    prior: SegmentPrior,
-    cfg: SegmentConfig,
-    weight: np.ndarray | None = None,
-    shift: np.ndarray | None = None,
-) -> ColumnSegment | Rejection:
-    """Body plateau and tail spike in H_h over the tail interval; the fish's column interval.
-
-    ``weight`` (H×W float32, e.g. the Gabor response) ranks competing tail spikes by the summed weight of
-    their pixels instead of their pixel count. ``shift``: the rows' column shifts when the caller has them
-    (:class:`ShearTable`), else derived from ``rows``."""
-    height, width = mask.shape
-    a, b = rows.core
-    h_body = _column_sums(mask, a, b)
+def body_plateau(
+    h_body: np.ndarray, rows: RowSegment, prior: SegmentPrior, cfg: SegmentConfig
+) -> tuple[int, int] | Rejection:
+    """The body plateau: the longest run of columns occupied in the spike's core rows (``h_body``, their
+    column sums, (W,)), gaps of ``plateau_gap_px`` bridged; rejected if shorter than ``plateau_min_frac``
+    of the shortest expected body line."""
     runs = _runs(h_body >= 1, cfg.plateau_gap_px)
     min_len = cfg.plateau_min_frac * prior.body_len_min_px
     if not runs:
@@ -506,6 +518,47 @@ def segment_columns(
     lp = p1 - p0 + 1
     if lp < min_len:
         return Rejection("columns", f"no body plateau: longest run {lp} px < {min_len:.1f} px")
+    return p0, p1
+
+
+def _sheared_column_sums(mask: np.ndarray, shift: np.ndarray, r0: int, r1: int) -> np.ndarray:
+    """:func:`_column_sums` of rows r0…r1 of the sheared mask ``out[y, x] = mask[y + shift[x], x]`` (0
+    outside the frame), read from the unsheared ``mask`` without shearing it: int32 (W,)."""
+    h, w = mask.shape
+    src = np.arange(r0, r1 + 1)[:, None] + shift  # (rows, W): the source row of each pixel
+    src *= w
+    src += np.arange(w)  # flat index
+    if r0 + int(shift.min()) >= 0 and r1 + int(shift.max()) < h:  # all inside the frame
+        return mask.ravel().take(src).sum(axis=0, dtype=np.int32)
+    inside = (src >= 0) & (src < h * w)  # (a row outside [0, H) is a flat index outside [0, H·W))
+    vals = mask.ravel().take(src, mode="clip")
+    vals &= inside.view(np.uint8)
+    return vals.sum(axis=0, dtype=np.int32)
+
+
+def segment_columns(
+    mask: np.ndarray,
+    rows: RowSegment,
+    prior: SegmentPrior,
+    cfg: SegmentConfig,
+    weight: np.ndarray | None = None,
+    shift: np.ndarray | None = None,
+    h_body: np.ndarray | None = None,
+) -> ColumnSegment | Rejection:
+    """Body plateau and tail spike in H_h over the tail interval; the fish's column interval.
+
+    ``weight`` (H×W float32, e.g. the Gabor response) ranks competing tail spikes by the summed weight of
+    their pixels instead of their pixel count. ``shift``: the rows' column shifts when the caller has them
+    (:class:`ShearTable`), else derived from ``rows``. ``h_body``: the column sums of the core rows
+    (:func:`body_plateau`'s input) when the caller has them."""
+    height, width = mask.shape
+    if h_body is None:
+        h_body = _column_sums(mask, rows.core[0], rows.core[1])
+    run = body_plateau(h_body, rows, prior, cfg)
+    if isinstance(run, Rejection):
+        return run
+    p0, p1 = run
+    lp = p1 - p0 + 1
     h_h = _column_sums(mask, rows.interval[0], rows.interval[1])
     need = cfg.tail_min_height_frac * prior.tail_per_body * lp
     win = max(2, round(cfg.tail_window_frac * lp))
@@ -717,15 +770,30 @@ def segment(
     sheared: dict[int, np.ndarray] = {}
     for prom, i, y in cands:
         t = shears[i]
-        if i not in sheared:
+        # where the warp is exactly the table's column shifts (table.warp_exact), the sheared image's row
+        # sums are h_all's column i and its core rows' column sums can be read from the unsheared mask:
+        # the warp (the same pixels, so the same results) is made only for a candidate with a plateau
+        fast = t != 0.0 and i < len(table.warp_exact) and table.warp_exact[i]
+        if t == 0.0:
+            sheared[i] = mask
+        elif not fast and i not in sheared:
             sheared[i] = shear_image(mask, t, x_ref)
-        m = sheared[i]
-        h_v = vertical_histogram(m) if t != 0.0 else h_all[:, i]
+        h_v = h_all[:, i] if t == 0.0 or fast else vertical_histogram(sheared[i])
         rows = segment_rows(h_v, y, prom, prior, cfg, t, x_ref)
         if isinstance(rows, Rejection):
             first = first or rows
             continue
-        cols = segment_columns(m, rows, prior, cfg, weight, table.shift[i] if t != 0.0 else None)
+        h_body = None
+        if fast:
+            h_body = _sheared_column_sums(mask, table.shift[i], rows.core[0], rows.core[1])
+            run = body_plateau(h_body, rows, prior, cfg)
+            if isinstance(run, Rejection):  # = segment_columns' rejection (no region: no veto)
+                first = first or run
+                continue
+            if i not in sheared:
+                sheared[i] = shear_image(mask, t, x_ref)
+        m = sheared[i]
+        cols = segment_columns(m, rows, prior, cfg, weight, table.shift[i] if t != 0.0 else None, h_body)
         if isinstance(cols, Rejection):
             first = first or cols
             if cols.region is not None:
