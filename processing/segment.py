@@ -109,6 +109,9 @@ class ShearTable:
     pixel_bin: np.ndarray
     """int32 (H·W, len(shears)): for the pixel at flat index y·W + x, its padded bin
     ``(pad + y − shift[i, x])·len(shears) + i`` along each direction i."""
+    flat_base: np.ndarray | None = None
+    """int64 (len(shears), W): ``shift[i, x]·W + x``, the flat index in the unsheared frame of row 0 of
+    column x in the sheared frame of direction i (row y adds y·W)."""
     warp_exact: tuple[bool, ...] = ()
     """Per direction: whether :func:`shear_image` (``warpAffine``, about the table's x_ref) moves every
     column by exactly ``shift[i]`` (checked on index images when the table is built). Then the sheared
@@ -127,8 +130,13 @@ def shear_table(shears: tuple[float, ...], height: int, width: int, x_ref: float
     pixel_bin = (rows * n + np.arange(n, dtype=np.int64)).reshape(height * width, n).astype(np.int32)
     shift.setflags(write=False)
     pixel_bin.setflags(write=False)
+    flat_base = shift * width + np.arange(width, dtype=np.int64)
+    flat_base.setflags(write=False)
     exact = tuple(_warp_is_shift(float(t), shift[i], height, width, x_ref) for i, t in enumerate(shears))
-    return ShearTable(shears=tuple(shears), height=height, pad=pad, shift=shift, pixel_bin=pixel_bin, warp_exact=exact)
+    return ShearTable(
+        shears=tuple(shears), height=height, pad=pad, shift=shift, pixel_bin=pixel_bin, flat_base=flat_base,
+        warp_exact=exact,
+    )
 
 
 def _warp_is_shift(shear: float, shift: np.ndarray, height: int, width: int, x_ref: float) -> bool:
@@ -521,14 +529,15 @@ def body_plateau(
     return p0, p1
 
 
-def _sheared_column_sums(mask: np.ndarray, shift: np.ndarray, r0: int, r1: int) -> np.ndarray:
-    """:func:`_column_sums` of rows r0…r1 of the sheared mask ``out[y, x] = mask[y + shift[x], x]`` (0
-    outside the frame), read from the unsheared ``mask`` without shearing it: int32 (W,)."""
+def _sheared_column_sums(mask: np.ndarray, table: ShearTable, i: int, r0: int, r1: int) -> np.ndarray:
+    """:func:`_column_sums` of rows r0…r1 of the mask sheared along direction i of ``table``, ``out[y, x] =
+    mask[y + shift[i, x], x]`` (0 outside the frame), read from the unsheared ``mask``: int32 (W,)."""
     h, w = mask.shape
-    src = np.arange(r0, r1 + 1)[:, None] + shift  # (rows, W): the source row of each pixel
-    src *= w
-    src += np.arange(w)  # flat index
-    if r0 + int(shift.min()) >= 0 and r1 + int(shift.max()) < h:  # all inside the frame
+    base = table.flat_base
+    if base is None:
+        base = table.shift * w + np.arange(w, dtype=np.int64)
+    src = np.arange(r0 * w, (r1 + 1) * w, w)[:, None] + base[i]  # (rows, W): flat index of each pixel's source
+    if r0 - table.pad >= 0 and r1 + table.pad < h:  # all inside the frame (|shift| ≤ pad)
         return mask.ravel().take(src).sum(axis=0, dtype=np.int32)
     inside = (src >= 0) & (src < h * w)  # (a row outside [0, H) is a flat index outside [0, H·W))
     vals = mask.ravel().take(src, mode="clip")
@@ -785,7 +794,7 @@ def segment(
             continue
         h_body = None
         if fast:
-            h_body = _sheared_column_sums(mask, table.shift[i], rows.core[0], rows.core[1])
+            h_body = _sheared_column_sums(mask, table, i, rows.core[0], rows.core[1])
             run = body_plateau(h_body, rows, prior, cfg)
             if isinstance(run, Rejection):  # = segment_columns' rejection (no region: no veto)
                 first = first or run
