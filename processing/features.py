@@ -469,8 +469,9 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
     if lo < 2 or nb - hi < 2 or hi - lo < 3:
         return None
     prof = d.cumsum(axis=1) * step
-    yl, yr = float(y[:lo].sum()) / lo, float(y[hi:].sum()) / (nb - hi)
-    pl, pr = prof[:, :lo].sum(axis=1) / lo, prof[:, hi:].sum(axis=1) / (nb - hi)
+    # (np.add.reduce = ndarray.sum, without its Python wrapper)
+    yl, yr = float(np.add.reduce(y[:lo])) / lo, float(np.add.reduce(y[hi:])) / (nb - hi)
+    pl, pr = np.add.reduce(prof[:, :lo], axis=1) / lo, np.add.reduce(prof[:, hi:], axis=1) / (nb - hi)
     slope = (pr - pl) / (yr - yl)
     dip = (pl[:, None] + slope[:, None] * (y[lo:hi] - yl)) - prof[:, lo:hi]
     yi = y[lo:hi]
@@ -487,7 +488,7 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
         while b < len(row) and not row[b] < half:
             b += 1
         seg = dip[r, a:b]
-        out[r] = float(yi[a:b].dot(seg) / seg.sum())
+        out[r] = float(yi[a:b].dot(seg) / np.add.reduce(seg))
     return out
 
 
@@ -624,8 +625,8 @@ def extract_features(
     n0, n1 = g0[1] - g0[0], g1[1] - g1[0]
     if n0 == 0 or n1 == 0:
         return Rejection("features", "body line too short")
-    ua = float(uu[g0[0] : g0[1]].sum()) / n0
-    ub = float(uu[g1[0] : g1[1]].sum()) / n1
+    ua = float(np.add.reduce(uu[g0[0] : g0[1]])) / n0
+    ub = float(np.add.reduce(uu[g1[0] : g1[1]])) / n1
     va, vb = body_fit.at(ua) + float(cs[0]), body_fit.at(ub) + float(cs[1])
     slope = (vb - va) / (ub - ua) if ub > ua else body_fit.slope
     if abs(math.degrees(math.atan(slope))) > fc.max_body_tilt_deg:

@@ -108,6 +108,16 @@ def forward_model(x: np.ndarray, camera: CameraModel, gain: float) -> np.ndarray
 def jacobian(x: np.ndarray, camera: CameraModel, gain: float) -> np.ndarray:
     """∇f (3×7) of :func:`forward_model` at x, analytically."""
     u, v, l_t, l_b, big_lt, big_lb, delta = (float(a) for a in x)
+    return _jacobian(u, v, l_t, l_b, big_lt, big_lb, delta, camera, gain)
+
+
+def _jacobian(
+    u: float, v: float, l_t: float, l_b: float, big_lt: float, big_lb: float, delta: float, camera: CameraModel,
+    gain: float,
+) -> np.ndarray:
+    """:func:`jacobian` at x = (u, v, l_t, l_b, L_t, L_b, δ_t) given as floats. Its entries are computed as
+    Python floats and the matrix built by one ``np.array`` (a float64 product is the same in Python and
+    in numpy: the same values as filling a zero matrix with array products)."""
     f = camera.fy
     d_t = f * big_lt / l_t + delta
     d_b = f * big_lb / l_b
@@ -116,16 +126,14 @@ def jacobian(x: np.ndarray, camera: CameraModel, gain: float) -> np.ndarray:
     yn = (v - camera.cy) / camera.fy
     sq = math.sqrt(1.0 + xn * xn)
     # ∂D/∂(l_t, l_b, L_t, L_b, δ_t)
-    dd = np.array(
-        [-(1.0 - gain) * f * big_lt / l_t**2, -gain * d_b / l_b, (1.0 - gain) * f / l_t, gain * f / l_b, 1.0 - gain]
+    dd = (-(1.0 - gain) * f * big_lt / l_t**2, -gain * d_b / l_b, (1.0 - gain) * f / l_t, gain * f / l_b, 1.0 - gain)
+    return np.array(
+        [
+            [d * xn / sq / camera.fx, 0.0, *(sq * e for e in dd)],  # ∂ρ/∂u; ∂ρ/∂D · ∂D/∂·
+            [_DEG / (1.0 + xn * xn) / camera.fx, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],  # ∂ψ/∂u
+            [0.0, d / camera.fy, *(yn * e for e in dd)],  # ∂Z/∂v; ∂Z/∂D · ∂D/∂·
+        ]
     )
-    jac = np.zeros((3, 7))
-    jac[0, 0] = d * xn / sq / camera.fx  # ∂ρ/∂u
-    jac[0, 2:] = sq * dd  # ∂ρ/∂D · ∂D/∂·
-    jac[1, 0] = _DEG / (1.0 + xn * xn) / camera.fx  # ∂ψ/∂u
-    jac[2, 1] = d / camera.fy  # ∂Z/∂v
-    jac[2, 2:] = yn * dd  # ∂Z/∂D · ∂D/∂·
-    return jac
 
 
 def propagate(jac: np.ndarray, cov_in: np.ndarray) -> np.ndarray:
@@ -255,8 +263,8 @@ def estimate_position(
         )
     d_k, var_k, gain = fuse_depths(d_t, var_t, d_b, var_b)
     forward, right, down, rho, psi, z = pinhole_position(u, v, d_k, camera)
-    x = np.array([u, v, l_t, l_b, fish.tail_len_m, fish.body_width_m, shift])
-    cov = propagate_diagonal(jacobian(x, camera, gain), np.array(c))
+    jac = _jacobian(u, v, l_t, l_b, fish.tail_len_m, fish.body_width_m, shift, camera, gain)
+    cov = propagate_diagonal(jac, np.array(c))
     return PositionEstimate(
         d_tail_m=d_t,
         d_body_m=d_b,
