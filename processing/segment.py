@@ -518,11 +518,12 @@ def _strength(
     frame; None: no shear)."""
     c0, c1 = cols
     sub = mask[y0 : y1 + 1, c0 : c1 + 1]
+    # (np.add.reduce over all axes = ndarray.sum, without its Python wrapper)
     if shift is None:
-        return float((sub * weight[y0 : y1 + 1, c0 : c1 + 1]).sum())
+        return float(np.add.reduce(sub * weight[y0 : y1 + 1, c0 : c1 + 1], axis=None))
     xs = np.arange(c0, c1 + 1)
     src = np.minimum(np.maximum(np.arange(y0, y1 + 1)[:, None] + shift[c0 : c1 + 1], 0), weight.shape[0] - 1)
-    return float((sub * weight[src, xs]).sum())
+    return float(np.add.reduce(sub * weight[src, xs], axis=None))
 
 
 def body_plateau(
