@@ -59,6 +59,7 @@ __all__ = [
     "sheared_histograms",
     "segment_rows",
     "segment_columns",
+    "body_plateau",
     "Segmentation",
     "shear_image",
     "shear_angles",
@@ -108,6 +109,13 @@ class ShearTable:
     pixel_bin: np.ndarray
     """int32 (H·W, len(shears)): for the pixel at flat index y·W + x, its padded bin
     ``(pad + y − shift[i, x])·len(shears) + i`` along each direction i."""
+    flat_base: np.ndarray | None = None
+    """int64 (len(shears), W): ``shift[i, x]·W + x``, the flat index in the unsheared frame of row 0 of
+    column x in the sheared frame of direction i (row y adds y·W)."""
+    warp_exact: tuple[bool, ...] = ()
+    """Per direction: whether :func:`shear_image` (``warpAffine``, about the table's x_ref) moves every
+    column by exactly ``shift[i]`` (checked on index images when the table is built). Then the sheared
+    image's row sums are the table's counts, and its pixels can be read from the unsheared mask."""
 
 
 def shear_table(shears: tuple[float, ...], height: int, width: int, x_ref: float | None = None) -> ShearTable:
@@ -122,7 +130,29 @@ def shear_table(shears: tuple[float, ...], height: int, width: int, x_ref: float
     pixel_bin = (rows * n + np.arange(n, dtype=np.int64)).reshape(height * width, n).astype(np.int32)
     shift.setflags(write=False)
     pixel_bin.setflags(write=False)
-    return ShearTable(shears=tuple(shears), height=height, pad=pad, shift=shift, pixel_bin=pixel_bin)
+    flat_base = shift * width + np.arange(width, dtype=np.int64)
+    flat_base.setflags(write=False)
+    exact = tuple(_warp_is_shift(float(t), shift[i], height, width, x_ref) for i, t in enumerate(shears))
+    return ShearTable(
+        shears=tuple(shears), height=height, pad=pad, shift=shift, pixel_bin=pixel_bin, flat_base=flat_base,
+        warp_exact=exact,
+    )
+
+
+def _warp_is_shift(shear: float, shift: np.ndarray, height: int, width: int, x_ref: float) -> bool:
+    """Whether ``shear_image(·, shear, x_ref)`` of an H×W uint8 image is ``out[y, x] = image[y + shift[x], x]``
+    (0 where that row leaves the frame): warped images of the row and column indices (mod 255, + 1, so
+    that 0 marks outside; |shift| < 255) against the expected ones. Nearest-neighbour warping copies
+    pixels, so what holds for these holds for any image."""
+    ys = np.arange(height)[:, None] + shift[None, :]  # (H, W) source rows
+    inside = (ys >= 0) & (ys < height)
+    xs = np.broadcast_to(np.arange(width), (height, width))
+    for src, want in ((np.arange(height)[:, None], ys), (np.arange(width)[None, :], xs)):
+        image = np.ascontiguousarray(np.broadcast_to(src % 255 + 1, (height, width)).astype(np.uint8))
+        expect = np.where(inside, want % 255 + 1, 0).astype(np.uint8)
+        if not np.array_equal(shear_image(image, shear, x_ref), expect):
+            return False
+    return True
 
 
 def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> SegmentPrior:
@@ -414,15 +444,28 @@ def segment_rows(
 
 
 def _runs(occupied: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
-    """Inclusive runs of True, merging runs separated by at most ``max_gap`` False entries."""
-    idx = occupied.nonzero()[0]  # (1-D: the flat indices)
-    if idx.size == 0:
-        return []
-    breaks = ((idx[1:] - idx[:-1]) > max_gap + 1).nonzero()[0].tolist()
-    il = idx.tolist()
-    starts = [il[0]] + [il[k + 1] for k in breaks]
-    ends = [il[k] for k in breaks] + [il[-1]]
-    return list(zip(starts, ends, strict=True))
+    """Inclusive runs of True of a 1-D bool array, merging runs separated by at most ``max_gap`` False
+    entries.
+
+    Walked on its bytes (0/1) with ``bytes.find``, one step per run: the masks' rows hold a few runs, and
+    this is a third of the time of the index arithmetic on ``nonzero()`` (the same runs: a run ends
+    where the next True is more than ``max_gap`` entries past the last one's end)."""
+    b = occupied.astype(np.bool_, copy=False).tobytes()
+    out: list[tuple[int, int]] = []
+    start = b.find(1)
+    while start >= 0:
+        end = b.find(0, start)  # one past the run's last True (−1: the run reaches the end)
+        while end >= 0:
+            nxt = b.find(1, end)
+            if nxt < 0 or nxt - end > max_gap:  # no True further on, or a gap of more than max_gap
+                break
+            end = b.find(0, nxt)  # the gap is bridged: the run goes on
+        if end < 0:
+            out.append((start, len(b) - 1))
+            break
+        out.append((start, end - 1))
+        start = b.find(1, end)
+    return out
 
 
 def _column_sums(mask: np.ndarray, r0: int, r1: int) -> np.ndarray:
@@ -475,11 +518,45 @@ def _strength(
     frame; None: no shear)."""
     c0, c1 = cols
     sub = mask[y0 : y1 + 1, c0 : c1 + 1]
+    # (np.add.reduce over all axes = ndarray.sum, without its Python wrapper)
     if shift is None:
-        return float((sub * weight[y0 : y1 + 1, c0 : c1 + 1]).sum())
+        return float(np.add.reduce(sub * weight[y0 : y1 + 1, c0 : c1 + 1], axis=None))
     xs = np.arange(c0, c1 + 1)
     src = np.minimum(np.maximum(np.arange(y0, y1 + 1)[:, None] + shift[c0 : c1 + 1], 0), weight.shape[0] - 1)
-    return float((sub * weight[src, xs]).sum())
+    return float(np.add.reduce(sub * weight[src, xs], axis=None))
+
+
+def body_plateau(
+    h_body: np.ndarray, rows: RowSegment, prior: SegmentPrior, cfg: SegmentConfig
+) -> tuple[int, int] | Rejection:
+    """The body plateau: the longest run of columns occupied in the spike's core rows (``h_body``, their
+    column sums, (W,)), gaps of ``plateau_gap_px`` bridged; rejected if shorter than ``plateau_min_frac``
+    of the shortest expected body line."""
+    runs = _runs(h_body >= 1, cfg.plateau_gap_px)
+    min_len = cfg.plateau_min_frac * prior.body_len_min_px
+    if not runs:
+        return Rejection("columns", f"no body plateau in row {rows.y_max}")
+    p0, p1 = max(runs, key=lambda r: r[1] - r[0])
+    lp = p1 - p0 + 1
+    if lp < min_len:
+        return Rejection("columns", f"no body plateau: longest run {lp} px < {min_len:.1f} px")
+    return p0, p1
+
+
+def _sheared_column_sums(mask: np.ndarray, table: ShearTable, i: int, r0: int, r1: int) -> np.ndarray:
+    """:func:`_column_sums` of rows r0…r1 of the mask sheared along direction i of ``table``, ``out[y, x] =
+    mask[y + shift[i, x], x]`` (0 outside the frame), read from the unsheared ``mask``: int32 (W,)."""
+    h, w = mask.shape
+    base = table.flat_base
+    if base is None:
+        base = table.shift * w + np.arange(w, dtype=np.int64)
+    src = np.arange(r0 * w, (r1 + 1) * w, w)[:, None] + base[i]  # (rows, W): flat index of each pixel's source
+    if r0 - table.pad >= 0 and r1 + table.pad < h:  # all inside the frame (|shift| ≤ pad)
+        return mask.ravel().take(src).sum(axis=0, dtype=np.int32)
+    inside = (src >= 0) & (src < h * w)  # (a row outside [0, H) is a flat index outside [0, H·W))
+    vals = mask.ravel().take(src, mode="clip")
+    vals &= inside.view(np.uint8)
+    return vals.sum(axis=0, dtype=np.int32)
 
 
 def segment_columns(
@@ -489,23 +566,22 @@ def segment_columns(
     cfg: SegmentConfig,
     weight: np.ndarray | None = None,
     shift: np.ndarray | None = None,
+    h_body: np.ndarray | None = None,
 ) -> ColumnSegment | Rejection:
     """Body plateau and tail spike in H_h over the tail interval; the fish's column interval.
 
     ``weight`` (H×W float32, e.g. the Gabor response) ranks competing tail spikes by the summed weight of
     their pixels instead of their pixel count. ``shift``: the rows' column shifts when the caller has them
-    (:class:`ShearTable`), else derived from ``rows``."""
+    (:class:`ShearTable`), else derived from ``rows``. ``h_body``: the column sums of the core rows
+    (:func:`body_plateau`'s input) when the caller has them."""
     height, width = mask.shape
-    a, b = rows.core
-    h_body = _column_sums(mask, a, b)
-    runs = _runs(h_body >= 1, cfg.plateau_gap_px)
-    min_len = cfg.plateau_min_frac * prior.body_len_min_px
-    if not runs:
-        return Rejection("columns", f"no body plateau in row {rows.y_max}")
-    p0, p1 = max(runs, key=lambda r: r[1] - r[0])
+    if h_body is None:
+        h_body = _column_sums(mask, rows.core[0], rows.core[1])
+    run = body_plateau(h_body, rows, prior, cfg)
+    if isinstance(run, Rejection):
+        return run
+    p0, p1 = run
     lp = p1 - p0 + 1
-    if lp < min_len:
-        return Rejection("columns", f"no body plateau: longest run {lp} px < {min_len:.1f} px")
     h_h = _column_sums(mask, rows.interval[0], rows.interval[1])
     need = cfg.tail_min_height_frac * prior.tail_per_body * lp
     win = max(2, round(cfg.tail_window_frac * lp))
@@ -717,15 +793,30 @@ def segment(
     sheared: dict[int, np.ndarray] = {}
     for prom, i, y in cands:
         t = shears[i]
-        if i not in sheared:
+        # where the warp is exactly the table's column shifts (table.warp_exact), the sheared image's row
+        # sums are h_all's column i and its core rows' column sums can be read from the unsheared mask:
+        # the warp (the same pixels, so the same results) is made only for a candidate with a plateau
+        fast = t != 0.0 and i < len(table.warp_exact) and table.warp_exact[i]
+        if t == 0.0:
+            sheared[i] = mask
+        elif not fast and i not in sheared:
             sheared[i] = shear_image(mask, t, x_ref)
-        m = sheared[i]
-        h_v = vertical_histogram(m) if t != 0.0 else h_all[:, i]
+        h_v = h_all[:, i] if t == 0.0 or fast else vertical_histogram(sheared[i])
         rows = segment_rows(h_v, y, prom, prior, cfg, t, x_ref)
         if isinstance(rows, Rejection):
             first = first or rows
             continue
-        cols = segment_columns(m, rows, prior, cfg, weight, table.shift[i] if t != 0.0 else None)
+        h_body = None
+        if fast:
+            h_body = _sheared_column_sums(mask, table, i, rows.core[0], rows.core[1])
+            run = body_plateau(h_body, rows, prior, cfg)
+            if isinstance(run, Rejection):  # = segment_columns' rejection (no region: no veto)
+                first = first or run
+                continue
+            if i not in sheared:
+                sheared[i] = shear_image(mask, t, x_ref)
+        m = sheared[i]
+        cols = segment_columns(m, rows, prior, cfg, weight, table.shift[i] if t != 0.0 else None, h_body)
         if isinstance(cols, Rejection):
             first = first or cols
             if cols.region is not None:
