@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
 import os
 import threading
 import time
 import tty
 import urllib.request
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -39,6 +43,39 @@ class Collector:
                 return True
             time.sleep(0.02)
         return False
+
+
+@contextlib.contextmanager
+def pty_vehicle(proto: Any, respond: Callable[[Any], bytes]) -> Iterator[str]:
+    """A 'vehicle' on a pty: each request frame the protocol's command parser finds is answered with
+    ``respond(frame)`` at once. Yields the port's path; stops and closes everything on exit."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    stop = threading.Event()
+
+    def peer() -> None:
+        parser = proto.make_command_parser()
+        while not stop.is_set():
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                return
+            for frame in parser.data_received(data):
+                try:
+                    os.write(master, respond(frame))
+                except OSError:
+                    return
+
+    t = threading.Thread(target=peer, daemon=True)
+    t.start()
+    try:
+        yield os.ttyname(slave)
+    finally:
+        stop.set()
+        os.write(slave, b"\x00")  # wake the peer's blocking read so it sees stop
+        t.join(2)
+        os.close(slave)
+        os.close(master)
 
 
 def _truth_lines(url: str, n: int) -> list[dict]:
@@ -125,42 +162,20 @@ def test_link_survives_the_port_vanishing_and_coming_back(sim_factory: type[SimP
 def test_garbage_from_the_peer_is_counted_not_fatal() -> None:
     """A 'vehicle' that answers noise, then a valid reply: the link counts and keeps going."""
     proto = get_protocol("pro4")
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    path = os.ttyname(slave)
-    stop = threading.Event()
     good = proto.encode_reply(Telemetry(heading_deg=12.3))
+    n = itertools.count(1)
 
-    def peer() -> None:
-        parser = proto.make_command_parser()
-        n = 0
-        while not stop.is_set():
-            try:
-                data = os.read(master, 4096)
-            except OSError:
-                return
-            for _ in parser.data_received(data):
-                n += 1
-                reply = (b"\xfd\xdf\x01\x05\x00\x22\x99" + os.urandom(30)) if n % 2 else (b"\x00\xfd" + good)
-                try:
-                    os.write(master, reply)
-                except OSError:
-                    return
+    def respond(_frame: Any) -> bytes:
+        return (b"\xfd\xdf\x01\x05\x00\x22\x99" + os.urandom(30)) if next(n) % 2 else (b"\x00\xfd" + good)
 
-    t = threading.Thread(target=peer, daemon=True)
-    t.start()
     sink = Collector()
-    link = RovLink(path, proto, clock=MonotonicClock(), sink=sink, config=LinkConfig(aux_period_s=0))
-    link.start()
-    try:
-        assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 5)
-    finally:
-        link.stop()
-        stop.set()
-        os.write(slave, b"\x00")  # wake the peer's blocking read so it sees stop
-        t.join(2)
-        os.close(slave)
-        os.close(master)
+    with pty_vehicle(proto, respond) as path:
+        link = RovLink(path, proto, clock=MonotonicClock(), sink=sink, config=LinkConfig(aux_period_s=0))
+        link.start()
+        try:
+            assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 5)
+        finally:
+            link.stop()
     c = link.counters()
     assert c["checksum_errors"] >= 3 and c["resyncs"] >= 3 and c["timeouts"] >= 3
     assert all(s.telemetry.heading_deg == pytest.approx(12.3) for s in sink.of(TelemetrySample))
@@ -236,44 +251,21 @@ def test_a_driven_links_slow_read_goes_right_after_a_command() -> None:
     peer answers at once, so the read follows its command by a scheduling delay, against the 100 ms a
     timer-tick read would lag here."""
     proto = get_protocol("pro4")
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    path = os.ttyname(slave)
-    stop = threading.Event()
-
-    def peer() -> None:
-        parser = proto.make_command_parser()
-        while not stop.is_set():
-            try:
-                data = os.read(master, 4096)
-            except OSError:
-                return
-            for frame in parser.data_received(data):
-                _, reply = proto.handle_request(frame, Telemetry(heading_deg=45.0, depth_m=2.0))
-                try:
-                    os.write(master, reply)
-                except OSError:
-                    return
-
-    t = threading.Thread(target=peer, daemon=True)
-    t.start()
+    tel = Telemetry(heading_deg=45.0, depth_m=2.0)
     sink = Collector()
-    # the link's period 100 ms, a frame's command every 150 ms: the link stays driven (a command within two
-    # periods), and its own tick falls between two commands, 50 ms before the next
-    link = RovLink(path, proto, clock=MonotonicClock(), sink=sink, config=LinkConfig(rate_hz=10, aux_period_s=0.45))
-    link.start()
-    try:
-        assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 2)
-        for tag in range(28):  # 4.2 s of frames, each command sent at once
-            link.set_command(ThrusterCommand(port=0.01 * tag), source="controller", tag=tag, send_now=True)
-            time.sleep(0.15)
-    finally:
-        link.stop()
-        stop.set()
-        os.write(slave, b"\x00")
-        t.join(2)
-        os.close(slave)
-        os.close(master)
+    with pty_vehicle(proto, lambda frame: proto.handle_request(frame, tel)[1]) as path:
+        # the link's period 100 ms, a frame's command every 150 ms: the link stays driven (a command within
+        # two periods), and its own tick falls between two commands, 50 ms before the next
+        cfg = LinkConfig(rate_hz=10, aux_period_s=0.45)
+        link = RovLink(path, proto, clock=MonotonicClock(), sink=sink, config=cfg)
+        link.start()
+        try:
+            assert sink.wait_for(lambda: len(sink.of(TelemetrySample)) >= 2)
+            for tag in range(28):  # 4.2 s of frames, each command sent at once
+                link.set_command(ThrusterCommand(port=0.01 * tag), source="controller", tag=tag, send_now=True)
+                time.sleep(0.15)
+        finally:
+            link.stop()
     items = list(sink.items)
     driven = [i for i, m in enumerate(items) if isinstance(m, CommandSample) and m.tag is not None]
     aux = [i for i in range(driven[1], driven[-1]) if isinstance(items[i], TelemetrySample) and items[i].aux]
