@@ -109,10 +109,10 @@ class ShearTable:
     pixel_bin: np.ndarray
     """int32 (H·W, len(shears)): for the pixel at flat index y·W + x, its padded bin
     ``(pad + y − shift[i, x])·len(shears) + i`` along each direction i."""
-    flat_base: np.ndarray | None = None
+    flat_base: np.ndarray
     """int64 (len(shears), W): ``shift[i, x]·W + x``, the flat index in the unsheared frame of row 0 of
     column x in the sheared frame of direction i (row y adds y·W)."""
-    warp_exact: tuple[bool, ...] = ()
+    warp_exact: tuple[bool, ...]
     """Per direction: whether :func:`shear_image` (``warpAffine``, about the table's x_ref) moves every
     column by exactly ``shift[i]`` (checked on index images when the table is built). Then the sheared
     image's row sums are the table's counts, and its pixels can be read from the unsheared mask."""
@@ -547,10 +547,7 @@ def _sheared_column_sums(mask: np.ndarray, table: ShearTable, i: int, r0: int, r
     """:func:`_column_sums` of rows r0…r1 of the mask sheared along direction i of ``table``, ``out[y, x] =
     mask[y + shift[i, x], x]`` (0 outside the frame), read from the unsheared ``mask``: int32 (W,)."""
     h, w = mask.shape
-    base = table.flat_base
-    if base is None:
-        base = table.shift * w + np.arange(w, dtype=np.int64)
-    src = np.arange(r0 * w, (r1 + 1) * w, w)[:, None] + base[i]  # (rows, W): flat index of each pixel's source
+    src = np.arange(r0 * w, (r1 + 1) * w, w)[:, None] + table.flat_base[i]  # (rows, W): flat index of each pixel's source
     if r0 - table.pad >= 0 and r1 + table.pad < h:  # all inside the frame (|shift| ≤ pad)
         return mask.ravel().take(src).sum(axis=0, dtype=np.int32)
     inside = (src >= 0) & (src < h * w)  # (a row outside [0, H) is a flat index outside [0, H·W))
@@ -566,20 +563,22 @@ def segment_columns(
     cfg: SegmentConfig,
     weight: np.ndarray | None = None,
     shift: np.ndarray | None = None,
-    h_body: np.ndarray | None = None,
+    body: tuple[np.ndarray, tuple[int, int]] | None = None,
 ) -> ColumnSegment | Rejection:
     """Body plateau and tail spike in H_h over the tail interval; the fish's column interval.
 
     ``weight`` (H×W float32, e.g. the Gabor response) ranks competing tail spikes by the summed weight of
     their pixels instead of their pixel count. ``shift``: the rows' column shifts when the caller has them
-    (:class:`ShearTable`), else derived from ``rows``. ``h_body``: the column sums of the core rows
-    (:func:`body_plateau`'s input) when the caller has them."""
+    (:class:`ShearTable`), else derived from ``rows``. ``body``: the column sums of the core rows and
+    :func:`body_plateau` of them, when the caller has them."""
     height, width = mask.shape
-    if h_body is None:
+    if body is None:
         h_body = _column_sums(mask, rows.core[0], rows.core[1])
-    run = body_plateau(h_body, rows, prior, cfg)
-    if isinstance(run, Rejection):
-        return run
+        run = body_plateau(h_body, rows, prior, cfg)
+        if isinstance(run, Rejection):
+            return run
+    else:
+        h_body, run = body
     p0, p1 = run
     lp = p1 - p0 + 1
     h_h = _column_sums(mask, rows.interval[0], rows.interval[1])
@@ -796,7 +795,7 @@ def segment(
         # where the warp is exactly the table's column shifts (table.warp_exact), the sheared image's row
         # sums are h_all's column i and its core rows' column sums can be read from the unsheared mask:
         # the warp (the same pixels, so the same results) is made only for a candidate with a plateau
-        fast = t != 0.0 and i < len(table.warp_exact) and table.warp_exact[i]
+        fast = t != 0.0 and table.warp_exact[i]
         if t == 0.0:
             sheared[i] = mask
         elif not fast and i not in sheared:
@@ -806,17 +805,18 @@ def segment(
         if isinstance(rows, Rejection):
             first = first or rows
             continue
-        h_body = None
+        body = None
         if fast:
             h_body = _sheared_column_sums(mask, table, i, rows.core[0], rows.core[1])
             run = body_plateau(h_body, rows, prior, cfg)
             if isinstance(run, Rejection):  # = segment_columns' rejection (no region: no veto)
                 first = first or run
                 continue
+            body = (h_body, run)
             if i not in sheared:
                 sheared[i] = shear_image(mask, t, x_ref)
         m = sheared[i]
-        cols = segment_columns(m, rows, prior, cfg, weight, table.shift[i] if t != 0.0 else None, h_body)
+        cols = segment_columns(m, rows, prior, cfg, weight, table.shift[i] if t != 0.0 else None, body)
         if isinstance(cols, Rejection):
             first = first or cols
             if cols.region is not None:
