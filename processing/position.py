@@ -164,13 +164,17 @@ def aspect_from_proportions_deg(l_t: float, body_len_px: float, config: Estimato
     return math.degrees(math.acos(min(1.0, max(0.0, c))))
 
 
-def effective_aspect_deg(l_t: float, body_len_px: float, config: EstimatorConfig) -> float:
+def effective_aspect_deg(
+    l_t: float, body_len_px: float, config: EstimatorConfig, aspect_hat_deg: float | None = None
+) -> float:
     """α_eff = max(``aspect_sd_deg``, α̂) (module docstring); ``aspect_sd_deg`` alone when
-    ``aspect_from_image`` is off."""
+    ``aspect_from_image`` is off. ``aspect_hat_deg``: α̂ when the caller has it."""
     pc = config.position
     if not pc.aspect_from_image:
         return pc.aspect_sd_deg
-    return max(pc.aspect_sd_deg, aspect_from_proportions_deg(l_t, body_len_px, config))
+    if aspect_hat_deg is None:
+        aspect_hat_deg = aspect_from_proportions_deg(l_t, body_len_px, config)
+    return max(pc.aspect_sd_deg, aspect_hat_deg)
 
 
 def measurement_covariance(
@@ -185,11 +189,18 @@ def measurement_covariance(
 
 
 def measurement_variances(
-    l_t: float, l_b: float, body_len_px: float, camera: CameraModel, config: EstimatorConfig, lb_gain: float = 1.0
+    l_t: float,
+    l_b: float,
+    body_len_px: float,
+    camera: CameraModel,
+    config: EstimatorConfig,
+    lb_gain: float = 1.0,
+    aspect_hat_deg: float | None = None,
 ) -> tuple[float, float, float, float, float, float, float]:
-    """The diagonal of :func:`measurement_covariance` (C is diagonal: the inputs are independent)."""
+    """The diagonal of :func:`measurement_covariance` (C is diagonal: the inputs are independent).
+    ``aspect_hat_deg``: α̂ (:func:`aspect_from_proportions_deg`) when the caller has it."""
     pc, fish = config.position, config.fish
-    aspect = effective_aspect_deg(l_t, body_len_px, config)
+    aspect = effective_aspect_deg(l_t, body_len_px, config, aspect_hat_deg)
     tan_a = math.tan(math.radians(aspect))
     persp = body_len_px**2 * tan_a / (4.0 * camera.fx)
     var_u = pc.sigma_u_px**2 + (pc.sigma_u_frac * body_len_px) ** 2 + persp**2
@@ -243,13 +254,12 @@ def estimate_position(
     if not (l_t > 0 and l_b > 0 and math.isfinite(l_t) and math.isfinite(l_b)):
         return Rejection("position", f"non-positive feature length (l_t={l_t:.3g}, l_b={l_b:.3g} px)")
     fish = config.fish
-    c = measurement_variances(l_t, l_b, body_len_px, camera, config, lb_gain)
+    aspect_hat = aspect_from_proportions_deg(l_t, body_len_px, config)  # α̂: the covariance's and the offset's
+    c = measurement_variances(l_t, l_b, body_len_px, camera, config, lb_gain, aspect_hat)
     f = camera.fy
     # the turned fish's tail band is nearer than its centre more often than not, among the fish found
     # (PositionConfig.tail_near_frac): E[δ_t] = β·tail_offset_m·sin α̂, α̂ from the image proportions
-    shift = config.position.tail_near_frac * config.position.tail_offset_m * math.sin(
-        math.radians(aspect_from_proportions_deg(l_t, body_len_px, config))
-    )
+    shift = config.position.tail_near_frac * config.position.tail_offset_m * math.sin(math.radians(aspect_hat))
     d_t = depth_from_size(f, fish.tail_len_m, l_t) + shift  # eq. 10, plus the expected offset δ_t
     d_b = depth_from_size(f, fish.body_width_m, l_b)
     var_t = depth_variance(f, fish.tail_len_m, c[4], l_t, c[2]) + c[6]
