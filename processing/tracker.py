@@ -802,9 +802,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     #    x⁻ = F x,  P⁻ = F P Fᵀ + Q.
     have_filter = hits > 0
     if have_filter and dt > 0.0:
-        F, Q = _transition(dt, cfg.velocity_tau_s), _process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
-        x_pred, P_pred = _predict(x, P, F, Q)
-        P_pred = 0.5 * (P_pred + P_pred.T)
+        x_pred, P_pred = _predict_over(x, P, dt, cfg)
         if _finite(x_pred, P_pred):
             x, P = _freeze(x_pred), _freeze(P_pred)
         else:  # only on overflow: never let a non-finite value into the state
@@ -905,6 +903,13 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     return new_state, out
 
 
+def _predict_over(x: np.ndarray, P: np.ndarray, dt: float, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The prediction over dt > 0 s: x⁻ = F x, P⁻ = F P Fᵀ + Q (the model's F and Q), then P⁻ = ½(P⁻ + P⁻ᵀ)."""
+    F, Q = _transition(dt, cfg.velocity_tau_s), _process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
+    x_pred, P_pred = _predict(x, P, F, Q)
+    return x_pred, 0.5 * (P_pred + P_pred.T)
+
+
 def _gate_d2(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> float:
     """The innovation's squared Mahalanobis distance: y = z − Hx, S = HPHᵀ + R, d² = yᵀS⁻¹y (H selects
     the position); ∞ when S is singular."""
@@ -933,10 +938,8 @@ def _grow_candidate(cand: Candidate | None, z: np.ndarray, R: np.ndarray, t_ns: 
     if cand is not None and (t_ns - cand.t_ns) / _NS_PER_S <= cfg.init_max_gap_s:
         x, P = cand.x, cand.P
         dt = (t_ns - cand.t_ns) / _NS_PER_S
-        if dt > 0.0:  # x⁻ = F x, P⁻ = F P Fᵀ + Q over the time since its last measurement
-            F, Q = _transition(dt, cfg.velocity_tau_s), _process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
-            x, P = _predict(x, P, F, Q)
-            P = 0.5 * (P + P.T)
+        if dt > 0.0:  # over the time since its last measurement
+            x, P = _predict_over(x, P, dt, cfg)
         d2 = _gate_d2(x, P, z, R)
         upd = _apply(x, P, z, R) if math.isfinite(d2) and d2 <= cfg.gate_chi2 else None
         if upd is not None:
