@@ -15,17 +15,25 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def reference_dir() -> Path:
+    """The shared reference data (VideoRay's golden packets, the MCAP conformance suite): where
+    $ROVLOG_REFERENCE says, else ``shared/reference`` beside the repository (as CI lays it)."""
     env = os.environ.get("ROVLOG_REFERENCE")
     if env:
         return Path(env)
     return REPO.parent / "shared" / "reference"
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Without the reference data the protocol and log-format tests cannot run: one line, before collection."""
+    path = reference_dir()
+    if not (path / "videoray").is_dir():
+        pytest.exit(f"reference data not found at {path}: lay shared/ beside the clone, or set ROVLOG_REFERENCE",
+                    returncode=2)  # fmt: skip
+
+
 @pytest.fixture(scope="session")
 def reference() -> Path:
-    path = reference_dir()
-    assert path.is_dir(), f"reference data not found at {path} (set ROVLOG_REFERENCE)"
-    return path
+    return reference_dir()
 
 
 class SimProcess:

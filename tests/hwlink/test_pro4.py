@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import struct
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -38,21 +36,9 @@ from hwlink.pro4 import (
     full_csr_read_request,
     xor_checksum,
 )
+from tests.conftest import reference_dir
 
-
-def _reference_dir() -> Path:
-    """The shared reference documents: beside the repo, else where $ROVLOG_REFERENCE says."""
-    beside_repo = Path(__file__).resolve().parents[3] / "shared" / "reference" / "videoray"
-    if beside_repo.is_dir():
-        return beside_repo
-    env = os.environ.get("ROVLOG_REFERENCE")
-    if env:
-        p = Path(env)
-        return p if (p / "pro4_golden_packets.json").is_file() else p / "videoray"
-    return beside_repo
-
-
-REFERENCE = _reference_dir()
+REFERENCE = reference_dir() / "videoray"
 _GOLDEN_JSON = json.loads((REFERENCE / "pro4_golden_packets.json").read_text())
 GOLDEN: dict[str, bytes] = {k: bytes.fromhex(v) for k, v in _GOLDEN_JSON["packets"].items()}
 HAND_DECODED: dict[str, dict[str, object]] = _GOLDEN_JSON[

@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -16,22 +14,11 @@ from hwlink import pro3, pro4
 from hwlink.errors import DecodeError, EncodeError
 from hwlink.messages import STOP, Telemetry, ThrusterCommand
 from hwlink.protocols import PROTOCOLS, ProtocolSpec, UnknownProtocolError, get_protocol
-
-
-def _reference_dir() -> Path:
-    beside_repo = Path(__file__).resolve().parents[3] / "shared" / "reference" / "videoray"
-    if beside_repo.is_dir():
-        return beside_repo
-    env = os.environ.get("ROVLOG_REFERENCE")
-    if env:
-        p = Path(env)
-        return p if (p / "pro4_golden_packets.json").is_file() else p / "videoray"
-    return beside_repo
-
+from tests.conftest import reference_dir
 
 GOLDEN: dict[str, bytes] = {
     k: bytes.fromhex(v)
-    for k, v in json.loads((_reference_dir() / "pro4_golden_packets.json").read_text())["packets"].items()
+    for k, v in json.loads((reference_dir() / "videoray" / "pro4_golden_packets.json").read_text())["packets"].items()
 }
 PRO4 = get_protocol("pro4")
 PRO3 = get_protocol("pro3")
