@@ -121,30 +121,45 @@ def main() -> None:
                             ("vehicle following the fish (fish in view)", dd / "follow.mcap")):  # fmt: skip
             if not path.exists():
                 make_log(path, args.seconds, seed=1, follow=True)
-            # the estimator alone (the paper's stages, without the end-on fallback, which the pipeline runs
-            # only for a confirmed track: its cost is counted as the engine's), same frames, same process
-            frames = [m for m in lf.iter_log(path, topics={lf.TOPIC_IMAGE})]
-            t0 = time.perf_counter()
-            found = sum(estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator, blob=False).found
-                        for m in frames)  # fmt: skip
-            t_est = time.perf_counter() - t0
+            first = next(lf.iter_log(path, topics={lf.TOPIC_IMAGE}))  # (the plan built before any timing)
+            estimate(lf.decode_grey(first.schema_name, first.data), cam, cfg.estimator)
             # the whole processing fold alone (decode, estimator with the end-on fallback where the pipeline
-            # asks for it, tracker, controller), on each frame's
-            # compass and depth taken beforehand as the engine does: what the engine adds beyond it is its own
-            # (reading, ordering, encoding and writing the outputs, hashing the input)
+            # asks for it, tracker, controller), on each frame's compass and depth taken beforehand as the
+            # engine does: what the engine adds beyond it is its own (reading, ordering, encoding and writing
+            # the outputs, hashing the input). It also gives each frame's tracking window.
             steps = _frame_steps(path)
+            windows = []
             t0 = time.perf_counter()
             pstate = pipeline.initial_state(cfg)
             for m, heading, depth in steps:
                 img = lf.decode_grey(m.schema_name, m.data)
-                pstate, _ = pipeline.step(pstate, pipeline.FrameInput(m.log_time, m.sequence, img, heading, depth), cfg, cam)
+                pstate, fout = pipeline.step(pstate, pipeline.FrameInput(m.log_time, m.sequence, img, heading, depth), cfg, cam)
+                windows.append(fout.observation.window if fout.observation is not None else None)
             t_fold = time.perf_counter() - t0
+            # the estimator alone (the paper's stages, without the end-on fallback, which the pipeline runs
+            # only for a confirmed track: its cost is counted as the engine's), same frames, same process,
+            # each searched in the same tracking window as in the fold (processing.config.WindowConfig)
+            frames = [m for m, _, _ in steps]
+            t0 = time.perf_counter()
+            found = sum(estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator, blob=False,
+                                 window=w).found for m, w in zip(frames, windows, strict=True))  # fmt: skip
+            t_est = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            for m in frames:
+                lf.decode_grey(m.schema_name, m.data)
+            t_dec = time.perf_counter() - t0
             t0 = time.perf_counter()
             res = replay([path], dd / f"out-{path.stem}.mcap")
             t_rep = time.perf_counter() - t0
-            print(f"-- {label}: fish found in {100 * found / len(frames):.0f} % of the frames --")
+            replayed = [json.loads(m.data)["window"] for m in lf.iter_log(dd / f"out-{path.stem}.mcap",
+                                                                          topics={lf.TOPIC_OBSERVATION})]  # fmt: skip
+            assert replayed == [None if w is None else list(w) for w in windows], "the fold and the replay differ"
+            n_win = sum(w is not None for w in windows)
+            print(f"-- {label}: fish found in {100 * found / len(frames):.0f} % of the frames; "
+                  f"{100 * n_win / len(frames):.0f} % searched in a tracking window --")  # fmt: skip
             print(f"frames {res.frames}; decode + estimator alone {t_est:.2f} s "
-                  f"({1e3 * t_est / len(frames):.2f} ms/frame); full replay {t_rep:.2f} s")  # fmt: skip
+                  f"({1e3 * t_est / len(frames):.2f} ms/frame, of which the JPEG decode "
+                  f"{1e3 * t_dec / len(frames):.2f}); full replay {t_rep:.2f} s")  # fmt: skip
             print(f"replay speed: {args.seconds / t_rep:.1f}x real time (target >= 20x)")
             print(f"engine overhead: replay / (decode + estimator alone) = {t_rep / t_est:.3f} (target <= 1.10); "
                   f"the engine's own {1e3 * (t_rep - t_est) / len(frames):.2f} ms/frame")  # fmt: skip

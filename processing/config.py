@@ -39,6 +39,7 @@ __all__ = [
     "FeatureConfig",
     "PositionConfig",
     "BlobConfig",
+    "WindowConfig",
     "EstimatorConfig",
     "RovlogConfig",
     "load_config",
@@ -280,6 +281,30 @@ class FeatureConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class WindowConfig:
+    """Not in the paper: the tracking window. While a confirmed track is being updated by whole
+    detections, the next frame's stages 1–3 (scaling table aside) run only in a window around this
+    frame's detection: its box (the segmentation's row and column intervals and both fitted lines) grown
+    on every side by a margin. The Gabor response inside the window is the whole frame's, outside it
+    zero, so the result differs from a whole-frame run only where something textured lay outside the
+    window (then it is left out, as a tracking window should). After a frame whose detection the track
+    did not take (nothing found, end-on, gated), the window is kept, growing, for up to ``coast_frames``
+    while the track is held; then, or once the track is dropped, the whole frame is searched again."""
+
+    enabled: bool = True
+    margin_frac: float = 1.0
+    """Margin on each side, as a fraction of the box's larger side (the fish turning broadside)."""
+    margin_min_px: float = 64.0
+    """Smallest margin on each side, full-resolution pixels: the image motion between two frames at
+    20 Hz of a fish darting off and the vehicle turning (64 px ≈ 6.6° at f = 550 px)."""
+    coast_frames: int = 10
+    """After a frame without a detection the held track takes, the window is kept (and grown) for at
+    most this many frames (0.5 s at 20 Hz); then, or once the track is dropped, the whole frame."""
+    grow_px: float = 16.0
+    """How much the kept window grows on every side per frame without a detection, full-resolution pixels."""
+
+
+@dataclass(frozen=True, slots=True)
 class BlobConfig:
     """Not in the paper: the end-on fallback. A fish turned towards or away from the camera shows neither
     its tail band nor its body line (§4.3 needs a fish near broadside), yet its stripes still pass the
@@ -377,6 +402,7 @@ class EstimatorConfig:
     features: FeatureConfig = field(default_factory=FeatureConfig)
     position: PositionConfig = field(default_factory=PositionConfig)
     blob: BlobConfig = field(default_factory=BlobConfig)
+    window: WindowConfig = field(default_factory=WindowConfig)
 
     def __post_init__(self) -> None:
         _validate(self, "estimator")
@@ -458,6 +484,10 @@ _MAY_BE_ZERO = {
     ("PositionConfig", "sigma_lt_frac"),
     ("PositionConfig", "sigma_lb_frac"),
     ("PositionConfig", "tail_near_frac"),
+    ("WindowConfig", "margin_frac"),
+    ("WindowConfig", "margin_min_px"),
+    ("WindowConfig", "coast_frames"),
+    ("WindowConfig", "grow_px"),
 }
 _MAY_BE_NEGATIVE = {
     ("GaborConfig", "carrier_deg"),

@@ -53,6 +53,8 @@ __all__ = [
     "Trace",
     "make_plan",
     "check_image",
+    "check_window",
+    "Window",
     "estimate",
     "estimate_with_trace",
     "stage_images",
@@ -168,10 +170,16 @@ class Trace:
     """Centre points of eq. 9 (level ℓ): ``tail_u0``, ``tail_v0``, ``body_u0``, ``body_v0``."""
 
 
-def _reject(rej: segment.Rejection, plan: EstimatorPlan, mask: np.ndarray | None) -> Observation:
+Window = tuple[int, int, int, int]
+"""A search window ``(u0, v0, u1, v1)``: full-resolution columns u0 ≤ u < u1 and rows v0 ≤ v < v1."""
+
+
+def _reject(
+    rej: segment.Rejection, plan: EstimatorPlan, mask: np.ndarray | None, window: Window | None
+) -> Observation:
     """The rejection as an observation; with the level-ℓ ``mask`` (stages 4–6, end-on fallback asked
     for), with its :class:`~processing.observation.Blob` where the mask holds one."""
-    obs = Observation.not_found(rej.stage, rej.reason)
+    obs = Observation.not_found(rej.stage, rej.reason, window)
     if mask is None:
         return obs
     fish = plan.config.fish
@@ -179,9 +187,64 @@ def _reject(rej: segment.Rejection, plan: EstimatorPlan, mask: np.ndarray | None
     return obs.with_blob(find_blob(mask, plan.design.level, plan.camera, plan.config.blob, span))
 
 
-def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob: bool = True) -> Observation:
+def check_window(window: object, camera: CameraModel) -> Window:
+    """Validate a search window and return it as four ints; raise ``ValueError`` naming the problem."""
+    if not isinstance(window, tuple) or len(window) != 4 or not all(isinstance(x, int) for x in window):
+        raise ValueError(f"window must be a tuple of four ints (u0, v0, u1, v1), got {window!r}")
+    u0, v0, u1, v1 = window
+    if not (0 <= u0 < u1 <= camera.width and 0 <= v0 < v1 <= camera.height):
+        raise ValueError(f"window {window} is empty or outside the {camera.width}×{camera.height} image")
+    return u0, v0, u1, v1
+
+
+_SIMD_COLUMNS = 16
+"""A multiple of every SIMD width OpenCV's float filters use here (4, 8 or 16 float32 lanes)."""
+
+
+def _windowed_response(
+    small: np.ndarray, lut: np.ndarray, plan: EstimatorPlan, window: Window
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stages 1–2 inside a search window: the level-ℓ frame's response, zero outside the window, and the
+    scaled crop it was filtered from (its level-ℓ origin is where the crop's first pixel lies).
+
+    The window's level-ℓ pixels are scaled and filtered on a crop that reaches the kernel's half size
+    beyond them (or the image's edge), so inside the window the response is the full frame's: each of
+    those pixels sees only real pixels of the crop, and where the crop meets the image's edge the
+    reflected border is the full frame's own."""
+    level, h = plan.design.level, plan.design.half_size
+    hh, ww = small.shape
+    u0, v0, u1, v1 = window
+    # level-ℓ pixels whose footprint overlaps the window
+    x0, y0 = u0 >> level, v0 >> level
+    x1, y1 = min(ww, -(-u1 >> level)), min(hh, -(-v1 >> level))
+    cx0, cy0, cx1, cy1 = max(0, x0 - h), max(0, y0 - h), min(ww, x1 + h), min(hh, y1 + h)
+    # OpenCV's filters compute a row's last few pixels (past its SIMD width) in scalar code, which rounds
+    # differently: a crop as wide as a multiple of that width (as the whole frame is) keeps it bit for bit
+    extra = -(cx1 - cx0) % _SIMD_COLUMNS
+    if extra:
+        grow = min(extra, ww - cx1)
+        cx1 += grow
+        cx0 = max(0, cx0 - (extra - grow))
+    crop = scaling.apply_lut(small[cy0:cy1, cx0:cx1], lut)
+    resp_crop = gabor.response_separable(crop, plan.terms)
+    response = np.zeros(small.shape, np.float32)
+    response[y0:y1, x0:x1] = resp_crop[y0 - cy0 : y1 - cy0, x0 - cx0 : x1 - cx0]
+    return response, crop
+
+
+def _run(
+    image: np.ndarray,
+    plan: EstimatorPlan,
+    trace: list[Trace] | None,
+    blob: bool = True,
+    window: Window | None = None,
+) -> Observation:
     cfg = plan.config
     img = check_image(image, plan.camera)
+    if window is not None:
+        window = check_window(window, plan.camera)
+        if window == (0, 0, plan.camera.width, plan.camera.height):
+            window = None  # the whole frame: the unwindowed path, bit for bit
     level = plan.design.level
     # stage 1 — scaling (histogram from the level-ℓ image; the LUT is the fused stretch + equalisation)
     grey = scaling.to_grey_u8(img)
@@ -192,10 +255,17 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob
         if trace is not None:
             z = np.zeros(small.shape, np.float32)
             trace.append(Trace(level, grey, small, z, z, z.astype(np.uint8), np.zeros(small.shape[0])))
-        return Observation.not_found("scaling", f"no contrast: grey levels {lo}…{hi}")
-    scaled = scaling.apply_lut(small, scaling.scaling_lut(hist, cfg.scaling, (lo, hi)))
-    # stage 2 — Gabor response (real part, separable fast path)
-    response = gabor.response_separable(scaled, plan.terms)
+        return Observation.not_found("scaling", f"no contrast: grey levels {lo}…{hi}", window)
+    lut = scaling.scaling_lut(hist, cfg.scaling, (lo, hi))
+    if window is None:
+        scaled = scaling.apply_lut(small, lut)
+        # stage 2 — Gabor response (real part, separable fast path)
+        response = gabor.response_separable(scaled, plan.terms)
+    else:
+        # stages 1–2 inside the search window only (the LUT is still the whole frame's)
+        response, crop = _windowed_response(small, lut, plan, window)
+        # (the trace's scaled image: the whole frame, though only the window was filtered)
+        scaled = scaling.apply_lut(small, lut) if trace is not None else crop
     # stage 3 — threshold
     mask = segment.threshold(response, cfg.threshold.tau)
     # stage 4 — projection curve segmentation
@@ -203,13 +273,13 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob
     if not cv2.hasNonZero(mask):
         if trace is not None and tr is not None:
             trace.append(tr)
-        return Observation.not_found("threshold", "no pixel of the Gabor response above the threshold")
+        return Observation.not_found("threshold", "no pixel of the Gabor response above the threshold", window)
     blob_mask = mask if blob else None  # where stages 4–6 reject, the end-on fallback looks here
     seg = segment.segment(mask, plan.prior, cfg.segment, response)
     if isinstance(seg, segment.Rejection):
         if trace is not None and tr is not None:
             trace.append(tr)
-        return _reject(seg, plan, blob_mask)
+        return _reject(seg, plan, blob_mask, window)
     rows, cols, smask = seg.rows, seg.cols, seg.mask
     # stage 5 — features
     feats = feat.extract_features(grey, smask, level, rows, cols, cfg, plan.width_table)
@@ -240,7 +310,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob
             )
         )
     if isinstance(feats, segment.Rejection):
-        return _reject(feats, plan, blob_mask)
+        return _reject(feats, plan, blob_mask, window)
     # stage 6 — position
     body_len = math.hypot(feats.body_rear[0] - feats.body_front[0], feats.body_rear[1] - feats.body_front[1])
     pos = estimate_position(
@@ -248,7 +318,7 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob
         feats.l_body_gain,
     )
     if isinstance(pos, segment.Rejection):
-        return _reject(pos, plan, blob_mask)
+        return _reject(pos, plan, blob_mask, window)
     s = 1 << level
     x_mid = 0.5 * (cols.interval[0] + cols.interval[1])  # the kept rows, as image rows at the fish's middle
     return Observation(
@@ -273,27 +343,37 @@ def _run(image: np.ndarray, plan: EstimatorPlan, trace: list[Trace] | None, blob
         d_tail_sd_m=math.sqrt(pos.var_tail_m2),
         d_body_sd_m=math.sqrt(pos.var_body_m2),
         fusion_gain=pos.gain,
+        window=window,
     )
 
 
 def estimate(
-    image_bgr_or_gray: np.ndarray, camera: CameraModel, config: EstimatorConfig, *, blob: bool = True
+    image_bgr_or_gray: np.ndarray,
+    camera: CameraModel,
+    config: EstimatorConfig,
+    *,
+    blob: bool = True,
+    window: Window | None = None,
 ) -> Observation:
     """Stages 1–6 on one frame: the fish's range, bearing and height with their covariance, or why not.
 
     ``image_bgr_or_gray``: H×W×3 uint8 BGR or H×W uint8 grey (or float in [0, 1]), H×W = the camera's.
     ``blob`` False: no end-on fallback for a rejected frame (its labelling costs ~0.25 ms on a frame of
     snow; the pipeline asks for it only while the tracker holds a track that could use it).
+    ``window`` ``(u0, v0, u1, v1)``: look for the fish only there (not in the paper: the tracking window,
+    :class:`processing.config.WindowConfig`). The contrast scaling's table is still the whole frame's and
+    the Gabor response inside the window is the whole frame's; outside it the response is taken as zero,
+    so the stages after it see the frame as if nothing textured lay outside the window.
     """
-    return _run(image_bgr_or_gray, _cached_plan(config, camera), None, blob)
+    return _run(image_bgr_or_gray, _cached_plan(config, camera), None, blob, window)
 
 
 def estimate_with_trace(
-    image_bgr_or_gray: np.ndarray, camera: CameraModel, config: EstimatorConfig
+    image_bgr_or_gray: np.ndarray, camera: CameraModel, config: EstimatorConfig, *, window: Window | None = None
 ) -> tuple[Observation, Trace]:
     """:func:`estimate` plus the intermediate arrays of every stage that ran (:class:`Trace`)."""
     out: list[Trace] = []
-    obs = _run(image_bgr_or_gray, _cached_plan(config, camera), out)
+    obs = _run(image_bgr_or_gray, _cached_plan(config, camera), out, True, window)
     if not out:  # rejected before stage 1 produced anything (cannot happen after check_image)
         raise RuntimeError("no trace recorded")
     return obs, out[0]

@@ -90,6 +90,9 @@ class Observation:
     d_body_sd_m: float = float("nan")
     fusion_gain: float = float("nan")
     blob: Blob | None = None
+    window: tuple[int, int, int, int] | None = None
+    """The search window stages 2–3 were restricted to, ``(u0, v0, u1, v1)`` full-resolution pixels
+    (columns u0 ≤ u < u1, rows v0 ≤ v < v1); None: the whole frame."""
 
     @property
     def range_sd_m(self) -> float:
@@ -104,13 +107,13 @@ class Observation:
         return float(np.sqrt(self.cov[2, 2]))
 
     @staticmethod
-    def not_found(stage: str, reason: str) -> Observation:
+    def not_found(stage: str, reason: str, window: tuple[int, int, int, int] | None = None) -> Observation:
         if stage not in STAGES:
             raise ValueError(f"unknown stage {stage!r}")
-        return Observation(found=False, stage=stage, reason=reason)
+        return Observation(found=False, stage=stage, reason=reason, window=window)
 
     def with_blob(self, blob: Blob | None) -> Observation:
         """This (not-found) observation with ``blob`` set."""
         if blob is None:
             return self
-        return Observation(found=False, stage=self.stage, reason=self.reason, blob=blob)
+        return Observation(found=False, stage=self.stage, reason=self.reason, blob=blob, window=self.window)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from processing import controller, tracker
-from processing.config import CameraModel, RovlogConfig
+from processing.config import CameraModel, RovlogConfig, WindowConfig
 from processing.estimator import estimate
 from processing.observation import Observation
 
@@ -35,6 +35,8 @@ class PipelineState:
     track: tracker.TrackState
     control: controller.ControllerState
     heading_deg: float | None = None  # the compass heading at the previous frame (ego-motion)
+    window: tuple[int, int, int, int] | None = None  # where the next frame is searched (None: whole)
+    window_age: int = 0  # frames since that window was set around a detection (0: this frame's)
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,12 +62,71 @@ def target_of(track: tracker.TrackOutput) -> controller.Target:
     )
 
 
+def next_window(
+    obs: Observation | None,
+    track: tracker.TrackState,
+    out: tracker.TrackOutput,
+    cfg: WindowConfig,
+    camera: CameraModel,
+    previous: tuple[int, int, int, int] | None = None,
+    age: int = 0,
+) -> tuple[tuple[int, int, int, int] | None, int]:
+    """Where the next frame is searched (:class:`~processing.config.WindowConfig`), and the window's age.
+
+    Around this frame's detection when it updated a confirmed track (age 0). Otherwise, while the track is
+    still held and the window is younger than ``coast_frames``: this frame's window grown by ``grow_px``
+    on every side (age + 1). Else None, the whole frame."""
+    if not cfg.enabled:
+        return None, 0
+    fresh = _detection_window(obs, track, out, cfg, camera)
+    if fresh is not None:
+        return fresh, 0
+    if previous is None or age >= cfg.coast_frames or not track.confirmed or out.status not in ("tracking", "coasting"):
+        return None, 0
+    g = cfg.grow_px
+    u0, v0 = max(0, math.floor(previous[0] - g)), max(0, math.floor(previous[1] - g))
+    u1, v1 = min(camera.width, math.ceil(previous[2] + g)), min(camera.height, math.ceil(previous[3] + g))
+    if (u0, v0, u1, v1) == (0, 0, camera.width, camera.height):
+        return None, 0
+    return (u0, v0, u1, v1), age + 1
+
+
+def _detection_window(
+    obs: Observation | None, track: tracker.TrackState, out: tracker.TrackOutput, cfg: WindowConfig,
+    camera: CameraModel,
+) -> tuple[int, int, int, int] | None:
+    """The window around this frame's detection, if it updated a confirmed track; else None."""
+    if obs is None or not obs.found or obs.col_interval is None or obs.row_interval is None:
+        return None
+    if not track.confirmed or out.status != "tracking" or out.gated or out.time_since_update_s != 0.0:
+        return None
+    us = [float(obs.col_interval[0]), float(obs.col_interval[1])]
+    vs = [float(obs.row_interval[0]), float(obs.row_interval[1])]
+    for line in (obs.tail_line, obs.body_line):
+        if line is not None:
+            us += (line.u0, line.u1)
+            vs += (line.v0, line.v1)
+    u_lo, u_hi, v_lo, v_hi = min(us), max(us) + 1.0, min(vs), max(vs) + 1.0
+    if not all(math.isfinite(x) for x in (u_lo, u_hi, v_lo, v_hi)):
+        return None
+    margin = max(cfg.margin_min_px, cfg.margin_frac * max(u_hi - u_lo, v_hi - v_lo))
+    u0, v0 = max(0, math.floor(u_lo - margin)), max(0, math.floor(v_lo - margin))
+    u1, v1 = min(camera.width, math.ceil(u_hi + margin)), min(camera.height, math.ceil(v_hi + margin))
+    if u0 >= u1 or v0 >= v1:
+        return None
+    return u0, v0, u1, v1
+
+
 def step(
     state: PipelineState, inputs: FrameInput, config: RovlogConfig, camera: CameraModel
 ) -> tuple[PipelineState, FrameOutput]:
     # the end-on fallback is only of use to a confirmed track (a blob never starts one): asked for only then
     want_blob = config.tracker.blob_updates and state.track.confirmed
-    obs = estimate(inputs.image, camera, config.estimator, blob=want_blob) if inputs.image is not None else None
+    obs = (
+        estimate(inputs.image, camera, config.estimator, blob=want_blob, window=state.window)
+        if inputs.image is not None
+        else None
+    )
     yaw_change = 0.0
     if state.heading_deg is not None and inputs.heading_deg is not None:
         # the vehicle's own turn since the last frame, from the compass, taken out of the relative track
@@ -83,4 +144,7 @@ def step(
     )
     control_state, control_out = controller.step(state.control, control_in, config.controller)
     heading = inputs.heading_deg if inputs.heading_deg is not None else state.heading_deg
-    return PipelineState(track_state, control_state, heading), FrameOutput(obs, track_out, control_out)
+    window, age = next_window(
+        obs, track_state, track_out, config.estimator.window, camera, state.window, state.window_age
+    )
+    return PipelineState(track_state, control_state, heading, window, age), FrameOutput(obs, track_out, control_out)

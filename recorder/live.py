@@ -109,6 +109,7 @@ def observation_json(frame_seq: int, obs: Any | None) -> dict[str, Any]:
         "row_interval": list(obs.row_interval) if obs.row_interval is not None else None,
         "col_interval": list(obs.col_interval) if obs.col_interval is not None else None,
         "blob": _blob_json(obs.blob),
+        "window": list(obs.window) if obs.window is not None else None,
     }
 
 

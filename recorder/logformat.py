@@ -307,6 +307,11 @@ OBSERVATION = JsonTopic(
             "elevation (down offset per metre ahead), bearing_sd_deg, elevation_sd, range_m and range_sd_m "
             "(coarse, from the region's height); null if none",
         },
+        "window": {
+            "type": ["array", "null"],
+            "description": "[u0, v0, u1, v1] the search window (tracking window) the frame was searched in: "
+            "columns u0 <= u < u1, rows v0 <= v < v1; null: the whole frame",
+        },
     },
     ("frame_seq", "found"),
 )

@@ -210,6 +210,11 @@ class _Viewer:
         self.log(f"{base}/segmentation", self.rr.Boxes2D(array=np.array(boxes).reshape(-1, 4),
                  array_format=self.rr.Box2DFormat.XYWH, colors=[[255, 200, 0]],
                  labels=[o.get("reason") or "kept"] * len(boxes)))  # fmt: skip
+        win = o.get("window")  # the tracking window the frame was searched in (none: the whole frame)
+        wins = [[win[0], win[1], win[2] - win[0], win[3] - win[1]]] if win else []
+        self.log(f"{base}/window", self.rr.Boxes2D(array=np.array(wins, dtype=float).reshape(-1, 4),
+                 array_format=self.rr.Box2DFormat.XYWH, colors=[[90, 160, 255]],
+                 labels=["search window"] * len(wins)))  # fmt: skip
 
     def track(self, m: lf.LogMessage, label: str, primary: bool) -> None:
         t = json.loads(m.data)

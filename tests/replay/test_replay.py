@@ -45,6 +45,9 @@ def test_check_reproduces_the_live_outputs_exactly(run_log: Path, tmp_path: Path
     r = rovlog("replay", str(run_log), "--out", str(tmp_path / "r.mcap"), "--check", "--quiet")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "identical to the logged live outputs" in r.stdout
+    # the live loop searched tracking windows (processing.config.WindowConfig), and the replay the same ones
+    windows = [json.loads(m.data)["window"] for m in lf.iter_log(run_log, topics={lf.TOPIC_OBSERVATION})]
+    assert any(w is not None for w in windows) and windows[0] is None
 
 
 def test_check_fails_naming_the_first_divergence_when_a_gain_changes(run_log: Path, tmp_path: Path) -> None:

@@ -73,3 +73,15 @@ def test_the_tracks_story_is_logged_as_events(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     ents = rrd_entities(rrd)
     assert "TextLog" in ents["/log/track"]
+
+
+def test_the_search_window_is_drawn_on_the_image(tmp_path: Path) -> None:
+    """A replay of a dive (with its inputs) shows the tracking window each frame was searched in."""
+    out = tmp_path / "replayed.mcap"
+    r = subprocess.run([*ROVLOG, "replay", str(REPO / "tests" / "golden" / "dive-seed21.mcap"), "--out", str(out),
+                        "--with-inputs", "--quiet"], capture_output=True, text=True, timeout=120, env=ENV)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    rrd = tmp_path / "replayed.rrd"
+    assert view(str(out), "--save", str(rrd)).returncode == 0
+    ents = rrd_entities(rrd)
+    assert "Boxes2D:half_sizes" in ents["/world/vehicle/camera/image/window"]
