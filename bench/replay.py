@@ -151,7 +151,7 @@ def main() -> None:
             t0 = time.perf_counter()
             res = replay([path], dd / f"out-{path.stem}.mcap")
             t_rep = time.perf_counter() - t0
-            replayed = [json.loads(m.data)["window"] for m in lf.iter_log(dd / f"out-{path.stem}.mcap",
+            replayed = [json.loads(m.data).get("window") for m in lf.iter_log(dd / f"out-{path.stem}.mcap",
                                                                           topics={lf.TOPIC_OBSERVATION})]  # fmt: skip
             assert replayed == [None if w is None else list(w) for w in windows], "the fold and the replay differ"
             n_win = sum(w is not None for w in windows)

@@ -219,7 +219,8 @@ def _windowed_response(
     x1, y1 = min(ww, -(-u1 >> level)), min(hh, -(-v1 >> level))
     cx0, cy0, cx1, cy1 = max(0, x0 - h), max(0, y0 - h), min(ww, x1 + h), min(hh, y1 + h)
     # OpenCV's filters compute a row's last few pixels (past its SIMD width) in scalar code, which rounds
-    # differently: a crop as wide as a multiple of that width (as the whole frame is) keeps it bit for bit
+    # differently: a crop as wide as a multiple of that width keeps it bit for bit where the whole frame's
+    # level-ℓ width is one too (the nominal camera's 320); elsewhere the last bits may differ
     extra = -(cx1 - cx0) % _SIMD_COLUMNS
     if extra:
         grow = min(extra, ww - cx1)

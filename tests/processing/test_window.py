@@ -4,9 +4,12 @@ last detection, and the pipeline choosing that window."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hwlink.camera_model import NOMINAL_PRO_CAMERA
 from hwlink.sim.render import Renderer
@@ -75,6 +78,25 @@ def test_the_response_inside_a_window_is_the_whole_frames_bit_for_bit(window: tu
     assert not win.response[outside].any() and not win.mask[outside].any()
     # the scaling table is still the whole frame's
     assert np.array_equal(win.scaled, whole.scaled)
+
+
+@functools.lru_cache(maxsize=1)
+def _whole_trace() -> tuple[np.ndarray, np.ndarray]:
+    image, _, _ = _fish_frame()
+    return image, estimate_with_trace(image, NOMINAL_CAMERA, CFG)[1].response
+
+
+@settings(max_examples=40, deadline=None)
+@given(u0=st.integers(0, 639), v0=st.integers(0, 479), w=st.integers(1, 640), h=st.integers(1, 480))
+def test_any_windows_response_is_the_whole_frames_inside_and_zero_outside(u0: int, v0: int, w: int, h: int) -> None:
+    image, whole = _whole_trace()
+    window = (u0, v0, min(640, u0 + w), min(480, v0 + h))
+    _, win = estimate_with_trace(image, NOMINAL_CAMERA, CFG, window=window)
+    x0, y0, x1, y1 = window[0] // 2, window[1] // 2, -(-window[2] // 2), -(-window[3] // 2)
+    inside = np.zeros(whole.shape, bool)
+    inside[y0:y1, x0:x1] = True
+    assert np.array_equal(win.response[inside], whole[inside])
+    assert not win.response[~inside].any()
 
 
 def test_a_window_away_from_the_fish_finds_nothing() -> None:

@@ -46,7 +46,8 @@ def test_check_reproduces_the_live_outputs_exactly(run_log: Path, tmp_path: Path
     assert r.returncode == 0, r.stdout + r.stderr
     assert "identical to the logged live outputs" in r.stdout
     # the live loop searched tracking windows (processing.config.WindowConfig), and the replay the same ones
-    windows = [json.loads(m.data)["window"] for m in lf.iter_log(run_log, topics={lf.TOPIC_OBSERVATION})]
+    # (a frame the live loop skipped has no window key)
+    windows = [json.loads(m.data).get("window") for m in lf.iter_log(run_log, topics={lf.TOPIC_OBSERVATION})]
     assert any(w is not None for w in windows) and windows[0] is None
 
 
