@@ -287,8 +287,9 @@ class WindowConfig:
     frame's detection: its box (the segmentation's row and column intervals and both fitted lines) grown
     on every side by a margin. The Gabor response inside the window is the whole frame's, outside it
     zero, so the result differs from a whole-frame run only where something textured lay outside the
-    window (then it is left out, as a tracking window should). After a frame whose detection the track
-    did not take (nothing found, end-on, gated), the window is kept, growing, for up to ``coast_frames``
+    window (then it is left out, as a tracking window should). A frame whose end-on blob the track took
+    moves the window onto the blob's region (grown by the same margin). After a frame whose detection the
+    track did not take (nothing found, gated), the window is kept, growing, for up to ``coast_frames``
     while the track is held; then, or once the track is dropped, the whole frame is searched again."""
 
     enabled: bool = True

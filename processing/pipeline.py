@@ -73,12 +73,19 @@ def next_window(
 ) -> tuple[tuple[int, int, int, int] | None, int]:
     """Where the next frame is searched (:class:`~processing.config.WindowConfig`), and the window's age.
 
-    Around this frame's detection when it updated a confirmed track (age 0). Otherwise, while the track is
-    still held and the window is younger than ``coast_frames``: this frame's window grown by ``grow_px``
-    on every side (age + 1). Else None, the whole frame."""
+    Around this frame's detection when it updated a confirmed track, or around its end-on blob when the
+    track took that (age 0). Otherwise, while the track is still held and the window is younger than
+    ``coast_frames``: this frame's window grown by ``grow_px`` on every side (age + 1). Else None, the
+    whole frame."""
     if not cfg.enabled:
         return None, 0
     fresh = _detection_window(obs, track, out, cfg, camera)
+    if fresh is None and obs is not None and obs.blob is not None and out.blob_update and track.confirmed:
+        # the track took this frame's end-on blob: around the region (the centroid ± its whole extent, as
+        # the centroid may lie anywhere in it)
+        b = obs.blob
+        fresh = _box_window(b.u_px - b.width_px, b.u_px + b.width_px, b.v_px - b.height_px, b.v_px + b.height_px,
+                            cfg, camera)  # fmt: skip
     if fresh is not None:
         return fresh, 0
     if previous is None or age >= cfg.coast_frames or not track.confirmed or out.status not in ("tracking", "coasting"):
@@ -106,7 +113,13 @@ def _detection_window(
         if line is not None:
             us += (line.u0, line.u1)
             vs += (line.v0, line.v1)
-    u_lo, u_hi, v_lo, v_hi = min(us), max(us) + 1.0, min(vs), max(vs) + 1.0
+    return _box_window(min(us), max(us) + 1.0, min(vs), max(vs) + 1.0, cfg, camera)
+
+
+def _box_window(
+    u_lo: float, u_hi: float, v_lo: float, v_hi: float, cfg: WindowConfig, camera: CameraModel
+) -> tuple[int, int, int, int] | None:
+    """The box [u_lo, u_hi) × [v_lo, v_hi) grown by the margin on every side, clipped to the image."""
     if not all(math.isfinite(x) for x in (u_lo, u_hi, v_lo, v_hi)):
         return None
     margin = max(cfg.margin_min_px, cfg.margin_frac * max(u_hi - u_lo, v_hi - v_lo))

@@ -17,7 +17,7 @@ from hwlink.sim.world import VehicleState, place_fish, truth_from_states
 from processing import pipeline, tracker
 from processing.config import NOMINAL_CAMERA, EstimatorConfig, RovlogConfig, WindowConfig
 from processing.estimator import check_window, estimate, estimate_with_trace
-from processing.observation import Line, Observation
+from processing.observation import Blob, Line, Observation
 
 CFG = EstimatorConfig()
 BOTTOM = 6.0
@@ -195,6 +195,20 @@ def test_without_a_detection_the_held_tracks_window_is_kept_growing_then_dropped
     assert _next(miss, out=coasting, previous=None) == (None, 0)
     # a window grown to the whole frame is no window
     assert _next(miss, out=coasting, previous=(10, 10, 630, 470)) == (None, 0)
+
+
+def test_an_end_on_blob_the_track_took_recentres_the_window() -> None:
+    prev = (0, 0, 200, 200)
+    blob = Blob(u_px=400.0, v_px=300.0, width_px=20.0, height_px=30.0, area_px=400.0, bearing_deg=8.0,
+                elevation=0.1, bearing_sd_deg=1.0, elevation_sd=0.02, range_m=1.2, range_sd_m=0.36)  # fmt: skip
+    miss = Observation.not_found("features", "end-on").with_blob(blob)
+    took = _tracking(status="coasting", blob_update=True, time_since_update_s=0.2)
+    # the centroid ± the region's extent (380–420 × 270–330), grown by margin_min_px (64: the box is 60 tall)
+    assert _next(miss, out=took, previous=prev, age=6) == ((316, 206, 484, 394), 0)
+    # a blob the track did not take (gated, or no confirmed track) moves nothing
+    assert _next(miss, out=_tracking(status="coasting", gated=True, time_since_update_s=0.2), previous=prev,
+                 age=6) == ((0, 0, 216, 216), 7)  # fmt: skip
+    assert _next(miss, track=tracker.initial_state(), out=took, previous=prev) == (None, 0)
 
 
 def test_no_window_unless_a_confirmed_track_took_this_frames_detection() -> None:
