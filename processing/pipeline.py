@@ -90,12 +90,10 @@ def next_window(
         return fresh, 0
     if previous is None or age >= cfg.coast_frames or not track.confirmed or out.status not in ("tracking", "coasting"):
         return None, 0
-    g = cfg.grow_px
-    u0, v0 = max(0, math.floor(previous[0] - g)), max(0, math.floor(previous[1] - g))
-    u1, v1 = min(camera.width, math.ceil(previous[2] + g)), min(camera.height, math.ceil(previous[3] + g))
-    if (u0, v0, u1, v1) == (0, 0, camera.width, camera.height):
+    grown = _grown(previous[0], previous[2], previous[1], previous[3], cfg.grow_px, camera)
+    if grown is None or grown == (0, 0, camera.width, camera.height):
         return None, 0
-    return (u0, v0, u1, v1), age + 1
+    return grown, age + 1
 
 
 def _detection_window(
@@ -123,8 +121,15 @@ def _box_window(
     if not all(math.isfinite(x) for x in (u_lo, u_hi, v_lo, v_hi)):
         return None
     margin = max(cfg.margin_min_px, cfg.margin_frac * max(u_hi - u_lo, v_hi - v_lo))
-    u0, v0 = max(0, math.floor(u_lo - margin)), max(0, math.floor(v_lo - margin))
-    u1, v1 = min(camera.width, math.ceil(u_hi + margin)), min(camera.height, math.ceil(v_hi + margin))
+    return _grown(u_lo, u_hi, v_lo, v_hi, margin, camera)
+
+
+def _grown(
+    u_lo: float, u_hi: float, v_lo: float, v_hi: float, by: float, camera: CameraModel
+) -> tuple[int, int, int, int] | None:
+    """The box grown by ``by`` pixels on every side, to whole pixels, clipped to the image; None if empty."""
+    u0, v0 = max(0, math.floor(u_lo - by)), max(0, math.floor(v_lo - by))
+    u1, v1 = min(camera.width, math.ceil(u_hi + by)), min(camera.height, math.ceil(v_hi + by))
     if u0 >= u1 or v0 >= v1:
         return None
     return u0, v0, u1, v1

@@ -935,9 +935,9 @@ def _apply(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[
 def _grow_candidate(cand: Candidate | None, z: np.ndarray, R: np.ndarray, t_ns: int, cfg: TrackerConfig) -> Candidate:
     """The candidate after a measurement (z, R) the confirmed track gated at ``t_ns``: updated when the
     measurement passes its gate within ``init_max_gap_s`` of its last one, else a new candidate from it."""
-    if cand is not None and (t_ns - cand.t_ns) / _NS_PER_S <= cfg.init_max_gap_s:
+    dt = math.inf if cand is None else (t_ns - cand.t_ns) / _NS_PER_S
+    if cand is not None and dt <= cfg.init_max_gap_s:
         x, P = cand.x, cand.P
-        dt = (t_ns - cand.t_ns) / _NS_PER_S
         if dt > 0.0:  # over the time since its last measurement
             x, P = _predict_over(x, P, dt, cfg)
         d2 = _gate_d2(x, P, z, R)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -207,14 +207,15 @@ class _Viewer:
             r0, r1 = o["row_interval"]
             c0, c1 = o.get("col_interval") or [0, self.cal.width - 1]
             boxes.append([c0, r0, c1 - c0, r1 - r0])
-        self.log(f"{base}/segmentation", self.rr.Boxes2D(array=np.array(boxes).reshape(-1, 4),
-                 array_format=self.rr.Box2DFormat.XYWH, colors=[[255, 200, 0]],
-                 labels=[o.get("reason") or "kept"] * len(boxes)))  # fmt: skip
+        self.boxes(f"{base}/segmentation", boxes, [255, 200, 0], o.get("reason") or "kept")
         win = o.get("window")  # the tracking window the frame was searched in (none: the whole frame)
         wins = [[win[0], win[1], win[2] - win[0], win[3] - win[1]]] if win else []
-        self.log(f"{base}/window", self.rr.Boxes2D(array=np.array(wins, dtype=float).reshape(-1, 4),
-                 array_format=self.rr.Box2DFormat.XYWH, colors=[[90, 160, 255]],
-                 labels=["search window"] * len(wins)))  # fmt: skip
+        self.boxes(f"{base}/window", wins, [90, 160, 255], "search window")
+
+    def boxes(self, path: str, xywh: Sequence[Sequence[float]], color: Sequence[int], label: str) -> None:
+        """Image boxes ``[x, y, width, height]`` (none clears the entity), all in one colour and label."""
+        self.log(path, self.rr.Boxes2D(array=np.array(xywh, dtype=float).reshape(-1, 4),
+                 array_format=self.rr.Box2DFormat.XYWH, colors=[color], labels=[label] * len(xywh)))  # fmt: skip
 
     def track(self, m: lf.LogMessage, label: str, primary: bool) -> None:
         t = json.loads(m.data)
