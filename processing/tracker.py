@@ -108,7 +108,6 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Literal
 
 import numpy as np
-from filterpy.common import Q_continuous_white_noise
 
 from processing.observation import Blob, Observation
 
@@ -614,6 +613,10 @@ def _process_noise(dt: float, q: float, tau: float = 0.0) -> np.ndarray:
     """Q over dt seconds, ordered [f r d v_f v_r v_d] (module docstring). ``tau`` = 0: filterpy's
     continuous white-noise model q·[[dt³/3·I, dt²/2·I], [dt²/2·I, dt·I]]."""
     if tau <= 0.0:
+        # imported on first use: importing filterpy imports all of it, scipy.stats included — a second of
+        # start-up for every command that replays, while the default model (tau > 0) never needs it
+        from filterpy.common import Q_continuous_white_noise
+
         out = np.array(
             Q_continuous_white_noise(dim=2, dt=dt, spectral_density=q, block_size=3, order_by_dim=False),
             dtype=float,

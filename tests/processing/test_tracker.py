@@ -946,3 +946,54 @@ def test_blob_update_is_in_the_json_and_pure() -> None:
     d = out1.to_json_dict()
     assert d["blob_update"] is True
     json.dumps(d, allow_nan=False)
+
+
+# --------------------------------------------------------------------------------------------------------
+# The written-out Kalman equations are filterpy's, bit for bit
+# --------------------------------------------------------------------------------------------------------
+
+
+def _random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
+    a = rng.normal(size=(n, n))
+    return a @ a.T + n * np.eye(n)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_predict_and_update_are_filterpys_bit_for_bit(seed: int) -> None:
+    from filterpy.kalman import predict as fp_predict
+    from filterpy.kalman import update as fp_update
+
+    from processing import tracker as tr
+
+    rng = np.random.default_rng(seed)
+    x, P = rng.normal(size=6), _random_spd(rng, 6)
+    dt = float(rng.uniform(0.01, 0.5))
+    F, Q = tr._transition(dt, 2.0), tr._process_noise(dt, 0.5, 2.0)
+    x_ours, P_ours = tr._predict(x, P, F, Q)
+    x_fp, P_fp = fp_predict(x, P, F, Q)
+    assert np.array_equal(x_ours, x_fp) and np.array_equal(P_ours, P_fp)
+    z, R = rng.normal(size=3), _random_spd(rng, 3)
+    x_ours, P_ours = tr._update(x_ours, P_ours, z, R)
+    x_fp, P_fp = fp_update(x_fp, P_fp, z, R, H=tr._H)
+    assert np.array_equal(x_ours, x_fp) and np.array_equal(P_ours, P_fp)
+
+
+@pytest.mark.parametrize("dt", [0.05, 0.1, 0.37])
+def test_constant_velocity_process_noise_is_filterpys(dt: float) -> None:
+    from filterpy.common import Q_continuous_white_noise
+
+    from processing.tracker import _process_noise
+
+    q = _process_noise(dt, 0.3, 0.0)
+    expected = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=0.3, block_size=3, order_by_dim=False)
+    assert np.array_equal(q, expected)
+
+
+def test_importing_the_pipeline_does_not_import_filterpy() -> None:
+    # filterpy's package import pulls in scipy.stats (about a second); only the tau = 0 model needs it
+    import subprocess
+    import sys
+
+    code = "import sys, replay.engine; print('filterpy' in sys.modules, 'scipy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]
