@@ -10,6 +10,9 @@
 2. Telemetry-only replay: messages per second (target ≥ 200,000/s).
 3. ``--jobs 2`` speed-up over ``--jobs 1`` on four logs (target ≥ 1.8×; the machine has 2 cores).
 4. ``rovlog view`` conversion speed as a multiple of real time (target ≥ 5×).
+5. Memory: the peak of traced memory (tracemalloc: every Python and numpy allocation) while ``replay
+   --check`` and ``compare --truth`` run over the first 15 s and over the whole 60 s of the following
+   dive — bounded by chunks and windows, it should not grow with the length.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import json
 import sys
 import tempfile
 import time
+import tracemalloc
 from pathlib import Path
 
 import cv2
@@ -36,6 +40,7 @@ from processing.config import CameraModel, RovlogConfig  # noqa: E402
 from processing.estimator import estimate  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
 from recorder.writer import LogWriter, WriterConfig  # noqa: E402
+from replay.compare import compare  # noqa: E402
 from replay.engine import _frame_inputs, replay  # noqa: E402
 from replay.jobs import ReplayJob, run_jobs  # noqa: E402
 from replay.view import view  # noqa: E402
@@ -192,6 +197,24 @@ def main() -> None:
         print("\n== four logs: --jobs 1 vs --jobs 2 ==")
         print(f"--jobs 1 {times[1]:.2f} s, --jobs 2 {times[2]:.2f} s: speed-up {times[1] / times[2]:.2f}x "
               f"(target >= 1.8x); outputs identical: {same}")  # fmt: skip
+
+        print("\n== memory: peak traced while replaying with --check and comparing with --truth ==")
+        run = dd / "run.mcap"  # the following dive with live outputs, as rovlog run leaves one
+        replay([dd / "follow.mcap"], run, with_inputs=True)
+        for seconds in (15.0, args.seconds):
+            tracemalloc.start()
+            res = replay([run], dd / "check.mcap", check=True, end_s=seconds)
+            peak_check = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            assert res.divergence is None
+            replay([run], dd / "again.mcap", end_s=seconds)
+            replay([run], dd / "base.mcap", end_s=seconds)
+            tracemalloc.start()
+            compare(dd / "base.mcap", dd / "again.mcap", truth_from=[run])
+            peak_cmp = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            print(f"{seconds:g} s of the dive ({res.frames} frames): replay --check {peak_check / 2**20:.1f} MiB, "
+                  f"compare --truth {peak_cmp / 2**20:.1f} MiB")  # fmt: skip
 
         t0 = time.perf_counter()
         stats = view([log], save=dd / "v.rrd")

@@ -771,26 +771,42 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
 
 REORDER_WINDOW_NS = 2_000_000_000
 """How far out of log-time order a recorder may have written messages (its queue, the live loop)."""
+REORDER_BATCH_BYTES = 8 * 2**20
+"""Message data :func:`in_log_order` sorts at once, at most (unless the window itself holds more)."""
 
 
-def in_log_order(messages: Iterable[LogMessage], window_ns: int = REORDER_WINDOW_NS) -> Iterator[LogMessage]:
-    """Messages in (log_time, topic, sequence) order — a total, stable order — holding at most about
+def in_log_order(
+    messages: Iterable[LogMessage], window_ns: int = REORDER_WINDOW_NS, batch_bytes: int = REORDER_BATCH_BYTES
+) -> Iterator[LogMessage]:
+    """Messages in (log_time, topic, sequence) order — a total, stable order — holding about twice
     ``window_ns`` of log time in memory. A message more than ``window_ns`` older than the newest one seen
-    before it is not reordered further (``rovlog`` never writes one)."""
+    before it is not reordered further (``rovlog`` never writes one).
+
+    Messages are sorted in batches (one sort of a nearly sorted list costs far less than a heap operation
+    per message): a batch ends once it spans twice the window, or at 4096 messages, or at ``batch_bytes``
+    of message data — whichever comes first, and not before twice what the window kept back from the last
+    batch — so a log of large frames holds a few MiB, not 4096 frames."""
     key = operator.itemgetter(3, 0, 5)  # log_time, topic, sequence
     buf: list[LogMessage] = []
     newest = -(2**63)
-    batch = 4096
+    span_from: int | None = None  # the log time the batch began at
+    batch, limit, held = 4096, batch_bytes, 0
     for m in messages:
         buf.append(m)
-        if m.log_time > newest:
-            newest = m.log_time
-        if len(buf) >= batch:
+        held += len(m[6])
+        t = m[3]
+        if t > newest:
+            newest = t
+        if span_from is None:
+            span_from = t
+        if len(buf) >= batch or held >= limit or newest - span_from >= 2 * window_ns:
             buf.sort(key=key)  # nearly sorted already: timsort is close to linear here
             cut = bisect.bisect_left(buf, newest - window_ns, key=lambda x: x.log_time)
             yield from buf[:cut]
             del buf[:cut]
-            batch = max(4096, 2 * len(buf))
+            held = sum(len(x[6]) for x in buf)
+            batch, limit = max(4096, 2 * len(buf)), max(batch_bytes, 2 * held)
+            span_from = buf[0][3] if buf else None
     buf.sort(key=key)
     yield from buf
 

@@ -1,4 +1,5 @@
-"""``rovlog replay --check``: the replay must reproduce the log's live outputs byte for byte."""
+"""``rovlog replay --check``: the replay must reproduce the log's live outputs byte for byte (checked as the
+replay goes, :class:`OutputCheck`: nothing of the log is held but the first divergence)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from recorder import logformat as lf
-from replay.engine import ReplayResult
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,19 +46,32 @@ def _first_field_difference(a: Any, b: Any, path: str = "") -> tuple[str, Any, A
     return None if a == b else (path.rstrip(".") or "<message>", a, b)
 
 
-def first_divergence(result: ReplayResult) -> Divergence | None:
-    """The earliest (by frame time, then topic) output that differs; None when all are identical."""
-    keys = sorted(set(result.logged) | set(result.replayed), key=lambda k: (result.frame_times.get(k[1], 0), k[0]))
-    for topic, seq in keys:
-        a, b = result.logged.get((topic, seq)), result.replayed.get((topic, seq))
-        if a == b:
-            continue
-        t = result.frame_times.get(seq, 0)
-        if a is None or b is None:
-            return Divergence(t, topic, seq, "<message>", None if a is None else "present",
-                              None if b is None else "present")  # fmt: skip
-        da, db = lf.JSON_OUTPUT_TOPICS[topic].decode(a), lf.JSON_OUTPUT_TOPICS[topic].decode(b)
-        d = _first_field_difference(da, db)
-        field, x, y = d if d is not None else ("<bytes>", a.decode(errors="replace"), b.decode(errors="replace"))
-        return Divergence(t, topic, seq, field, x, y)
-    return None
+class OutputCheck:
+    """``--check`` as the replay goes: each replayed output against the live one of the same frame and
+    topic, holding nothing but the first divergence — the earliest by (frame log time, topic), as
+    :meth:`Divergence.describe` reports it. A live output the replay did not reproduce, and a replayed one
+    the log has no live counterpart for, are divergences of the whole ``<message>``."""
+
+    def __init__(self) -> None:
+        self.first: Divergence | None = None
+
+    def replayed(self, topic: str, seq: int, t_ns: int, data: bytes, logged: bytes | None) -> None:
+        """A replayed output (``data``) and the live one of its frame and topic (None: the log has none)."""
+        if logged == data or not self._earlier(t_ns, topic):
+            return
+        if logged is None:
+            self.first = Divergence(t_ns, topic, seq, "<message>", None, "present")
+            return
+        spec = lf.JSON_OUTPUT_TOPICS[topic]
+        d = _first_field_difference(spec.decode(logged), spec.decode(data))
+        field, x, y = d if d is not None else ("<bytes>", logged.decode(errors="replace"), data.decode(errors="replace"))
+        self.first = Divergence(t_ns, topic, seq, field, x, y)
+
+    def not_replayed(self, seq: int, t_ns: int, logged: dict[str, bytes]) -> None:
+        """Live outputs of a frame (by topic) that the replay did not reproduce."""
+        for topic in sorted(logged):
+            if self._earlier(t_ns, topic):
+                self.first = Divergence(t_ns, topic, seq, "<message>", "present", None)
+
+    def _earlier(self, t_ns: int, topic: str) -> bool:
+        return self.first is None or (t_ns, topic) < (self.first.t_ns, self.first.topic)

@@ -4,14 +4,21 @@ Per output topic and numeric field: how many frames both have, max |Δ|, RMS Δ,
 tolerance; detection mismatches (found in one run, not in the other); bearings compared modulo 360°.
 With ``truth``: each run's errors against ``/sim/truth`` (the truth frame rendered last before the camera
 frame was received), side by side.
+
+Both runs are read once, together, in log-time order: an output carries its camera frame's log time, so a
+frame's outputs in A and in B meet within moments of each other. Only outputs still waiting for their
+counterpart (at most ``JOIN_WINDOW_NS`` of log time), the truth near the current time and the report's
+plot lines (at most ``REPORT_POINTS`` points each) are held — not the runs: a long dive compares in the
+memory of a short one.
 """
 
 from __future__ import annotations
 
 import bisect
-import json
+import heapq
 import math
-from collections.abc import Mapping
+from array import array
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +27,21 @@ from recorder import logformat as lf
 
 ANGLE_FIELDS = {"bearing_deg"}
 TRUTH_FIELDS = {"range_m": "range_m", "bearing_deg": "bearing_deg", "z_m": "z_m"}
+JOIN_WINDOW_NS = lf.REORDER_WINDOW_NS
+"""An output with no counterpart in the other run within this much log time has none."""
+TRUTH_VALID_NS = 200_000_000
+"""A truth frame describes camera frames received up to this long after it was rendered."""
+REPORT_POINTS = 4000
+"""Plot lines of the report keep every point while there are fewer than this; beyond, between half as
+many and as many buckets of consecutive points, each drawn by its lowest and highest point (:class:`Series`)."""
+PANELS = (
+    ("range", lf.TOPIC_TRACK, "range_m", "range (m)"),
+    ("bearing", lf.TOPIC_TRACK, "bearing_deg", "bearing (deg)"),
+    ("z", lf.TOPIC_TRACK, "z_m", "Z (m)"),
+    ("port", lf.TOPIC_CONTROL, "port", "port"),
+    ("starboard", lf.TOPIC_CONTROL, "starboard", "starboard"),
+    ("vertical", lf.TOPIC_CONTROL, "vertical", "vertical"),
+)
 
 
 @dataclass
@@ -39,6 +61,59 @@ class FieldStats:
                 "first_divergence": self.first_divergence, "null_mismatch": self.only_in_one}  # fmt: skip
 
 
+class Series:
+    """One plot line in bounded memory: every point while there are fewer than ``cap``; beyond, consecutive
+    points are taken in equal buckets (their size doubling as needed) and each bucket keeps its lowest
+    and highest point, so spikes still show. Buckets are stored flat, four doubles each."""
+
+    def __init__(self, cap: int = REPORT_POINTS) -> None:
+        self.cap = max(2, cap // 2 * 2)
+        self.size = 1  # points per bucket
+        self._done = array("d")  # per bucket: x of its minimum, the minimum, x of its maximum, the maximum
+        self._cur: list[float] | None = None  # the bucket being filled
+        self._n = 0
+
+    @property
+    def n_buckets(self) -> int:
+        return len(self._done) // 4
+
+    def add(self, x: float, y: float) -> None:
+        cur = self._cur
+        if cur is None:
+            self._cur = cur = [x, y, x, y]
+        else:
+            if y < cur[1]:
+                cur[0], cur[1] = x, y
+            if y > cur[3]:
+                cur[2], cur[3] = x, y
+        self._n += 1
+        if self._n < self.size:
+            return
+        self._done.extend(cur)
+        self._cur, self._n = None, 0
+        if self.n_buckets >= self.cap:  # merge neighbours: half as many buckets, twice the size
+            b, merged = self._done, array("d")
+            for i in range(0, len(b), 8):
+                # the lower minimum and the higher maximum of the two (the earlier on ties)
+                merged.extend(b[i : i + 2] if b[i + 1] <= b[i + 5] else b[i + 4 : i + 6])
+                merged.extend(b[i + 2 : i + 4] if b[i + 3] >= b[i + 7] else b[i + 6 : i + 8])
+            self._done = merged
+            self.size *= 2
+
+    def points(self) -> tuple[list[float], list[float]]:
+        """The line's points in order: a bucket's minimum and maximum in the order they occurred."""
+        xs: list[float] = []
+        ys: list[float] = []
+        flat = self._done.tolist() + (self._cur or [])
+        for i in range(0, len(flat), 4):
+            x_lo, lo, x_hi, hi = flat[i : i + 4]
+            pts = [(x_lo, lo)] if (x_lo, lo) == (x_hi, hi) else sorted(((x_lo, lo), (x_hi, hi)))
+            for x, y in pts:
+                xs.append(x)
+                ys.append(y)
+        return xs, ys
+
+
 @dataclass
 class Comparison:
     a: str
@@ -51,8 +126,8 @@ class Comparison:
     mode_mismatches: int = 0
     truth: dict[str, dict[str, float]] | None = None
     within_tolerance: bool = True
-    # the two runs' outputs and frame times as loaded, kept for the report (not serialised)
-    loaded: tuple[Any, ...] = field(default=(), repr=False)
+    # the report's plot lines, by panel name and run ("A", "B"): log time from the first output (s), value
+    series: dict[tuple[str, str], Series] = field(default_factory=dict, repr=False)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -68,27 +143,69 @@ class Comparison:
         }
 
 
-def load_outputs(path: Path) -> tuple[dict[str, dict[int, dict[str, Any]]], dict[int, int]]:
-    """The output topics of a log, by topic and frame_seq, and each frame's log time."""
-    outs: dict[str, dict[int, dict[str, Any]]] = {t: {} for t in lf.LIVE_OUTPUT_TOPICS}
-    times: dict[int, int] = {}
-    for m in lf.iter_log(path, topics=set(lf.LIVE_OUTPUT_TOPICS)):
-        outs[m.topic][m.sequence] = json.loads(m.data)
-        times[m.sequence] = m.log_time
-    return outs, times
+class TruthCursor:
+    """``/sim/truth`` of a log, read as it is needed: :meth:`at` gives the truth of the last frame rendered
+    at or before ``t_ns`` (received within ``TRUTH_VALID_NS`` of it), for times that do not go back by more
+    than ``window_ns``. Holds the truth logged within about ``window_ns`` of the current time."""
+
+    def __init__(self, messages: Iterable[lf.LogMessage], window_ns: int = lf.REORDER_WINDOW_NS) -> None:
+        self._it: Iterator[lf.LogMessage] = iter(messages)
+        self._next = next(self._it, None)
+        self._window = window_ns
+        self._times: list[int] = []  # render times, sorted (equal ones in file order)
+        self._rows: list[dict[str, Any]] = []
+        self.seen = 0
+
+    @classmethod
+    def of(cls, path: Path) -> TruthCursor:
+        return cls(lf.iter_log(path, topics={lf.TOPIC_TRUTH}))
+
+    def at(self, t_ns: int) -> dict[str, Any] | None:
+        # a frame's truth is logged when received, soon after it was rendered: read what was logged up to a
+        # window past t_ns, and forget what was rendered a window before it
+        while self._next is not None and self._next.log_time <= t_ns + self._window:
+            row = lf.json_loads(self._next.data)
+            i = bisect.bisect_right(self._times, row["render_time_ns"])
+            self._times.insert(i, row["render_time_ns"])
+            self._rows.insert(i, row)
+            self.seen += 1
+            self._next = next(self._it, None)
+        old = bisect.bisect_left(self._times, t_ns - self._window)
+        if old:
+            del self._times[:old], self._rows[:old]
+        i = bisect.bisect_right(self._times, t_ns) - 1
+        return self._rows[i] if i >= 0 and t_ns - self._times[i] < TRUTH_VALID_NS else None
 
 
-def load_truth(path: Path) -> tuple[list[int], list[dict[str, Any]]]:
-    rows = sorted(
-        (json.loads(m.data) for m in lf.iter_log(path, topics={lf.TOPIC_TRUTH})), key=lambda r: r["render_time_ns"]
-    )
-    return [r["render_time_ns"] for r in rows], rows
+class _Accuracy:
+    """One run's errors against truth, accumulated output by output."""
 
+    def __init__(self) -> None:
+        self.n_view = {lf.TOPIC_OBSERVATION: 0, lf.TOPIC_TRACK: 0}
+        self.n_found = dict(self.n_view)
+        self.sum_sq = {t: dict.fromkeys(TRUTH_FIELDS, 0.0) for t in self.n_view}
 
-def truth_at(times: list[int], rows: list[dict[str, Any]], t_ns: int) -> dict[str, Any] | None:
-    """The truth of the last frame rendered at or before ``t_ns`` (the camera frame received then)."""
-    i = bisect.bisect_right(times, t_ns) - 1
-    return rows[i] if i >= 0 and t_ns - times[i] < 200_000_000 else None
+    def add(self, topic: str, row: Mapping[str, Any], truth: Mapping[str, Any] | None) -> None:
+        if truth is None or not truth.get("fish_in_view"):
+            return
+        self.n_view[topic] += 1
+        if row.get("range_m") is None:
+            return
+        self.n_found[topic] += 1
+        sq = self.sum_sq[topic]
+        for k, tk in TRUTH_FIELDS.items():
+            e = _diff(k, truth["relative"][tk], row[k])
+            sq[k] += e * e
+
+    def result(self) -> dict[str, float]:
+        res: dict[str, float] = {}
+        for topic, label in ((lf.TOPIC_OBSERVATION, "observation"), (lf.TOPIC_TRACK, "track")):
+            n = self.n_found[topic]
+            res[f"{label}_frames_in_view"] = self.n_view[topic]
+            res[f"{label}_with_estimate"] = n
+            for k in TRUTH_FIELDS:
+                res[f"{label}_{k}_rms"] = math.sqrt(self.sum_sq[topic][k] / n) if n else float("nan")
+        return res
 
 
 def _diff(field_name: str, a: float, b: float) -> float:
@@ -98,43 +215,94 @@ def _diff(field_name: str, a: float, b: float) -> float:
     return d
 
 
+def _outputs(path: Path, side: int) -> Iterator[tuple[int, str, int, int, lf.LogMessage]]:
+    for m in lf.in_log_order(lf.iter_log(path, topics=set(lf.LIVE_OUTPUT_TOPICS))):
+        yield m.log_time, m.topic, m.sequence, side, m
+
+
+def _truth_source(paths: list[Path]) -> TruthCursor | None:
+    for p in paths:
+        if lf.TOPIC_TRUTH in lf.log_topics(p):
+            return TruthCursor.of(p)
+    return None
+
+
 def compare(
-    a: Path, b: Path, tolerances: Mapping[str, float] | None = None, truth_from: list[Path] | None = None
+    a: Path,
+    b: Path,
+    tolerances: Mapping[str, float] | None = None,
+    truth_from: list[Path] | None = None,
+    report_points: int = REPORT_POINTS,
 ) -> Comparison:
+    """The two runs' outputs compared frame by frame (module docstring); ``truth_from``: logs to take
+    ``/sim/truth`` from (the first that has it); ``report_points``: the most points kept per plot line."""
     tol = dict(tolerances or {})
-    out_a, times_a = load_outputs(a)
-    out_b, times_b = load_outputs(b)
-    cmp = Comparison(str(a), str(b), loaded=(out_a, times_a, out_b, times_b))
+    cmp = Comparison(str(a), str(b))
     for topic in lf.LIVE_OUTPUT_TOPICS:
-        ra, rb = out_a[topic], out_b[topic]
-        cmp.frames_a[topic], cmp.frames_b[topic] = len(ra), len(rb)
-        common = sorted(set(ra) & set(rb))
-        cmp.frames_common[topic] = len(common)
-        stats = cmp.fields.setdefault(topic, {})
-        for seq in common:
-            x, y = ra[seq], rb[seq]
-            if topic == lf.TOPIC_OBSERVATION and bool(x.get("found")) != bool(y.get("found")):
-                cmp.detection_mismatches += 1
-            if topic == lf.TOPIC_CONTROL and x.get("mode") != y.get("mode"):
-                cmp.mode_mismatches += 1
-            for k in sorted(set(x) | set(y)):
-                va, vb = x.get(k), y.get(k)
-                if isinstance(va, bool) or isinstance(vb, bool):
-                    continue
-                if not isinstance(va, (int, float)) and not isinstance(vb, (int, float)):
-                    continue
-                st = stats.setdefault(k, FieldStats())
-                if not isinstance(va, (int, float)) or not isinstance(vb, (int, float)):
-                    st.only_in_one += 1
-                    continue
-                d = _diff(k, float(va), float(vb))
-                st.count += 1
-                st.max_abs = max(st.max_abs, abs(d))
-                st.sum_sq += d * d
-                limit = tol.get(f"{topic}.{k}", tol.get(k, 0.0))
-                if abs(d) > limit and st.first_divergence is None:
-                    st.first_divergence = {"frame_seq": seq, "t_ns": times_a.get(seq), "a": va, "b": vb}
-        if len(ra) != len(rb) or len(common) != len(ra):
+        cmp.frames_a[topic] = cmp.frames_b[topic] = cmp.frames_common[topic] = 0
+        cmp.fields[topic] = {}
+    counts = (cmp.frames_a, cmp.frames_b)
+    waiting: tuple[dict[tuple[str, int], tuple[int, dict[str, Any]]], ...] = ({}, {})  # by side: (t, body)
+    truth = _truth_source(truth_from or [])
+    accuracy = (_Accuracy(), _Accuracy())
+    panels: dict[str, list[tuple[str, str]]] = {}  # topic → (field, panel name)
+    for name, topic, key, _ in PANELS:
+        panels.setdefault(topic, []).append((key, name))
+    t0: int | None = None
+
+    def pair(topic: str, seq: int, t_ns: int, x: dict[str, Any], y: dict[str, Any]) -> None:
+        cmp.frames_common[topic] += 1
+        if topic == lf.TOPIC_OBSERVATION and bool(x.get("found")) != bool(y.get("found")):
+            cmp.detection_mismatches += 1
+        if topic == lf.TOPIC_CONTROL and x.get("mode") != y.get("mode"):
+            cmp.mode_mismatches += 1
+        stats = cmp.fields[topic]
+        for k in sorted(set(x) | set(y)):
+            va, vb = x.get(k), y.get(k)
+            if isinstance(va, bool) or isinstance(vb, bool):
+                continue
+            if not isinstance(va, (int, float)) and not isinstance(vb, (int, float)):
+                continue
+            st = stats.setdefault(k, FieldStats())
+            if not isinstance(va, (int, float)) or not isinstance(vb, (int, float)):
+                st.only_in_one += 1
+                continue
+            d = _diff(k, float(va), float(vb))
+            st.count += 1
+            st.max_abs = max(st.max_abs, abs(d))
+            st.sum_sq += d * d
+            limit = tol.get(f"{topic}.{k}", tol.get(k, 0.0))
+            if abs(d) > limit and st.first_divergence is None:
+                st.first_divergence = {"frame_seq": seq, "t_ns": t_ns, "a": va, "b": vb}
+
+    merged = heapq.merge(_outputs(a, 0), _outputs(b, 1))  # by (log time, topic, sequence), A first on ties
+    for t_ns, topic, seq, side, m in merged:
+        body = lf.json_loads(m.data)
+        if t0 is None:
+            t0 = t_ns
+        counts[side][topic] += 1
+        if truth is not None and topic != lf.TOPIC_CONTROL:
+            accuracy[side].add(topic, body, truth.at(t_ns))
+        for key, name in panels.get(topic, ()):
+            v = body.get(key)
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                cmp.series.setdefault((name, "AB"[side]), Series(report_points)).add((t_ns - t0) / 1e9, float(v))
+        match = waiting[1 - side].pop((topic, seq), None)
+        if match is None:
+            waiting[side][(topic, seq)] = (t_ns, body)
+        elif side == 1:
+            pair(topic, seq, match[0], match[1], body)
+        else:
+            pair(topic, seq, t_ns, body, match[1])
+        for w in waiting:  # no counterpart within the window: none (counted in its run's frames only)
+            while w:
+                k = next(iter(w))
+                if w[k][0] >= t_ns - JOIN_WINDOW_NS:
+                    break
+                del w[k]
+    for topic in lf.LIVE_OUTPUT_TOPICS:
+        n_a, n_b, both = cmp.frames_a[topic], cmp.frames_b[topic], cmp.frames_common[topic]
+        if n_a != n_b or both != n_a:
             cmp.within_tolerance = False
     if cmp.detection_mismatches or cmp.mode_mismatches:
         cmp.within_tolerance = False
@@ -142,36 +310,9 @@ def compare(
         for st in fs.values():
             if st.first_divergence is not None or st.only_in_one:
                 cmp.within_tolerance = False
-    for src in truth_from or []:
-        tt, rows = load_truth(src)
-        if rows:
-            cmp.truth = {"a": _accuracy(out_a, times_a, tt, rows), "b": _accuracy(out_b, times_b, tt, rows)}
-            break
+    if truth is not None and truth.seen:
+        cmp.truth = {"a": accuracy[0].result(), "b": accuracy[1].result()}
     return cmp
-
-
-def _accuracy(out: dict[str, dict[int, dict[str, Any]]], times: dict[int, int], tt: list[int],
-              rows: list[dict[str, Any]]) -> dict[str, float]:  # fmt: skip
-    res: dict[str, float] = {}
-    for topic, label in ((lf.TOPIC_OBSERVATION, "observation"), (lf.TOPIC_TRACK, "track")):
-        errs: dict[str, list[float]] = {k: [] for k in TRUTH_FIELDS}
-        n_view = 0
-        n_found = 0
-        for seq, row in out[topic].items():
-            truth = truth_at(tt, rows, times.get(seq, 0))
-            if truth is None or not truth.get("fish_in_view"):
-                continue
-            n_view += 1
-            if row.get("range_m") is None:
-                continue
-            n_found += 1
-            for k, tk in TRUTH_FIELDS.items():
-                errs[k].append(_diff(k, truth["relative"][tk], row[k]))
-        res[f"{label}_frames_in_view"] = n_view
-        res[f"{label}_with_estimate"] = n_found
-        for k, e in errs.items():
-            res[f"{label}_{k}_rms"] = math.sqrt(sum(v * v for v in e) / len(e)) if e else float("nan")
-    return res
 
 
 def format_comparison(c: Comparison) -> str:
@@ -197,31 +338,21 @@ def format_comparison(c: Comparison) -> str:
     return "\n".join(lines)
 
 
-def write_report(c: Comparison, a: Path, b: Path, report_dir: Path) -> list[Path]:
-    """Markdown summary plus PNG plots of range, bearing, Z and the three commands over time."""
+def write_report(c: Comparison, report_dir: Path) -> list[Path]:
+    """Markdown summary plus PNG plots of range, bearing, Z and the three commands over time (the lines
+    :func:`compare` kept: :class:`Series`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     report_dir.mkdir(parents=True, exist_ok=True)
-    out_a, times_a, out_b, times_b = c.loaded or (*load_outputs(a), *load_outputs(b))
     written = []
-    panels = [
-        ("range", lf.TOPIC_TRACK, "range_m", "range (m)"),
-        ("bearing", lf.TOPIC_TRACK, "bearing_deg", "bearing (deg)"),
-        ("z", lf.TOPIC_TRACK, "z_m", "Z (m)"),
-        ("port", lf.TOPIC_CONTROL, "port", "port"),
-        ("starboard", lf.TOPIC_CONTROL, "starboard", "starboard"),
-        ("vertical", lf.TOPIC_CONTROL, "vertical", "vertical"),
-    ]
-    t0 = min([*times_a.values(), *times_b.values()], default=0)
-    for name, topic, key, label in panels:
+    for name, _topic, _key, label in PANELS:
         fig, ax = plt.subplots(figsize=(9, 3))
-        for outs, times, tag in ((out_a, times_a, "A"), (out_b, times_b, "B")):
-            rows = sorted(outs[topic].items())
-            xs = [(times[s] - t0) / 1e9 for s, r in rows if r.get(key) is not None]
-            ys = [r[key] for s, r in rows if r.get(key) is not None]
+        for tag in "AB":
+            s = c.series.get((name, tag))
+            xs, ys = s.points() if s is not None else ([], [])
             ax.plot(xs, ys, label=tag, linewidth=1.0)
         ax.set_xlabel("log time (s)")
         ax.set_ylabel(label)

@@ -8,6 +8,12 @@ and operator state logged in ``/control/command.inputs``, and ``skipped`` frames
 ``rovlog record`` they are the latest compass and depth readings at or before the frame's log time.
 The outputs are written with the frame's log time under the live topic names and schemas, so the same
 inputs and configuration give byte-identical output files.
+
+What the log says about each frame's live run (its step inputs, whether the live loop skipped it, its
+command and, for ``check``, its three outputs) is held only from the frame's log time until the frame is
+replayed: a live output carries its frame's log time, so by the time a frame is stepped every live record
+of it has been read, and the records of frames not replayed (before ``start_s``, before any calibration)
+are dropped once replay passes their time. Memory does not grow with the log's length.
 """
 
 from __future__ import annotations
@@ -26,11 +32,13 @@ from processing.controller import ManualCommand
 from recorder import logformat as lf
 from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
+from replay.check import Divergence, OutputCheck
 from rovlog.version import software_version
 
 log = logging.getLogger(__name__)
 
 TELEMETRY_STALE_NS = 1_000_000_000
+_END_OF_LOG = 1 << 64  # later than any log time
 INPUT_TOPICS = {
     lf.TOPIC_IMAGE, lf.TOPIC_CALIBRATION, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH,
     lf.TOPIC_OBSERVATION, lf.TOPIC_CONTROL, lf.TOPIC_TRACK, lf.TOPIC_THRUSTERS,
@@ -54,11 +62,20 @@ class ReplayResult:
     outputs: int = 0
     config_sha256: str = ""
     counterfactual_from_ns: int | None = None  # first frame whose replayed command differs from the logged one
-    logged: dict[tuple[str, int], bytes] = field(default_factory=dict)  # the log's live outputs (for --check)
-    replayed: dict[tuple[str, int], bytes] = field(default_factory=dict)
-    frame_times: dict[int, int] = field(default_factory=dict)
+    divergence: Divergence | None = None  # with ``check``: the first output that differs from the live one
     problems: list[str] = field(default_factory=list)
     had_live_outputs: bool = False
+
+
+@dataclass
+class _LiveFrame:
+    """What a ``rovlog run`` log says about one frame's live step, held until the frame is replayed."""
+
+    t_ns: int  # the frame's log time (every live output carries it)
+    inputs: dict[str, Any] | None = None  # /control/command.inputs: the step's inputs
+    command: tuple[float, float, float] | None = None  # the logged port, starboard, vertical
+    skipped: bool = False  # the live loop skipped the frame
+    outputs: dict[str, bytes] = field(default_factory=dict)  # with ``check``: the live outputs, by topic
 
 
 def log_config(paths: list[Path]) -> RovlogConfig | None:
@@ -104,12 +121,13 @@ def replay(
     start_s: float | None = None,
     end_s: float | None = None,
     with_inputs: bool = False,
-    keep_outputs: bool = False,
+    check: bool = False,
     progress: Callable[[int, int], None] | None = None,
     tap: Callable[[lf.LogMessage], None] | None = None,
 ) -> ReplayResult:
-    """Replay one log (or one split series, in order) into ``out``. ``tap`` sees every input message and
-    every replayed output (``--rerun`` streams them to a viewer)."""
+    """Replay one log (or one split series, in order) into ``out``. ``check``: compare every replayed
+    output with the live one as the replay goes (``result.divergence``, :class:`~replay.check.OutputCheck`).
+    ``tap`` sees every input message and every replayed output (``--rerun`` streams them to a viewer)."""
     paths = [Path(p) for p in paths]
     cfg = config or log_config(paths) or RovlogConfig()
     res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg))
@@ -137,35 +155,47 @@ def replay(
     compass: lf.LogMessage | None = None
     depth: lf.LogMessage | None = None
     pending: lf.LogMessage | None = None
-    group_inputs: dict[int, dict[str, Any]] = {}
-    group_skipped: set[int] = set()
+    live: dict[int, _LiveFrame] = {}  # by frame_seq, in log-time order (module docstring)
+    checker = OutputCheck() if check else None
     t_first: int | None = None
-    logged_cmd: dict[int, tuple[float, float, float]] = {}
     total = 0
+
+    def forget_before(t_ns: int) -> None:
+        # live records of frames earlier than t_ns that were not replayed: nothing will claim them now
+        while live:
+            seq = next(iter(live))
+            if live[seq].t_ns >= t_ns:
+                break
+            old = live.pop(seq)
+            if checker is not None:
+                checker.not_replayed(seq, old.t_ns, old.outputs)
 
     def process(frame: lf.LogMessage) -> None:
         nonlocal state, camera
         assert camera is not None
         seq = frame.sequence
-        heading, depth_m, manual, stop, inputs = _frame_inputs(frame, group_inputs.pop(seq, None), compass, depth)
-        skipped = seq in group_skipped
-        group_skipped.discard(seq)
+        forget_before(frame.log_time)
+        rec = live.pop(seq, None)
+        heading, depth_m, manual, stop, inputs = _frame_inputs(frame, rec.inputs if rec else None, compass, depth)
+        skipped = rec is not None and rec.skipped
         image = None if skipped else lf.decode_grey(frame.schema_name, frame.data)
         step_in = pipeline.FrameInput(frame.log_time, seq, image, heading, depth_m, manual, stop)
         state, outp = pipeline.step(state, step_in, cfg, camera)
         res.frames += 1
         res.skipped_frames += int(skipped)
-        res.frame_times[seq] = frame.log_time
         for topic, data in output_messages(seq, outp, inputs):
             writer.write(topic, frame.log_time, frame.log_time, seq, data)
             res.outputs += 1
             if tap is not None:
                 schema = lf.JSON_OUTPUT_TOPICS[topic].schema_name
                 tap(lf.LogMessage(topic, schema, "json", frame.log_time, frame.log_time, seq, data))
-            if keep_outputs:
-                res.replayed[(topic, seq)] = data
+            if checker is not None and res.had_live_outputs:
+                checker.replayed(topic, seq, frame.log_time, data, rec.outputs.pop(topic, None) if rec else None)
+        if checker is not None and rec is not None:
+            checker.not_replayed(seq, rec.t_ns, rec.outputs)  # live outputs of a topic the replay did not write
         c = outp.control
-        if res.counterfactual_from_ns is None and seq in logged_cmd and logged_cmd[seq] != (c.port, c.starboard, c.vertical):
+        if res.counterfactual_from_ns is None and rec is not None and rec.command is not None \
+                and rec.command != (c.port, c.starboard, c.vertical):  # fmt: skip
             res.counterfactual_from_ns = frame.log_time
 
     live_topics = set(lf.LIVE_OUTPUT_TOPICS)
@@ -188,13 +218,16 @@ def replay(
         elif topic in live_topics:
             res.had_live_outputs = True
             body = lf.json_loads(m.data)
-            if keep_outputs:
-                res.logged[(m.topic, m.sequence)] = m.data
-            if m.topic == lf.TOPIC_CONTROL:
-                group_inputs[m.sequence] = body.get("inputs") or {}
-                logged_cmd[m.sequence] = (body["port"], body["starboard"], body["vertical"])
-            elif m.topic == lf.TOPIC_OBSERVATION and body.get("skipped"):
-                group_skipped.add(m.sequence)
+            rec = live.get(m.sequence)
+            if rec is None:
+                rec = live[m.sequence] = _LiveFrame(m.log_time)
+            if checker is not None and (start_s is None or m.log_time - t_first >= start_s * 1e9):
+                rec.outputs[topic] = m.data  # (--check covers the frames replayed: from start_s on)
+            if topic == lf.TOPIC_CONTROL:
+                rec.inputs = body.get("inputs") or {}
+                rec.command = (body["port"], body["starboard"], body["vertical"])
+            elif topic == lf.TOPIC_OBSERVATION and body.get("skipped"):
+                rec.skipped = True
         elif topic == lf.TOPIC_CALIBRATION:
             camera = CameraModel.from_intrinsics(lf.decode_calibration(m.data))
         elif topic == lf.TOPIC_IMAGE and (start_s is None or m.log_time - t_first >= start_s * 1e9):
@@ -208,6 +241,9 @@ def replay(
             progress(res.frames, total)
     if pending is not None:
         process(pending)
+    if checker is not None:
+        forget_before(_END_OF_LOG)  # (at end_s: none was read of a frame after it)
+        res.divergence = checker.first
     for rep in reports:
         res.problems.extend(rep.problems)
     if res.counterfactual_from_ns is not None:

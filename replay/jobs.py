@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 from processing.config import RovlogConfig
-from replay.check import first_divergence
 from replay.engine import replay
 
 _SPLIT = re.compile(r"^(?P<stem>.+)_(?P<index>\d{3})\.mcap$")
@@ -54,10 +53,10 @@ def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None,
     t0 = time.perf_counter()
     bar = _ProgressBar(job.inputs[0].name, frame_count(job.inputs)) if progress else None
     res = replay(job.inputs, job.out, config=config, start_s=start_s, end_s=end_s, with_inputs=with_inputs,
-                 keep_outputs=check, progress=bar.update if bar else None, tap=tap)  # fmt: skip
+                 check=check, progress=bar.update if bar else None, tap=tap)  # fmt: skip
     if bar:
         bar.close(res.frames)
-    div = first_divergence(res) if check and res.had_live_outputs else None
+    div = res.divergence if check and res.had_live_outputs else None
     return {
         "inputs": [str(p) for p in job.inputs],
         "out": str(job.out),

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,8 @@ import numpy as np
 from recorder import logformat as lf
 
 CAM_IN_BODY = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # camera RDF axes in body FRD
+FISH_PATH_POINTS = 400  # the fish's recent path in 3D (20 s at 20 Hz): true and estimated
+VEHICLE_PATH_POINTS = 1200  # the vehicle's (60 s of truth)
 
 
 @dataclass
@@ -92,9 +95,11 @@ class _Viewer:
         self.stats = stats
         self.cal: Any = None
         self.vehicle = (0.0, 0.0, 0.0, 0.0)  # x, y, depth, heading
-        self.truth_xyz: list[list[float]] = []
-        self.vehicle_xyz: list[list[float]] = []
-        self.est_xyz: dict[str, list[list[float]]] = {}
+        # the paths drawn in 3D: their last points only (the whole path of a long dive would grow
+        # without bound, and each frame re-logs what is drawn)
+        self.truth_xyz: deque[list[float]] = deque(maxlen=FISH_PATH_POINTS)
+        self.vehicle_xyz: deque[list[float]] = deque(maxlen=VEHICLE_PATH_POINTS)
+        self.est_xyz: dict[str, deque[list[float]]] = {}
         self.held: dict[str, bool] = {}  # per run: the tracker held a confirmed track at its last message
 
     def log(self, path: str, item: Any, static: bool = False) -> None:
@@ -158,7 +163,7 @@ class _Viewer:
             self.vehicle = (v["x_m"], v["y_m"], v["depth_m"], v["heading_deg"])
             self._vehicle_transform()
             self.vehicle_xyz.append([v["x_m"], v["y_m"], v["depth_m"]])
-            self.log("world/vehicle_path", self.rr.LineStrips3D([self.vehicle_xyz[-1200:]], colors=[[90, 160, 255]]))
+            self.log("world/vehicle_path", self.rr.LineStrips3D([list(self.vehicle_xyz)], colors=[[90, 160, 255]]))
         rel = t.get("relative") or {}
         self.scalar("plots/range/truth", rel.get("range_m"))
         self.scalar("plots/bearing/truth", rel.get("bearing_deg"))
@@ -166,7 +171,7 @@ class _Viewer:
         f = t.get("fish") or {}
         if "x_m" in f:
             self.truth_xyz.append([f["x_m"], f["y_m"], f["depth_m"]])
-            self.log("world/fish/truth", self.rr.LineStrips3D([self.truth_xyz[-400:]], colors=[[0, 200, 0]]))
+            self.log("world/fish/truth", self.rr.LineStrips3D([list(self.truth_xyz)], colors=[[0, 200, 0]]))
         if self.cal is not None and t.get("fish_in_view") and rel.get("forward_m"):
             fwd, right, down = rel["forward_m"], rel.get("right_m", 0.0), rel.get("z_m", 0.0)
             u = self.cal.fx * right / fwd + self.cal.cx
@@ -240,8 +245,9 @@ class _Viewer:
         fwd, right, down = t["range_m"] * math.cos(b), t["range_m"] * math.sin(b), t["z_m"]
         x, y, d, h = self.vehicle
         p = np.array([x, y, d]) + _yaw_matrix(h) @ np.array([fwd, right, down])
-        self.est_xyz.setdefault(label, []).append(p.tolist())
-        self.log(f"world/fish/{label}", self.rr.LineStrips3D([self.est_xyz[label][-400:]], colors=[[220, 60, 60]]))
+        path = self.est_xyz.setdefault(label, deque(maxlen=FISH_PATH_POINTS))
+        path.append(p.tolist())
+        self.log(f"world/fish/{label}", self.rr.LineStrips3D([list(path)], colors=[[220, 60, 60]]))
         if primary and self.cal is not None and fwd > 0.05:
             u, v = self.cal.fx * right / fwd + self.cal.cx, self.cal.fy * down / fwd + self.cal.cy
             r_px = max(4.0, self.cal.fx * (t.get("range_sd_m") or 0.0) / max(fwd, 0.1) * 0.25

@@ -311,7 +311,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         _err("--truth: neither log has /sim/truth (give the recorded log with --truth-from)")
         return EXIT_BAD_INPUT
     if args.report:
-        write_report(c, a, b, Path(args.report))
+        write_report(c, Path(args.report))
     print(json.dumps(c.to_json(), indent=2, sort_keys=True) if args.json else format_comparison(c))
     return EXIT_OK if c.within_tolerance else EXIT_FAILED
 

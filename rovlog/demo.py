@@ -15,28 +15,28 @@ import sys
 from pathlib import Path
 
 from recorder import logformat as lf
-from replay.compare import load_truth, truth_at
+from replay.compare import TruthCursor
 
 
 def summarise(path: Path) -> list[str]:
     """Time tracked and errors against truth, from the log alone."""
-    tt, rows = load_truth(path)
-    track = [(m.log_time, json.loads(m.data)) for m in lf.iter_log(path, topics={lf.TOPIC_TRACK})]
-    n = len(track)
-    tracked = sum(1 for _, t in track if t["status"] == "tracking")
-    in_view = 0
+    truth_of = TruthCursor.of(path).at
+    n = tracked = in_view = 0
     errs: dict[str, list[float]] = {"range_m": [], "bearing_deg": [], "z_m": []}
-    for t_ns, t in track:
-        truth = truth_at(tt, rows, t_ns)
+    centred: list[bool] = []
+    for m in lf.iter_log(path, topics={lf.TOPIC_TRACK}):
+        t = json.loads(m.data)
+        n += 1
+        tracked += t["status"] == "tracking"
+        truth = truth_of(m.log_time)
         if truth is None or not truth["fish_in_view"]:
             continue
         in_view += 1
+        centred.append(abs(truth["relative"]["bearing_deg"]) <= 5)
         if t["range_m"] is None:
             continue
         for k in errs:
             errs[k].append(t[k] - truth["relative"][k])
-    rel = [truth_at(tt, rows, t_ns) for t_ns, _ in track]
-    centred = [abs(r["relative"]["bearing_deg"]) <= 5 for r in rel if r and r["fish_in_view"]]
 
     def rms(v: list[float]) -> float:
         return math.sqrt(sum(x * x for x in v) / len(v)) if v else float("nan")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -197,3 +198,31 @@ def test_in_log_order_is_a_total_stable_order_within_the_window(jitter: list[tup
     msgs = [lf.LogMessage(f"/t{c}", "", "json", i * 1_000_000 + j, 0, i, b"") for i, (c, j) in enumerate(jitter)]
     out = list(lf.in_log_order(msgs))
     assert out == sorted(msgs, key=lambda m: (m.log_time, m.topic, m.sequence))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.integers(-990_000_000, 990_000_000), st.integers(0, 3000)),
+                max_size=3000), st.integers(1, 20_000))  # fmt: skip
+def test_in_log_order_with_byte_batches_is_the_same_order(jitter: list[tuple[int, int, int]], batch: int) -> None:
+    msgs = [lf.LogMessage(f"/t{c}", "", "json", i * 50_000_000 + j, 0, i, b"x" * n)
+            for i, (c, j, n) in enumerate(jitter)]  # fmt: skip
+    out = list(lf.in_log_order(msgs, batch_bytes=batch))
+    assert out == sorted(msgs, key=lambda m: (m.log_time, m.topic, m.sequence))
+
+
+def test_in_log_order_holds_a_few_mib_of_large_frames_not_4096_of_them() -> None:
+    frame = b"\0" * 300_000  # a raw 640×480 grey frame: 4096 of them would be 1.2 GB
+    consumed = yielded = peak = 0
+
+    def source() -> Iterator[lf.LogMessage]:
+        nonlocal consumed
+        for i in range(2000):  # 100 s at 20 Hz
+            consumed += len(frame)
+            yield lf.LogMessage("/camera/image", "", "", i * 50_000_000, 0, i, frame)
+
+    for m in lf.in_log_order(source()):
+        yielded += len(m.data)
+        peak = max(peak, consumed - yielded)
+    assert yielded == 2000 * len(frame)
+    # the 8 MiB batch plus the 2 s window the sort keeps back (40 frames, 12 MB), doubled at most
+    assert peak <= lf.REORDER_BATCH_BYTES + 2 * 41 * len(frame)

@@ -6,6 +6,7 @@ import json
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -229,3 +230,53 @@ def test_replay_streams_the_views(run_log: Path, tmp_path: Path) -> None:
     ents = rrd_entities(rrd)
     assert "/world/vehicle/camera/image" in ents and "/plots/range/run/estimate" in ents
     assert "/world/vehicle/camera/image/features" in ents
+
+
+def _copy_without(src: Path, dst: Path, drop: Callable[[str, int], bool]) -> None:
+    """``src`` rewritten with the mcap library, leaving out the messages ``drop(topic, sequence)`` names."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        reader = make_reader(f)
+        w = Writer(g)
+        w.start()
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        for att in reader.iter_attachments():
+            w.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
+        for schema, channel, m in reader.iter_messages(log_time_order=True):
+            if schema is not None and schema.id not in schema_ids:
+                schema_ids[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channel_ids:
+                sid = schema_ids[schema.id] if schema is not None else 0
+                channel_ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sid, channel.metadata)
+            if not drop(channel.topic, m.sequence):
+                w.add_message(channel_ids[channel.id], m.log_time, m.data, m.publish_time, m.sequence)
+        w.finish()
+
+
+def test_check_covers_the_frames_replayed(run_log: Path, tmp_path: Path) -> None:
+    # up to --end: the frames replayed reproduce the live ones, and the live outputs after it are not asked for
+    n_all = sum(1 for _ in lf.iter_log(run_log, topics={lf.TOPIC_IMAGE}))
+    res = replay([run_log], tmp_path / "early.mcap", end_s=3.0, check=True)
+    assert res.had_live_outputs and 20 < res.frames < n_all - 20 and res.divergence is None
+    # from --start on: the frames before it are not asked for either; those replayed start from a fresh
+    # state, so they may differ — but only from the start on
+    first = next(lf.iter_log(run_log)).log_time
+    res = replay([run_log], tmp_path / "late.mcap", start_s=2.0, check=True)
+    assert 20 < res.frames < n_all - 20
+    assert res.divergence is None or res.divergence.t_ns - first >= 2.0e9
+    # a frame whose image is gone: its live outputs were not reproduced
+    seqs = [m.sequence for m in lf.iter_log(run_log, topics={lf.TOPIC_IMAGE})]
+    gone = seqs[len(seqs) // 2]
+    holed = tmp_path / "holed.mcap"
+    _copy_without(run_log, holed, lambda topic, seq: topic == lf.TOPIC_IMAGE and seq == gone)
+    div = replay([holed], tmp_path / "h.mcap", check=True).divergence
+    assert div is not None and div.frame_seq == gone and div.field == "<message>"
+    assert (div.logged, div.replayed) == ("present", None) and div.topic == lf.TOPIC_CONTROL  # first by topic
+    # a live output missing from the log: the replayed one has no counterpart
+    cut = tmp_path / "cut.mcap"
+    _copy_without(run_log, cut, lambda topic, seq: topic == lf.TOPIC_TRACK and seq == gone)
+    div = replay([cut], tmp_path / "c.mcap", check=True).divergence
+    assert div is not None and (div.topic, div.frame_seq, div.logged, div.replayed) == (lf.TOPIC_TRACK, gone, None, "present")
