@@ -126,6 +126,7 @@ class Comparison:
     mode_mismatches: int = 0
     truth: dict[str, dict[str, float]] | None = None
     within_tolerance: bool = True
+    problems: list[str] = field(default_factory=list)  # what was not readable in either log
     # the report's plot lines, by panel name and run ("A", "B"): log time from the first output (s), value
     series: dict[tuple[str, str], Series] = field(default_factory=dict, repr=False)
 
@@ -140,6 +141,7 @@ class Comparison:
             "mode_mismatches": self.mode_mismatches,
             "fields": {t: {k: v.to_json() for k, v in sorted(fs.items())} for t, fs in sorted(self.fields.items())},
             "truth": self.truth,
+            "problems": self.problems,
         }
 
 
@@ -215,15 +217,16 @@ def _diff(field_name: str, a: float, b: float) -> float:
     return d
 
 
-def _outputs(path: Path, side: int) -> Iterator[tuple[int, str, int, int, lf.LogMessage]]:
-    for m in lf.in_log_order(lf.iter_log(path, topics=set(lf.LIVE_OUTPUT_TOPICS))):
+def _outputs(path: Path, side: int, report: lf.ReadReport) -> Iterator[tuple[int, str, int, int, lf.LogMessage]]:
+    for m in lf.in_log_order(lf.iter_log(path, topics=set(lf.LIVE_OUTPUT_TOPICS), report=report)):
         yield m.log_time, m.topic, m.sequence, side, m
 
 
-def _truth_source(paths: list[Path]) -> TruthCursor | None:
+def _truth_source(paths: list[Path], report: lf.ReadReport) -> TruthCursor | None:
     for p in paths:
         if lf.TOPIC_TRUTH in lf.log_topics(p):
-            return TruthCursor.of(p)
+            report.path = str(p)
+            return TruthCursor(lf.iter_log(p, topics={lf.TOPIC_TRUTH}, report=report))
     return None
 
 
@@ -243,7 +246,8 @@ def compare(
         cmp.fields[topic] = {}
     counts = (cmp.frames_a, cmp.frames_b)
     waiting: tuple[dict[tuple[str, int], tuple[int, dict[str, Any]]], ...] = ({}, {})  # by side: (t, body)
-    truth = _truth_source(truth_from or [])
+    reports = [lf.ReadReport(str(a)), lf.ReadReport(str(b)), lf.ReadReport("")]
+    truth = _truth_source(truth_from or [], reports[2])
     accuracy = (_Accuracy(), _Accuracy())
     panels: dict[str, list[tuple[str, str]]] = {}  # topic → (field, panel name)
     for name, topic, key, _ in PANELS:
@@ -275,7 +279,8 @@ def compare(
             if abs(d) > limit and st.first_divergence is None:
                 st.first_divergence = {"frame_seq": seq, "t_ns": t_ns, "a": va, "b": vb}
 
-    merged = heapq.merge(_outputs(a, 0), _outputs(b, 1))  # by (log time, topic, sequence), A first on ties
+    # by (log time, topic, sequence), A first on ties
+    merged = heapq.merge(_outputs(a, 0, reports[0]), _outputs(b, 1, reports[1]))
     for t_ns, topic, seq, side, m in merged:
         body = lf.json_loads(m.data)
         if t0 is None:
@@ -312,6 +317,8 @@ def compare(
                 cmp.within_tolerance = False
     if truth is not None and truth.seen:
         cmp.truth = {"a": accuracy[0].result(), "b": accuracy[1].result()}
+    # what could not be read (a truncated or damaged log): compared as far as it goes, and said so
+    cmp.problems = list(dict.fromkeys(p for r in reports for p in r.problems))
     return cmp
 
 

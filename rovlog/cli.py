@@ -307,6 +307,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     except RecorderError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
+    for problem in c.problems:
+        print(f"rovlog compare: {problem}", file=sys.stderr)
     if args.truth and c.truth is None:
         _err("--truth: neither log has /sim/truth (give the recorded log with --truth-from)")
         return EXIT_BAD_INPUT

@@ -135,6 +135,21 @@ def test_compare_exit_codes(run_log: Path, tmp_path: Path) -> None:
     assert r.returncode == 2
 
 
+def test_compare_of_a_truncated_run_compares_what_is_readable_and_says_so(run_log: Path, tmp_path: Path) -> None:
+    a = run_log  # its live outputs (the recorder closes a chunk at least once a second)
+    data = a.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    r = rovlog("compare", str(a), str(cut), "--json")
+    assert r.returncode == 1, r.stdout + r.stderr  # fewer frames in B: not within tolerance
+    assert "Traceback" not in r.stderr and f"rovlog compare: {cut}" in r.stderr
+    j = json.loads(r.stdout)
+    assert j["problems"] and all(str(cut) in p for p in j["problems"])
+    frames = j["frames"]["/track/state"]
+    assert 0 < frames["both"] == frames["b"] < frames["a"]  # what B has matches A frame for frame
+    assert all(s["max_abs_diff"] == 0.0 for s in j["fields"]["/track/state"].values())
+
+
 def test_truncated_log_replays_what_is_readable(run_log: Path, tmp_path: Path) -> None:
     data = run_log.read_bytes()
     cut = tmp_path / "cut.mcap"
