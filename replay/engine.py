@@ -30,6 +30,7 @@ from processing import pipeline
 from processing.config import CameraModel, RovlogConfig, canonical_json, config_from_dict, config_hash
 from processing.controller import ManualCommand
 from recorder import logformat as lf
+from recorder.errors import RecorderError
 from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
 from replay.check import Divergence, OutputCheck
@@ -147,8 +148,13 @@ def replay(
     reports = [lf.ReadReport(str(p)) for p in paths]
 
     def all_messages() -> Iterator[lf.LogMessage]:
-        for p, rep in zip(paths, reports, strict=True):
-            yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep)
+        try:
+            for p, rep in zip(paths, reports, strict=True):
+                yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep)
+        except RecorderError:  # an input that cannot be read at all: no output is left half-written
+            writer.close()
+            res.out.unlink(missing_ok=True)
+            raise
 
     state = pipeline.initial_state(cfg)
     camera = None

@@ -9,12 +9,13 @@ from __future__ import annotations
 import re
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from processing.config import RovlogConfig
+from recorder.errors import RecorderError
 from replay.engine import replay
 
 _SPLIT = re.compile(r"^(?P<stem>.+)_(?P<index>\d{3})\.mcap$")
@@ -52,8 +53,14 @@ def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None,
              with_inputs: bool, check: bool, progress: bool = False, tap: Any = None) -> dict[str, Any]:  # fmt: skip
     t0 = time.perf_counter()
     bar = _ProgressBar(job.inputs[0].name, frame_count(job.inputs)) if progress else None
-    res = replay(job.inputs, job.out, config=config, start_s=start_s, end_s=end_s, with_inputs=with_inputs,
-                 check=check, progress=bar.update if bar else None, tap=tap)  # fmt: skip
+    try:
+        res = replay(job.inputs, job.out, config=config, start_s=start_s, end_s=end_s, with_inputs=with_inputs,
+                     check=check, progress=bar.update if bar else None, tap=tap)  # fmt: skip
+    except RecorderError as exc:  # this log is unreadable: said in its summary, the others still replay
+        if bar:
+            bar.close(0)
+        return {"inputs": [str(p) for p in job.inputs], "out": None, "error": str(exc),
+                "seconds": time.perf_counter() - t0}  # fmt: skip
     if bar:
         bar.close(res.frames)
     div = res.divergence if check and res.had_live_outputs else None
@@ -68,6 +75,7 @@ def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None,
         "had_live_outputs": res.had_live_outputs,
         "divergence": None if div is None else div.describe(),
         "problems": res.problems,
+        "error": None,
         "seconds": time.perf_counter() - t0,
     }
 
@@ -99,7 +107,30 @@ def run_jobs(
     if workers <= 1 or len(jobs) == 1:
         return [_run_one(*a, progress=progress, tap=tap) for a in args]
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(_run_tuple, args))
+        futures = [pool.submit(_run_tuple, a) for a in args]
+        if progress:  # one line per log as it finishes, with the whole run's ETA (on a terminal)
+            done = _JobsProgress(len(futures), workers)
+            for fut in as_completed(futures):
+                done.finished(fut.result())
+        return [f.result() for f in futures]
+
+
+class _JobsProgress:
+    """``[k/N] log: frames in s; ETA`` on stderr as each of N logs finishes (several workers)."""
+
+    def __init__(self, total: int, workers: int) -> None:
+        self.total, self.workers = total, workers
+        self.done = 0
+        self.t0 = time.perf_counter()
+
+    def finished(self, summary: dict[str, Any]) -> None:
+        self.done += 1
+        dt = time.perf_counter() - self.t0
+        eta = dt / self.done * (self.total - self.done)
+        name = Path(summary["inputs"][0]).name
+        what = "unreadable" if summary["error"] else f"{summary['frames']} frames"
+        print(f"[{self.done}/{self.total}] {name}: {what} in {summary['seconds']:.1f} s; ETA {eta:.0f} s",
+              file=sys.stderr, flush=True)  # fmt: skip
 
 
 def _run_ray(args: list[tuple[Any, ...]]) -> list[dict[str, Any]]:

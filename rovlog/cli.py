@@ -15,7 +15,7 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from rovlog.version import git_commit, software_version
 
@@ -263,6 +263,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
             live_view.close()
     status = EXIT_OK
     for s in summaries:
+        if s["error"]:
+            _err(s["error"])
+            status = EXIT_BAD_INPUT
+            continue
         for problem in s["problems"]:
             print(f"rovlog replay: {problem}", file=sys.stderr)
         line = (f"replayed {', '.join(s['inputs'])}: {s['frames']} frames ({s['skipped_frames']} skipped live) "
@@ -277,8 +281,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 print(f"check: identical to the logged live outputs ({s['outputs']} messages)")
             else:
                 print(f"check FAILED: {s['divergence']}")
-                status = EXIT_FAILED
+                status = max(status, EXIT_FAILED)
+    if len(summaries) > 1:
+        print(_batch_summary(summaries, args.check))
     return status
+
+
+def _batch_summary(summaries: list[dict[str, Any]], check: bool) -> str:
+    """One line for a replay of several logs: how many replayed (frames), unreadable, and checked."""
+    ok = [s for s in summaries if not s["error"]]
+    line = f"{len(summaries)} logs: {len(ok)} replayed ({sum(s['frames'] for s in ok)} frames)"
+    if len(ok) < len(summaries):
+        line += f", {len(summaries) - len(ok)} unreadable"
+    if check:
+        live = [s for s in ok if s["had_live_outputs"]]
+        failed = sum(1 for s in live if s["divergence"] is not None)
+        line += f"; check: {len(live) - failed} identical, {failed} failed, {len(ok) - len(live)} without live outputs"
+    return line
 
 
 # -- rovlog compare -----------------------------------------------------------------------------------------

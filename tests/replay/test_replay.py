@@ -295,3 +295,31 @@ def test_check_covers_the_frames_replayed(run_log: Path, tmp_path: Path) -> None
     _copy_without(run_log, cut, lambda topic, seq: topic == lf.TOPIC_TRACK and seq == gone)
     div = replay([cut], tmp_path / "c.mcap", check=True).divergence
     assert div is not None and (div.topic, div.frame_seq, div.logged, div.replayed) == (lf.TOPIC_TRACK, gone, None, "present")
+
+
+def test_a_batch_replays_past_an_unreadable_log_and_sums_up(run_log: Path, tmp_path: Path) -> None:
+    logs = [tmp_path / "a.mcap", tmp_path / "bad.mcap", tmp_path / "b.mcap"]
+    shutil.copy(run_log, logs[0])
+    logs[1].write_bytes(b"no mcap here")
+    shutil.copy(run_log, logs[2])
+    out = tmp_path / "out"
+    r = rovlog("replay", *map(str, logs), "--out", str(out), "--check", "--jobs", "2", "--quiet")
+    assert r.returncode == 2, r.stdout + r.stderr  # bad input, though the others replayed and checked
+    assert "Traceback" not in r.stderr and f"{logs[1]}" in r.stderr and "not an MCAP file" in r.stderr
+    assert r.stdout.count("check: identical to the logged live outputs") == 2
+    assert r.stdout.splitlines()[-1].startswith("3 logs: 2 replayed (")
+    assert "1 unreadable; check: 2 identical, 0 failed, 0 without live outputs" in r.stdout
+    assert sorted(p.name for p in out.iterdir()) == ["a.replay.mcap", "b.replay.mcap"]  # none half-written
+
+
+def test_several_workers_say_each_log_as_it_finishes(run_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    logs = []
+    for i in range(3):
+        logs.append(tmp_path / f"d{i}.mcap")
+        shutil.copy(run_log, logs[-1])
+    jobs = [ReplayJob([p], tmp_path / f"o{i}.mcap") for i, p in enumerate(logs)]
+    res = run_jobs(jobs, config=None, workers=2, progress=True)
+    assert [r["inputs"] for r in res] == [[str(p)] for p in logs]  # in the order given
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("[")]
+    assert sorted(ln.split("]")[0] for ln in lines) == ["[1/3", "[2/3", "[3/3"]
+    assert all("frames in" in ln and "ETA" in ln for ln in lines)
