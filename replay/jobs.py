@@ -109,7 +109,7 @@ def run_jobs(
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(_run_tuple, a) for a in args]
         if progress:  # one line per log as it finishes, with the whole run's ETA (on a terminal)
-            done = _JobsProgress(len(futures), workers)
+            done = _JobsProgress(len(futures))
             for fut in as_completed(futures):
                 done.finished(fut.result())
         return [f.result() for f in futures]
@@ -118,15 +118,15 @@ def run_jobs(
 class _JobsProgress:
     """``[k/N] log: frames in s; ETA`` on stderr as each of N logs finishes (several workers)."""
 
-    def __init__(self, total: int, workers: int) -> None:
-        self.total, self.workers = total, workers
+    def __init__(self, total: int) -> None:
+        self.total = total
         self.done = 0
         self.t0 = time.perf_counter()
 
     def finished(self, summary: dict[str, Any]) -> None:
         self.done += 1
         dt = time.perf_counter() - self.t0
-        eta = dt / self.done * (self.total - self.done)
+        eta = dt / self.done * (self.total - self.done)  # (the workers' pace, as the logs so far finished)
         name = Path(summary["inputs"][0]).name
         what = "unreadable" if summary["error"] else f"{summary['frames']} frames"
         print(f"[{self.done}/{self.total}] {name}: {what} in {summary['seconds']:.1f} s; ETA {eta:.0f} s",
