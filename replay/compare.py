@@ -3,7 +3,8 @@
 Per output topic and numeric field: how many frames both have, max |Δ|, RMS Δ, the first frame beyond the
 tolerance; detection mismatches (found in one run, not in the other); bearings compared modulo 360°.
 With ``truth``: each run's errors against ``/sim/truth`` (the truth frame rendered last before the camera
-frame was received), side by side.
+frame was received), side by side. A replay's open-loop mark (its ``rovlog.replay`` metadata: from when its
+commands differ from the ones the logged vehicle followed) is shown, and drawn on the report's plots.
 
 Both runs are read once, together, in log-time order: an output carries its camera frame's log time, so a
 frame's outputs in A and in B meet within moments of each other. Only outputs still waiting for their
@@ -127,6 +128,10 @@ class Comparison:
     truth: dict[str, dict[str, float]] | None = None
     within_tolerance: bool = True
     problems: list[str] = field(default_factory=list)  # what was not readable in either log
+    # the open-loop mark of a replay (its metadata rovlog.replay.counterfactual_from_ns), by run "a"/"b":
+    # from that log time on, the vehicle in the replayed log did not follow the run's commands
+    counterfactual_from_ns: dict[str, int | None] = field(default_factory=lambda: {"a": None, "b": None})
+    t0_ns: int | None = None  # the first output's log time (the plots' and the text's time origin)
     # the report's plot lines, by panel name and run ("A", "B"): log time from the first output (s), value
     series: dict[tuple[str, str], Series] = field(default_factory=dict, repr=False)
 
@@ -142,7 +147,19 @@ class Comparison:
             "fields": {t: {k: v.to_json() for k, v in sorted(fs.items())} for t, fs in sorted(self.fields.items())},
             "truth": self.truth,
             "problems": self.problems,
+            "counterfactual_from_ns": self.counterfactual_from_ns,
         }
+
+    def open_loop_lines(self) -> list[str]:
+        """What the open-loop marks mean, one line per run that has one."""
+        out = []
+        for tag, t_ns in self.counterfactual_from_ns.items():
+            if t_ns is None:
+                continue
+            rel = f" (t = {(t_ns - self.t0_ns) / 1e9:.2f} s)" if self.t0_ns is not None else ""
+            out.append(f"open loop: from log time {t_ns} ns{rel} on, {tag.upper()}'s commands differ from the ones "
+                       "the vehicle in its log followed: later differences are not a faithful counterfactual")  # fmt: skip
+        return out
 
 
 class TruthCursor:
@@ -319,6 +336,10 @@ def compare(
         cmp.truth = {"a": accuracy[0].result(), "b": accuracy[1].result()}
     # what could not be read (a truncated or damaged log): compared as far as it goes, and said so
     cmp.problems = list(dict.fromkeys(p for r in reports for p in r.problems))
+    cmp.t0_ns = t0
+    for tag, rep in (("a", reports[0]), ("b", reports[1])):
+        mark = rep.metadata.get("rovlog.replay", {}).get("counterfactual_from_ns")
+        cmp.counterfactual_from_ns[tag] = int(mark) if mark is not None and str(mark).isdigit() else None
     return cmp
 
 
@@ -328,6 +349,7 @@ def format_comparison(c: Comparison) -> str:
     for t, n in j["frames"].items():
         lines.append(f"{t:<20} frames A {n['a']:>6}  B {n['b']:>6}  both {n['both']:>6}")
     lines.append(f"detection mismatches: {c.detection_mismatches}; control mode mismatches: {c.mode_mismatches}")
+    lines += c.open_loop_lines()
     lines.append("")
     lines.append(f"{'topic.field':<42} {'count':>6} {'max|d|':>12} {'rms d':>12}  first divergence")
     for t, fs in j["fields"].items():
@@ -361,6 +383,10 @@ def write_report(c: Comparison, report_dir: Path) -> list[Path]:
             s = c.series.get((name, tag))
             xs, ys = s.points() if s is not None else ([], [])
             ax.plot(xs, ys, label=tag, linewidth=1.0)
+        for tag, t_ns in c.counterfactual_from_ns.items():
+            if t_ns is not None and c.t0_ns is not None:  # where the run's replay stops being a counterfactual
+                ax.axvline((t_ns - c.t0_ns) / 1e9, color="grey", linestyle="--", linewidth=1.0,
+                           label=f"open loop ({tag.upper()})")  # fmt: skip
         ax.set_xlabel("log time (s)")
         ax.set_ylabel(label)
         ax.legend(loc="upper right")

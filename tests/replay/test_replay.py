@@ -323,3 +323,24 @@ def test_several_workers_say_each_log_as_it_finishes(run_log: Path, tmp_path: Pa
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("[")]
     assert sorted(ln.split("]")[0] for ln in lines) == ["[1/3", "[2/3", "[3/3"]
     assert all("frames in" in ln and "ETA" in ln for ln in lines)
+
+
+def test_compare_shows_where_a_replay_stops_being_a_counterfactual(run_log: Path, tmp_path: Path) -> None:
+    from dataclasses import replace as dc_replace
+
+    base = RovlogConfig()
+    cfg = dc_replace(base, controller=dc_replace(base.controller, desired_range_m=1.3))
+    c = tmp_path / "c.mcap"
+    res = replay([run_log], c, config=cfg)
+    assert res.counterfactual_from_ns is not None
+    r = rovlog("compare", str(run_log), str(c), "--json", "--report", str(tmp_path / "rep"))
+    assert r.returncode == 1
+    j = json.loads(r.stdout)
+    assert j["counterfactual_from_ns"] == {"a": None, "b": res.counterfactual_from_ns}
+    r = rovlog("compare", str(run_log), str(c))
+    assert f"open loop: from log time {res.counterfactual_from_ns} ns" in r.stdout and "B's commands" in r.stdout
+    assert "open loop: from log time" in (tmp_path / "rep" / "report.md").read_text()
+    same = tmp_path / "same.mcap"
+    replay([run_log], same)
+    j = json.loads(rovlog("compare", str(run_log), str(same), "--json").stdout)
+    assert j["counterfactual_from_ns"] == {"a": None, "b": None}
