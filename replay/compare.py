@@ -26,7 +26,9 @@ from typing import Any
 
 from recorder import logformat as lf
 
-ANGLE_FIELDS = {"bearing_deg"}
+ANGLE_FIELDS = {"bearing_deg", "heading_deg"}
+"""Fields (by their last name: ``bearing_deg``, ``inputs.heading_deg``, ``blob.bearing_deg``) compared
+modulo 360°."""
 TRUTH_FIELDS = {"range_m": "range_m", "bearing_deg": "bearing_deg", "z_m": "z_m"}
 JOIN_WINDOW_NS = lf.REORDER_WINDOW_NS
 """An output with no counterpart in the other run within this much log time has none."""
@@ -116,10 +118,22 @@ class Series:
 
 
 @dataclass
+class ValueStats:
+    """A field that is not a number (text, a flag): in how many frames it differs, and the first."""
+
+    count: int = 0
+    first: dict[str, Any] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"count": self.count, "first_divergence": self.first}
+
+
+@dataclass
 class Comparison:
     a: str
     b: str
     fields: dict[str, dict[str, FieldStats]] = field(default_factory=dict)
+    values: dict[str, dict[str, ValueStats]] = field(default_factory=dict)  # the fields that are not numbers
     frames_a: dict[str, int] = field(default_factory=dict)
     frames_b: dict[str, int] = field(default_factory=dict)
     frames_common: dict[str, int] = field(default_factory=dict)
@@ -145,6 +159,8 @@ class Comparison:
             "detection_mismatches": self.detection_mismatches,
             "mode_mismatches": self.mode_mismatches,
             "fields": {t: {k: v.to_json() for k, v in sorted(fs.items())} for t, fs in sorted(self.fields.items())},
+            "value_mismatches": {t: {k: v.to_json() for k, v in sorted(vs.items())}
+                                 for t, vs in sorted(self.values.items())},  # fmt: skip
             "truth": self.truth,
             "problems": self.problems,
             "counterfactual_from_ns": self.counterfactual_from_ns,
@@ -229,9 +245,47 @@ class _Accuracy:
 
 def _diff(field_name: str, a: float, b: float) -> float:
     d = b - a
-    if field_name in ANGLE_FIELDS:
+    if field_name.rsplit(".", 1)[-1] in ANGLE_FIELDS:
         d = (d + 180.0) % 360.0 - 180.0
     return d
+
+
+def _leaves(value: dict[str, Any] | list[Any], out: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Every leaf of a decoded message into ``out``: ``cov.4``, ``blob.u_px``, ``inputs.heading_deg`` …"""
+    for k, v in value.items() if type(value) is dict else enumerate(value):
+        if type(v) is dict or type(v) is list:
+            if v:
+                _leaves(v, out, f"{prefix}{k}.")
+                continue
+        out[f"{prefix}{k}" if prefix else k] = v
+    return out
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _names(key: str) -> list[str]:
+    """The names a field answers to, most specific first: ``blob.bearing_deg``, ``blob``, ``bearing_deg``."""
+    parts = key.split(".")
+    names = [".".join(parts[:i]) for i in range(len(parts), 0, -1)]
+    return names if len(parts) == 1 else [*names, parts[-1]]
+
+
+def _ignored(topic: str, key: str, ignore: frozenset[str]) -> bool:
+    """``--ignore FIELD``: by its dotted name, what it lies under or its last name; or as ``TOPIC.FIELD``."""
+    return any(n in ignore or f"{topic}.{n}" in ignore for n in _names(key))
+
+
+def _tolerance(tol: Mapping[str, float], topic: str, key: str) -> float:
+    """``--tolerance``: for ``TOPIC.FIELD`` or ``FIELD``, the field itself first, then what it lies under
+    (``cov=…`` covers ``cov.0`` … ``cov.8``), then its last name (``heading_deg`` covers
+    ``inputs.heading_deg``)."""
+    for name in _names(key):
+        for k in (f"{topic}.{name}", name):
+            if k in tol:
+                return tol[k]
+    return 0.0
 
 
 def _outputs(path: Path, side: int, report: lf.ReadReport) -> Iterator[tuple[int, str, int, int, lf.LogMessage]]:
@@ -253,14 +307,20 @@ def compare(
     tolerances: Mapping[str, float] | None = None,
     truth_from: list[Path] | None = None,
     report_points: int = REPORT_POINTS,
+    ignore_fields: Iterable[str] | None = None,
 ) -> Comparison:
-    """The two runs' outputs compared frame by frame (module docstring); ``truth_from``: logs to take
-    ``/sim/truth`` from (the first that has it); ``report_points``: the most points kept per plot line."""
+    """The two runs' outputs compared frame by frame (module docstring), every field of every message:
+    numbers (nested ones by their dotted names, ``cov.4``) against ``tolerances`` (default exact), text and
+    flags for equality. ``ignore_fields``: fields left out (``FIELD`` or ``TOPIC.FIELD``, and all under it).
+    ``truth_from``: logs to take ``/sim/truth`` from (the first that has it); ``report_points``: the most
+    points kept per plot line."""
     tol = dict(tolerances or {})
+    ignore = frozenset(ignore_fields or ())
     cmp = Comparison(str(a), str(b))
     for topic in lf.LIVE_OUTPUT_TOPICS:
         cmp.frames_a[topic] = cmp.frames_b[topic] = cmp.frames_common[topic] = 0
         cmp.fields[topic] = {}
+        cmp.values[topic] = {}
     counts = (cmp.frames_a, cmp.frames_b)
     waiting: tuple[dict[tuple[str, int], tuple[int, dict[str, Any]]], ...] = ({}, {})  # by side: (t, body)
     reports = [lf.ReadReport(str(a)), lf.ReadReport(str(b)), lf.ReadReport("")]
@@ -277,24 +337,28 @@ def compare(
             cmp.detection_mismatches += 1
         if topic == lf.TOPIC_CONTROL and x.get("mode") != y.get("mode"):
             cmp.mode_mismatches += 1
-        stats = cmp.fields[topic]
-        for k in sorted(set(x) | set(y)):
-            va, vb = x.get(k), y.get(k)
-            if isinstance(va, bool) or isinstance(vb, bool):
+        stats, others = cmp.fields[topic], cmp.values[topic]
+        xa, ya = _leaves(x, {}), _leaves(y, {})
+        for k in sorted(xa.keys() | ya.keys()):
+            va, vb = xa.get(k), ya.get(k)
+            if (ignore and _ignored(topic, k, ignore)) or (va is None and vb is None):
                 continue
-            if not isinstance(va, (int, float)) and not isinstance(vb, (int, float)):
-                continue
-            st = stats.setdefault(k, FieldStats())
-            if not isinstance(va, (int, float)) or not isinstance(vb, (int, float)):
-                st.only_in_one += 1
-                continue
-            d = _diff(k, float(va), float(vb))
-            st.count += 1
-            st.max_abs = max(st.max_abs, abs(d))
-            st.sum_sq += d * d
-            limit = tol.get(f"{topic}.{k}", tol.get(k, 0.0))
-            if abs(d) > limit and st.first_divergence is None:
-                st.first_divergence = {"frame_seq": seq, "t_ns": t_ns, "a": va, "b": vb}
+            if _is_number(va) and _is_number(vb):
+                st = stats.get(k) or stats.setdefault(k, FieldStats())
+                d = _diff(k, float(va), float(vb))
+                st.count += 1
+                if d:
+                    st.max_abs = max(st.max_abs, abs(d))
+                    st.sum_sq += d * d
+                    if st.first_divergence is None and abs(d) > _tolerance(tol, topic, k):
+                        st.first_divergence = {"frame_seq": seq, "t_ns": t_ns, "a": va, "b": vb}
+            elif (va is None or vb is None) and (_is_number(va) or _is_number(vb)):
+                stats.setdefault(k, FieldStats()).only_in_one += 1  # a number in one run, null in the other
+            elif va != vb or type(va) is not type(vb):  # text, flags, a number against text …
+                vs = others.setdefault(k, ValueStats())
+                vs.count += 1
+                if vs.first is None:
+                    vs.first = {"frame_seq": seq, "t_ns": t_ns, "a": va, "b": vb}
 
     # by (log time, topic, sequence), A first on ties
     merged = heapq.merge(_outputs(a, 0, reports[0]), _outputs(b, 1, reports[1]))
@@ -332,6 +396,8 @@ def compare(
         for st in fs.values():
             if st.first_divergence is not None or st.only_in_one:
                 cmp.within_tolerance = False
+    if any(cmp.values.values()):
+        cmp.within_tolerance = False
     if truth is not None and truth.seen:
         cmp.truth = {"a": accuracy[0].result(), "b": accuracy[1].result()}
     # what could not be read (a truncated or damaged log): compared as far as it goes, and said so
@@ -357,6 +423,13 @@ def format_comparison(c: Comparison) -> str:
             fd = s["first_divergence"]
             fds = f"frame {fd['frame_seq']}: {fd['a']} -> {fd['b']}" if fd else "-"
             lines.append(f"{t + '.' + k:<42} {s['count']:>6} {s['max_abs_diff']:>12.6g} {s['rms_diff']:>12.6g}  {fds}")
+    differing = [(t, k, v) for t, vs in j["value_mismatches"].items() for k, v in vs.items()]
+    if differing:
+        lines.append("")
+        lines.append(f"{'fields that are not numbers':<42} {'differ':>6}  first divergence")
+        for t, k, v in differing:
+            fd = v["first_divergence"]
+            lines.append(f"{t + '.' + k:<42} {v['count']:>6}  frame {fd['frame_seq']}: {fd['a']!r} -> {fd['b']!r}")
     if c.truth:
         lines.append("")
         lines.append(f"{'accuracy against /sim/truth':<36} {'A':>10} {'B':>10}")

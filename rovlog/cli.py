@@ -322,7 +322,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             return EXIT_BAD_INPUT
     truth_from = [a, b, *(Path(x) for x in args.truth_from or [])] if args.truth else None
     try:
-        c = compare(a, b, tol, truth_from)
+        c = compare(a, b, tol, truth_from, ignore_fields=args.ignore)
     except RecorderError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
@@ -427,6 +427,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_c.add_argument("--truth", action="store_true", help="accuracy of each run against /sim/truth")
     p_c.add_argument("--truth-from", action="append", metavar="LOG", help="a log holding /sim/truth")
     p_c.add_argument("--tolerance", action="append", metavar="FIELD=ABS", help="allowed |difference| (default exact)")
+    p_c.add_argument("--ignore", action="append", metavar="FIELD",
+                     help="leave a field out (FIELD or TOPIC.FIELD, and all under it), e.g. reason")  # fmt: skip
     p_c.add_argument("--report", metavar="DIR", help="write report.md and PNG plots here")
     p_c.add_argument("--json", action="store_true", help="print JSON")
     p_c.set_defaults(func=cmd_compare)

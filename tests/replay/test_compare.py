@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import bisect
+import copy
+import json
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from recorder import logformat as lf
-from replay.compare import TRUTH_VALID_NS, Series, TruthCursor
+from recorder.writer import LogWriter, WriterConfig
+from replay.compare import TRUTH_VALID_NS, Series, TruthCursor, compare
+
+GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "dive-seed21.mcap"
 
 
 def test_a_short_line_keeps_every_point() -> None:
@@ -61,3 +68,53 @@ def test_truth_read_alongside_is_the_truth_of_the_whole_log(
     for g in gaps:  # the outputs' times, never going back
         t += g
         assert cursor.at(t) == _truth_at_reference(rows, t)
+
+
+def _outputs_log(path: Path, edit: Callable[[int, str, dict[str, Any]], None] | None = None) -> None:
+    """The golden dive's live outputs, rewritten to ``path``; ``edit(frame, topic, body)`` may change them."""
+    w = LogWriter(path, dict(lf.JSON_OUTPUT_TOPICS), metadata={"log_format_version": "1"}, monotonic_ns=lambda: 0,
+                  config=WriterConfig(flush_interval_s=float("inf")))  # fmt: skip
+    for m in lf.iter_log(GOLDEN, topics=set(lf.LIVE_OUTPUT_TOPICS)):
+        body = copy.deepcopy(json.loads(m.data))
+        if edit is not None:
+            edit(m.sequence, m.topic, body)
+        w.write(m.topic, m.log_time, m.publish_time, m.sequence, lf.JSON_OUTPUT_TOPICS[m.topic].encode(body))
+    w.close()
+
+
+def _found_frame() -> int:
+    for m in lf.iter_log(GOLDEN, topics={lf.TOPIC_OBSERVATION}):
+        if json.loads(m.data)["found"]:
+            return m.sequence
+    raise AssertionError("the golden dive has a detection")
+
+
+def test_every_field_is_compared_nested_numbers_and_text_too(tmp_path: Path) -> None:
+    k = _found_frame()
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    _outputs_log(a)
+
+    def edit(seq: int, topic: str, body: dict[str, Any]) -> None:
+        if seq == k and topic == lf.TOPIC_OBSERVATION:
+            body["tail_line"][0] += 0.25  # a nested number
+            body["stage"] = "edited"  # text
+        if seq == k and topic == lf.TOPIC_CONTROL:
+            body["inputs"]["heading_deg"] = (body["inputs"]["heading_deg"] + 359.5) % 360.0  # 0.5° back, wrapped
+
+    _outputs_log(b, edit)
+    assert compare(a, a).within_tolerance
+    c = compare(a, b)
+    assert not c.within_tolerance
+    tail = c.fields[lf.TOPIC_OBSERVATION]["tail_line.0"]
+    assert tail.first_divergence is not None and tail.first_divergence["frame_seq"] == k
+    assert abs(tail.max_abs - 0.25) < 1e-9
+    assert abs(c.fields[lf.TOPIC_CONTROL]["inputs.heading_deg"].max_abs - 0.5) < 1e-9  # not 359.5
+    stage = c.values[lf.TOPIC_OBSERVATION]["stage"]
+    assert stage.count == 1 and stage.first is not None and stage.first["b"] == "edited"
+    assert c.to_json()["value_mismatches"][lf.TOPIC_OBSERVATION]["stage"]["count"] == 1
+    # tolerances cover a field and all under it; --ignore leaves fields out
+    tol = {"tail_line": 0.3, "heading_deg": 0.6}
+    assert not compare(a, b, tol).within_tolerance  # the text still differs
+    assert compare(a, b, tol, ignore_fields=["stage"]).within_tolerance
+    assert compare(a, b, ignore_fields=["/track/observation.tail_line", "stage", "inputs"]).within_tolerance
+    assert not compare(a, b, ignore_fields=["/track/state.stage", "tail_line", "inputs"]).within_tolerance
