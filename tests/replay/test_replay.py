@@ -344,3 +344,15 @@ def test_compare_shows_where_a_replay_stops_being_a_counterfactual(run_log: Path
     replay([run_log], same)
     j = json.loads(rovlog("compare", str(run_log), str(same), "--json").stdout)
     assert j["counterfactual_from_ns"] == {"a": None, "b": None}
+
+
+def test_a_log_without_calibration_says_so_once(run_log: Path, tmp_path: Path) -> None:
+    nocal = tmp_path / "nocal.mcap"
+    _copy_without(run_log, nocal, lambda topic, seq: topic == lf.TOPIC_CALIBRATION)
+    n = sum(1 for _ in lf.iter_log(nocal, topics={lf.TOPIC_IMAGE}))
+    r = rovlog("replay", str(nocal), "--out", str(tmp_path / "o.mcap"), "--quiet")
+    assert r.returncode == 0 and "Traceback" not in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if "calibration" in ln]
+    assert lines == [f"rovlog replay: {n} frame(s) before any /camera/calibration, from frame 0 at "
+                     f"{next(lf.iter_log(nocal, topics={lf.TOPIC_IMAGE})).log_time}: skipped"]  # fmt: skip
+    assert "0 frames" in r.stdout
