@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
@@ -133,6 +133,35 @@ def output_messages(
     ]
 
 
+class LatencyStats:
+    """Frame-to-command latencies in bounded memory: a count per ``RESOLUTION_MS``, so a dive of hours holds
+    a few thousand numbers, not one per frame; quantiles to that resolution."""
+
+    RESOLUTION_MS = 0.01
+
+    def __init__(self) -> None:
+        self._counts: Counter[int] = Counter()
+        self.n = 0
+
+    def add(self, ms: float) -> None:
+        if math.isfinite(ms):
+            self._counts[math.floor(ms / self.RESOLUTION_MS)] += 1
+            self.n += 1
+
+    def quantile(self, q: float) -> float:
+        """The latency of rank ⌊q·n⌋ (the sorted list's element ``min(n − 1, int(q·n))``), as its bin's
+        centre, ms; NaN when there is none."""
+        if self.n == 0:
+            return math.nan
+        rank = min(self.n - 1, int(q * self.n))
+        seen = 0
+        for b in sorted(self._counts):
+            seen += self._counts[b]
+            if seen > rank:
+                return (b + 0.5) * self.RESOLUTION_MS
+        raise AssertionError("unreachable: the counts add up to n")
+
+
 class LiveRunner(Recorder):
     """A :class:`Recorder` whose frames also go through the pipeline, whose commands drive the link."""
 
@@ -168,7 +197,7 @@ class LiveRunner(Recorder):
         self._worker: threading.Thread | None = None
         self.processed = 0
         self.skipped = 0
-        self.latencies_ms: list[float] = []  # written by the link thread only
+        self.latency = LatencyStats()  # written by the link thread only
         self.modes: dict[str, int] = {}
 
     # -- inputs ------------------------------------------------------------------------------------------
@@ -194,7 +223,7 @@ class LiveRunner(Recorder):
         if frame_ns is None:
             return lf.encode_thrusters(msg.command, msg.source)
         latency = (msg.t_ns - frame_ns) / 1e6
-        self.latencies_ms.append(latency)
+        self.latency.add(latency)
         return lf.encode_thrusters(msg.command, msg.source, msg.tag, latency)
 
     # -- the loop ----------------------------------------------------------------------------------------

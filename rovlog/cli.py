@@ -166,9 +166,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(file=sys.stderr)
     for p in result.problems:
         print(f"rovlog run: {p}", file=sys.stderr)
-    lat = sorted(runner.latencies_ms)
-    p50 = lat[len(lat) // 2] if lat else float("nan")
-    p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else float("nan")
+    p50, p99 = runner.latency.quantile(0.5), runner.latency.quantile(0.99)
     modes = ", ".join(f"{k} {v}" for k, v in sorted(runner.modes.items()))
     print(
         f"ran {result.duration_s:.1f} s: {runner.processed} frames processed, {runner.skipped} skipped ({modes}); "

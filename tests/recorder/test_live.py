@@ -10,13 +10,15 @@ import threading
 import time
 from pathlib import Path
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from hwlink.clock import MonotonicClock
 from processing.config import RovlogConfig, config_hash
 from processing.controller import ManualCommand
 from recorder import logformat as lf
-from recorder.live import LiveRunner, Operator
+from recorder.live import LatencyStats, LiveRunner, Operator
 from recorder.record import RecordConfig
 from rovlog.keys import apply_key
 from tests.conftest import SimProcess
@@ -146,3 +148,14 @@ def test_operator_keys() -> None:
     assert op.manual is None
     apply_key(op, "q")
     assert op.quit
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0.0, 500.0), min_size=1, max_size=3000), st.sampled_from([0.0, 0.5, 0.99, 1.0]))
+def test_latency_quantiles_in_bounded_memory_match_the_sorted_list(lat: list[float], q: float) -> None:
+    stats = LatencyStats()
+    for x in lat:
+        stats.add(x)
+    exact = sorted(lat)[min(len(lat) - 1, int(q * len(lat)))]
+    assert abs(stats.quantile(q) - exact) <= LatencyStats.RESOLUTION_MS / 2 + 1e-9
+    assert len(stats._counts) <= 500 / LatencyStats.RESOLUTION_MS + 1  # bounded by the range, not by n
