@@ -417,12 +417,20 @@ def format_comparison(c: Comparison) -> str:
     lines.append(f"detection mismatches: {c.detection_mismatches}; control mode mismatches: {c.mode_mismatches}")
     lines += c.open_loop_lines()
     lines.append("")
+    # the numeric fields that differ anywhere (--json lists them all)
+    same = 0
     lines.append(f"{'topic.field':<42} {'count':>6} {'max|d|':>12} {'rms d':>12}  first divergence")
     for t, fs in j["fields"].items():
         for k, s in fs.items():
+            if s["max_abs_diff"] == 0.0 and not s["null_mismatch"]:
+                same += 1
+                continue
             fd = s["first_divergence"]
             fds = f"frame {fd['frame_seq']}: {fd['a']} -> {fd['b']}" if fd else "-"
+            if s["null_mismatch"]:
+                fds += f" ({s['null_mismatch']} frames null in one run)"
             lines.append(f"{t + '.' + k:<42} {s['count']:>6} {s['max_abs_diff']:>12.6g} {s['rms_diff']:>12.6g}  {fds}")
+    lines.append(f"({same} numeric fields identical in every frame both runs have)")
     differing = [(t, k, v) for t, vs in j["value_mismatches"].items() for k, v in vs.items()]
     if differing:
         lines.append("")
