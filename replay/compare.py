@@ -322,7 +322,7 @@ def compare(
         cmp.fields[topic] = {}
         cmp.values[topic] = {}
     counts = (cmp.frames_a, cmp.frames_b)
-    waiting: tuple[dict[tuple[str, int], tuple[int, dict[str, Any]]], ...] = ({}, {})  # by side: (t, body)
+    waiting: tuple[dict[tuple[str, int], tuple[int, dict[str, Any], bytes]], ...] = ({}, {})  # (t, body, data)
     reports = [lf.ReadReport(str(a)), lf.ReadReport(str(b)), lf.ReadReport("")]
     truth = _truth_source(truth_from or [], reports[2])
     accuracy = (_Accuracy(), _Accuracy())
@@ -338,7 +338,13 @@ def compare(
         if topic == lf.TOPIC_CONTROL and x.get("mode") != y.get("mode"):
             cmp.mode_mismatches += 1
         stats, others = cmp.fields[topic], cmp.values[topic]
-        xa, ya = _leaves(x, {}), _leaves(y, {})
+        xa = _leaves(x, {})
+        if y is x:  # the same bytes in both runs (the usual case in a regression gate): count, nothing differs
+            for k, v in xa.items():
+                if _is_number(v) and not (ignore and _ignored(topic, k, ignore)):
+                    (stats.get(k) or stats.setdefault(k, FieldStats())).count += 1
+            return
+        ya = _leaves(y, {})
         for k in sorted(xa.keys() | ya.keys()):
             va, vb = xa.get(k), ya.get(k)
             if (ignore and _ignored(topic, k, ignore)) or (va is None and vb is None):
@@ -375,11 +381,11 @@ def compare(
                 cmp.series.setdefault((name, "AB"[side]), Series(report_points)).add((t_ns - t0) / 1e9, float(v))
         match = waiting[1 - side].pop((topic, seq), None)
         if match is None:
-            waiting[side][(topic, seq)] = (t_ns, body)
-        elif side == 1:
-            pair(topic, seq, match[0], match[1], body)
+            waiting[side][(topic, seq)] = (t_ns, body, m.data)
         else:
-            pair(topic, seq, t_ns, body, match[1])
+            t_a = match[0] if side == 1 else t_ns
+            x, y = (match[1], body) if side == 1 else (body, match[1])
+            pair(topic, seq, t_a, x, x if match[2] == m.data else y)  # identical bytes: one body for both
         for w in waiting:  # no counterpart within the window: none (counted in its run's frames only)
             while w:
                 k = next(iter(w))
