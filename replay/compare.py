@@ -1,7 +1,8 @@
 """``rovlog compare A.mcap B.mcap``: two runs' outputs aligned by the camera frame they came from.
 
-Per output topic and numeric field: how many frames both have, max |Δ|, RMS Δ, the first frame beyond the
-tolerance; detection mismatches (found in one run, not in the other); bearings compared modulo 360°.
+Every field of every output message, nested ones by their dotted names: for numbers, how many frames both
+have, max |Δ|, RMS Δ and the first frame beyond the tolerance (bearings and headings modulo 360°); for text
+and flags, in how many frames they differ; detection mismatches (found in one run, not in the other).
 With ``truth``: each run's errors against ``/sim/truth`` (the truth frame rendered last before the camera
 frame was received), side by side. A replay's open-loop mark (its ``rovlog.replay`` metadata: from when its
 commands differ from the ones the logged vehicle followed) is shown, and drawn on the report's plots.
@@ -192,8 +193,8 @@ class TruthCursor:
         self.seen = 0
 
     @classmethod
-    def of(cls, path: Path) -> TruthCursor:
-        return cls(lf.iter_log(path, topics={lf.TOPIC_TRUTH}))
+    def of(cls, path: Path, report: lf.ReadReport | None = None) -> TruthCursor:
+        return cls(lf.iter_log(path, topics={lf.TOPIC_TRUTH}, report=report))
 
     def at(self, t_ns: int) -> dict[str, Any] | None:
         # a frame's truth is logged when received, soon after it was rendered: read what was logged up to a
@@ -293,11 +294,12 @@ def _outputs(path: Path, side: int, report: lf.ReadReport) -> Iterator[tuple[int
         yield m.log_time, m.topic, m.sequence, side, m
 
 
-def _truth_source(paths: list[Path], report: lf.ReadReport) -> TruthCursor | None:
+def _truth_source(paths: list[Path], reports: list[lf.ReadReport]) -> TruthCursor | None:
+    """The truth of the first of ``paths`` that has any; its reading's report joins ``reports``."""
     for p in paths:
         if lf.TOPIC_TRUTH in lf.log_topics(p):
-            report.path = str(p)
-            return TruthCursor(lf.iter_log(p, topics={lf.TOPIC_TRUTH}, report=report))
+            reports.append(lf.ReadReport(str(p)))
+            return TruthCursor.of(p, reports[-1])
     return None
 
 
@@ -323,8 +325,8 @@ def compare(
         cmp.values[topic] = {}
     counts = (cmp.frames_a, cmp.frames_b)
     waiting: tuple[dict[tuple[str, int], tuple[int, dict[str, Any], bytes]], ...] = ({}, {})  # (t, body, data)
-    reports = [lf.ReadReport(str(a)), lf.ReadReport(str(b)), lf.ReadReport("")]
-    truth = _truth_source(truth_from or [], reports[2])
+    reports = [lf.ReadReport(str(a)), lf.ReadReport(str(b))]
+    truth = _truth_source(truth_from or [], reports)
     accuracy = (_Accuracy(), _Accuracy())
     panels: dict[str, list[tuple[str, str]]] = {}  # topic → (field, panel name)
     for name, topic, key, _ in PANELS:
@@ -377,7 +379,7 @@ def compare(
             accuracy[side].add(topic, body, truth.at(t_ns))
         for key, name in panels.get(topic, ()):
             v = body.get(key)
-            if isinstance(v, (int, float)) and not isinstance(v, bool):
+            if _is_number(v):
                 cmp.series.setdefault((name, "AB"[side]), Series(report_points)).add((t_ns - t0) / 1e9, float(v))
         match = waiting[1 - side].pop((topic, seq), None)
         if match is None:

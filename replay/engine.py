@@ -164,7 +164,7 @@ def replay(
     live: dict[int, _LiveFrame] = {}  # by frame_seq, in log-time order (module docstring)
     checker = OutputCheck() if check else None
     t_first: int | None = None
-    uncalibrated: tuple[int, int, int] | None = None  # frames skipped for want of a calibration: n, first seq, t
+    n_uncalibrated, first_uncalibrated = 0, (0, 0)  # frames skipped for want of a calibration; the first's seq, t
     total = 0
 
     def forget_before(t_ns: int) -> None:
@@ -239,8 +239,9 @@ def replay(
             camera = CameraModel.from_intrinsics(lf.decode_calibration(m.data))
         elif topic == lf.TOPIC_IMAGE and (start_s is None or m.log_time - t_first >= start_s * 1e9):
             if camera is None:  # (said once, at the end: a log without any calibration would say it per frame)
-                uncalibrated = uncalibrated or (0, m.sequence, m.log_time)
-                uncalibrated = (uncalibrated[0] + 1, *uncalibrated[1:])
+                if not n_uncalibrated:
+                    first_uncalibrated = (m.sequence, m.log_time)
+                n_uncalibrated += 1
                 continue
             pending = m
         if with_inputs and topic not in live_topics:
@@ -254,9 +255,9 @@ def replay(
         res.divergence = checker.first
     for rep in reports:
         res.problems.extend(rep.problems)
-    if uncalibrated is not None:
-        n, seq, t = uncalibrated
-        res.problems.append(f"{n} frame(s) before any /camera/calibration, from frame {seq} at {t}: skipped")
+    if n_uncalibrated:
+        seq, t = first_uncalibrated
+        res.problems.append(f"{n_uncalibrated} frame(s) before any /camera/calibration, from frame {seq} at {t}: skipped")
     if res.counterfactual_from_ns is not None:
         writer.metadata_at_end("rovlog.replay", {"counterfactual_from_ns": str(res.counterfactual_from_ns)})
     writer.close()

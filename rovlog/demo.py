@@ -21,9 +21,8 @@ from replay.compare import TruthCursor
 def summarise(path: Path) -> list[str]:
     """Time tracked and errors against truth, from the log alone."""
     truth_of = TruthCursor.of(path).at
-    n = tracked = in_view = 0
+    n = tracked = in_view = centred = 0
     errs: dict[str, list[float]] = {"range_m": [], "bearing_deg": [], "z_m": []}
-    centred: list[bool] = []
     for m in lf.iter_log(path, topics={lf.TOPIC_TRACK}):
         t = json.loads(m.data)
         n += 1
@@ -32,7 +31,7 @@ def summarise(path: Path) -> list[str]:
         if truth is None or not truth["fish_in_view"]:
             continue
         in_view += 1
-        centred.append(abs(truth["relative"]["bearing_deg"]) <= 5)
+        centred += abs(truth["relative"]["bearing_deg"]) <= 5
         if t["range_m"] is None:
             continue
         for k in errs:
@@ -46,7 +45,7 @@ def summarise(path: Path) -> list[str]:
     return [
         f"frames processed: {n}; fish in view {100 * in_view / max(1, n):.0f} % of them; "
         f"tracked {100 * tracked / max(1, n):.0f} % of the time",
-        f"fish within 5 deg of the image centre: {100 * sum(centred) / max(1, len(centred)):.0f} % of in-view frames",
+        f"fish within 5 deg of the image centre: {100 * centred / max(1, in_view):.0f} % of in-view frames",
         f"track error against truth (RMS): range {rms(errs['range_m']):.3f} m, bearing "
         f"{rms(errs['bearing_deg']):.2f} deg, height {rms(errs['z_m']):.3f} m",
         f"frame-to-command latency: p50 {lat[len(lat) // 2]:.1f} ms, p99 {lat[int(0.99 * (len(lat) - 1))]:.1f} ms"
