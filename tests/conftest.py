@@ -16,11 +16,29 @@ REPO = Path(__file__).resolve().parents[1]
 
 def reference_dir() -> Path:
     """The shared reference data (VideoRay's golden packets, the MCAP conformance suite): where
-    $ROVLOG_REFERENCE says, else ``shared/reference`` beside the repository (as CI lays it)."""
+    $ROVLOG_REFERENCE says; else ``shared/reference`` beside the repository (as CI lays it), or beside
+    the checkout a local clone was made from (``git clone . /tmp/x`` to try a clean tree)."""
     env = os.environ.get("ROVLOG_REFERENCE")
     if env:
         return Path(env)
-    return REPO.parent / "shared" / "reference"
+    beside = REPO.parent / "shared" / "reference"
+    if beside.is_dir():
+        return beside
+    origin = _local_origin()
+    if origin is not None and (origin.parent / "shared" / "reference").is_dir():
+        return origin.parent / "shared" / "reference"
+    return beside
+
+
+def _local_origin() -> Path | None:
+    """The checkout this one was cloned from, when that is a directory on this machine."""
+    try:
+        url = subprocess.run(["git", "-C", str(REPO), "config", "--get", "remote.origin.url"],
+                             capture_output=True, text=True, timeout=10).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    path = Path(url.removeprefix("file://")) if url else None
+    return path.resolve() if path is not None and path.is_dir() else None
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
