@@ -41,7 +41,7 @@ from processing.estimator import estimate  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
 from recorder.writer import LogWriter, WriterConfig  # noqa: E402
 from replay.compare import compare  # noqa: E402
-from replay.engine import _frame_inputs, replay  # noqa: E402
+from replay.engine import _frame_inputs, _Reading, replay  # noqa: E402
 from replay.jobs import ReplayJob, run_jobs  # noqa: E402
 from replay.view import view  # noqa: E402
 
@@ -97,14 +97,15 @@ def make_log(path: Path, seconds: float, seed: int, codec: str = "jpeg", telemet
 def _frame_steps(path: Path) -> list[tuple[lf.LogMessage, float | None, float | None]]:
     """Each camera frame with its compass heading and depth, decoded beforehand: the latest readings at or
     before it, taken by the engine's own rule for a log without live outputs (``_frame_inputs``)."""
-    compass = depth = None
+    bad = lf.BadMessages(str(path))
+    compass, depth = _Reading(lf.decode_heading, bad), _Reading(lf.decode_depth, bad)
     out = []
     topics = {lf.TOPIC_IMAGE, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH}
     for m in lf.in_log_order(lf.iter_log(path, topics=topics)):
         if m.topic == lf.TOPIC_COMPASS:
-            compass = m
+            compass.latest = m
         elif m.topic == lf.TOPIC_DEPTH:
-            depth = m
+            depth.latest = m
         else:
             heading, depth_m, _, _, _ = _frame_inputs(m, None, compass, depth)
             out.append((m, heading, depth_m))

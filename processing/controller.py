@@ -87,16 +87,33 @@ class ControllerConfig:
         kwargs: dict[str, Any] = {}
         for key, value in d.items():
             if key in ("yaw", "surge", "heave"):
+                if not isinstance(value, dict):
+                    raise ValueError(f"controller.{key} must be a table, got {value!r}")
                 gk = {f.name for f in fields(PidGains)}
                 for k in value:
                     if k not in gk:
                         raise ValueError(f"controller.{key}: unknown key {k!r} (known: {', '.join(sorted(gk))})")
-                kwargs[key] = PidGains(**{k: float(v) for k, v in value.items()})
+                kwargs[key] = PidGains(**{k: _number(f"controller.{key}.{k}", v) for k, v in value.items()})
             elif key == "search":
-                kwargs[key] = bool(value)
+                if not isinstance(value, bool):
+                    raise ValueError(f"controller.search must be true or false, got {value!r}")
+                kwargs[key] = value
             else:
-                kwargs[key] = float(value)
+                kwargs[key] = _number(f"controller.{key}", value)
         return ControllerConfig(**kwargs)
+
+
+def _number(name: str, value: Any) -> float:
+    """A configuration value that must be a finite number (not a flag, not text)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    try:
+        f = float(value)
+    except OverflowError:  # an int too large for a float
+        f = math.inf
+    if not math.isfinite(f):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return f
 
 
 @dataclass(frozen=True, slots=True)

@@ -26,7 +26,7 @@ Input contract (:func:`check_image`): an H×W×3 uint8 BGR or H×W uint8 grey fr
 
 Everything that depends only on the configuration and the camera — the filter design, its kernel and
 separable terms, the segmentation priors — is computed once by :func:`make_plan` into a frozen
-:class:`EstimatorPlan` (its arrays read-only). :func:`estimate` memoises the plan per (config, camera);
+:class:`EstimatorPlan` (its arrays read-only). :func:`estimate` memoises the plan per (config, camera) (:func:`plan_for`);
 :meth:`EstimatorPlan.estimate` uses a plan directly.
 """
 
@@ -52,6 +52,7 @@ __all__ = [
     "EstimatorPlan",
     "Trace",
     "make_plan",
+    "plan_for",
     "check_image",
     "check_window",
     "Window",
@@ -106,8 +107,9 @@ def make_plan(config: EstimatorConfig, camera: CameraModel) -> EstimatorPlan:
 
 
 @functools.lru_cache(maxsize=8)
-def _cached_plan(config: EstimatorConfig, camera: CameraModel) -> EstimatorPlan:
-    # memoisation of a pure function of immutable arguments: the cache changes no result
+def plan_for(config: EstimatorConfig, camera: CameraModel) -> EstimatorPlan:
+    """:func:`make_plan`, memoised (a pure function of immutable arguments: the cache changes no result):
+    the plan :func:`estimate` uses. Raises ``ValueError`` for a camera the filter cannot work on."""
     return make_plan(config, camera)
 
 
@@ -366,7 +368,7 @@ def estimate(
     the Gabor response inside the window is the whole frame's; outside it the response is taken as zero,
     so the stages after it see the frame as if nothing textured lay outside the window.
     """
-    return _run(image_bgr_or_gray, _cached_plan(config, camera), None, blob, window)
+    return _run(image_bgr_or_gray, plan_for(config, camera), None, blob, window)
 
 
 def estimate_with_trace(
@@ -374,7 +376,7 @@ def estimate_with_trace(
 ) -> tuple[Observation, Trace]:
     """:func:`estimate` plus the intermediate arrays of every stage that ran (:class:`Trace`)."""
     out: list[Trace] = []
-    obs = _run(image_bgr_or_gray, _cached_plan(config, camera), out, True, window)
+    obs = _run(image_bgr_or_gray, plan_for(config, camera), out, True, window)
     if not out:  # rejected before stage 1 produced anything (cannot happen after check_image)
         raise RuntimeError("no trace recorded")
     return obs, out[0]

@@ -106,6 +106,49 @@ def json_loads(data: bytes) -> Any:
     return value if end == len(text) else json.loads(data)
 
 
+def json_object(topic: str, data: bytes) -> dict[str, Any]:
+    """A JSON topic's message as a dict (:func:`json_loads`); ``LogFormatError`` naming the topic when it is
+    not one: not UTF-8, not JSON, or a JSON value other than an object."""
+    try:
+        obj = json_loads(data)
+    except (ValueError, RecursionError) as exc:  # (JSONDecodeError and UnicodeDecodeError are ValueErrors)
+        raise LogFormatError(topic, f"not JSON ({exc})") from None
+    if not isinstance(obj, dict):
+        raise LogFormatError(topic, f"not a JSON object but {_shown(obj)}")
+    return obj
+
+
+def number_field(obj: Mapping[str, Any], key: str, where: str, *, nullable: bool = False) -> float | None:
+    """``obj[key]``: a finite number, as written (an int stays an int), or None where ``nullable`` and it is
+    null or absent; otherwise ``LogFormatError`` naming ``where.key`` and what is there."""
+    v = obj.get(key)
+    if v is None:
+        if nullable:
+            return None
+        raise LogFormatError(f"{where}.{key}", "missing" if key not in obj else "null, expected a number")
+    if not finite_number(v):
+        raise LogFormatError(f"{where}.{key}", f"expected a finite number, got {_shown(v)}")
+    return v  # type: ignore[no-any-return]
+
+
+def finite_number(v: object) -> bool:
+    """An int or float (not a bool) that converts to a finite float."""
+    if type(v) is float:
+        return v - v == 0.0  # False for ±inf and NaN
+    if type(v) is int:
+        return -(2**1023) < v < 2**1023  # (a larger int overflows the conversion to float)
+    return False
+
+
+def _shown(v: object, limit: int = 40) -> str:
+    """A JSON value as it would read in the log, cut to ``limit`` characters."""
+    try:
+        text = json.dumps(v, allow_nan=True)
+    except (TypeError, ValueError, RecursionError):
+        text = repr(v)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 def _num(description: str, nullable: bool = True) -> dict[str, Any]:
     return {"type": ["number", "null"] if nullable else "number", "description": description}
 
@@ -253,6 +296,37 @@ def encode_depth(t: Telemetry) -> bytes | None:
     )
 
 
+def decode_heading(data: bytes) -> float:
+    """``/rov/compass``: the heading, checked (``LogFormatError`` naming the field)."""
+    v = number_field(json_object(TOPIC_COMPASS, data), "heading_deg", TOPIC_COMPASS)
+    assert v is not None
+    return v
+
+
+def decode_depth(data: bytes) -> float:
+    """``/rov/depth``: the depth, checked (``LogFormatError`` naming the field)."""
+    v = number_field(json_object(TOPIC_DEPTH, data), "depth_m", TOPIC_DEPTH)
+    assert v is not None
+    return v
+
+
+def decode_truth(data: bytes) -> dict[str, Any]:
+    """``/sim/truth``, with the fields a comparison reads checked: ``render_time_ns`` an integer,
+    ``fish_in_view`` a flag, ``relative`` an object whose range, bearing and Z are numbers or null."""
+    obj = json_object(TOPIC_TRUTH, data)
+    t = obj.get("render_time_ns")
+    if type(t) is not int:
+        raise LogFormatError(f"{TOPIC_TRUTH}.render_time_ns", f"expected an integer, got {_shown(t)}")
+    if type(obj.get("fish_in_view")) is not bool:
+        raise LogFormatError(f"{TOPIC_TRUTH}.fish_in_view", f"expected true or false, got {_shown(obj.get('fish_in_view'))}")
+    rel = obj.get("relative")
+    if not isinstance(rel, dict):
+        raise LogFormatError(f"{TOPIC_TRUTH}.relative", f"expected an object, got {_shown(rel)}")
+    for key in ("range_m", "bearing_deg", "z_m"):
+        number_field(rel, key, f"{TOPIC_TRUTH}.relative", nullable=True)
+    return obj
+
+
 def encode_thrusters(
     c: ThrusterCommand, source: str, frame_seq: int | None = None, latency_ms: float | None = None
 ) -> bytes:
@@ -362,6 +436,35 @@ CONTROL = JsonTopic(
 )
 
 JSON_OUTPUT_TOPICS: Mapping[str, JsonTopic] = {t.topic: t for t in (OBSERVATION, TRACK, CONTROL)}
+
+
+def decode_control(data: bytes) -> tuple[dict[str, Any], tuple[float, float, float]]:
+    """``/control/command`` as a replay reads it: the live step's ``inputs`` (heading and depth, each a
+    number or null; ``manual`` null or three numbers; ``stop`` a flag or null; absent: ``{}``) and the
+    command ``(port, starboard, vertical)``, every field checked (``LogFormatError`` naming it)."""
+    obj = json_object(TOPIC_CONTROL, data)
+    port, starboard, vertical = (number_field(obj, k, TOPIC_CONTROL) for k in ("port", "starboard", "vertical"))
+    assert port is not None and starboard is not None and vertical is not None
+    inputs = obj.get("inputs") or {}
+    where = f"{TOPIC_CONTROL}.inputs"
+    if not isinstance(inputs, dict):
+        raise LogFormatError(where, f"expected an object, got {_shown(inputs)}")
+    number_field(inputs, "heading_deg", where, nullable=True)
+    number_field(inputs, "depth_m", where, nullable=True)
+    manual = inputs.get("manual")
+    if manual and not (isinstance(manual, list) and len(manual) == 3 and all(map(finite_number, manual))):
+        raise LogFormatError(f"{where}.manual", f"expected null or [port, starboard, vertical], got {_shown(manual)}")
+    if inputs.get("stop") is not None and type(inputs["stop"]) is not bool:
+        raise LogFormatError(f"{where}.stop", f"expected true, false or null, got {_shown(inputs['stop'])}")
+    return inputs, (port, starboard, vertical)
+
+
+def decode_skipped(data: bytes) -> bool:
+    """``/track/observation``: whether the live loop skipped the frame (``skipped``, a flag; absent: no)."""
+    v = json_object(TOPIC_OBSERVATION, data).get("skipped")
+    if v is not None and type(v) is not bool:
+        raise LogFormatError(f"{TOPIC_OBSERVATION}.skipped", f"expected true, false or null, got {_shown(v)}")
+    return bool(v)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -495,7 +598,12 @@ def decode_image(schema_name: str, data: bytes) -> np.ndarray:
 def _imdecode(data: bytes, flags: int) -> np.ndarray:
     """A ``foxglove.CompressedImage`` message's picture through ``cv2.imdecode`` with ``flags``."""
     msg = COMPRESSED_IMAGE.decode(data)
-    img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), flags)
+    if not msg.data:
+        raise LogFormatError(TOPIC_IMAGE, f"empty {msg.format or 'compressed'} image")
+    try:
+        img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), flags)
+    except cv2.error as exc:
+        raise LogFormatError(TOPIC_IMAGE, f"undecodable {msg.format or 'compressed'} image: {exc.err}") from None
     if img is None:
         raise LogFormatError(TOPIC_IMAGE, f"undecodable {msg.format or 'compressed'} image")
     return img
@@ -531,10 +639,18 @@ def encode_calibration(cam: CameraIntrinsics, t_ns: int) -> bytes:
     return bytes(msg.SerializeToString())
 
 
+MAX_IMAGE_SIDE = 16384
+"""The largest camera width or height a log may declare (a garbage calibration must not size buffers)."""
+
+
 def decode_calibration(data: bytes) -> CameraIntrinsics:
     msg = CALIBRATION.decode(data)
     if len(msg.K) != 9:
         raise LogFormatError(TOPIC_CALIBRATION, f"K has {len(msg.K)} elements, expected 9")
+    if not (0 < msg.width <= MAX_IMAGE_SIDE and 0 < msg.height <= MAX_IMAGE_SIDE):
+        raise LogFormatError(TOPIC_CALIBRATION, f"a {msg.width}×{msg.height} camera: each side must be 1…{MAX_IMAGE_SIDE}")
+    if not all(map(finite_number, msg.K)):
+        raise LogFormatError(f"{TOPIC_CALIBRATION}.K", f"not all finite: {list(msg.K)}")
     return CameraIntrinsics(
         width=msg.width,
         height=msg.height,
@@ -580,6 +696,38 @@ class ReadReport:
     def add_problem(self, text: str) -> None:
         log.info("%s", text)
         self.problems.append(text)
+
+
+class BadMessages:
+    """Messages a reader skipped because their contents are not usable (garbage in a readable file): a
+    count per topic, with the first one's log time, sequence and reason. A reader never stops at garbage."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.counts: dict[str, int] = {}
+        self.first: dict[str, tuple[int, int, str]] = {}
+
+    def add(self, m: LogMessage, reason: str) -> None:
+        n = self.counts.get(m.topic, 0)
+        if not n:
+            self.first[m.topic] = (m.log_time, m.sequence, reason)
+            log.info("%s: %s message at log time %d unusable: %s", self.source, m.topic, m.log_time, reason)
+        self.counts[m.topic] = n + 1
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def problems(self, consequence: str | Mapping[str, str] = "skipped") -> list[str]:
+        """One line per topic: how many, what was done with them (``consequence``, or by topic, "skipped"
+        for any other), and the first one."""
+        out = []
+        for topic in sorted(self.counts):
+            t, seq, reason = self.first[topic]
+            done = consequence if isinstance(consequence, str) else consequence.get(topic, "skipped")
+            out.append(f"{self.source}: {self.counts[topic]} {topic} message(s) not usable, {done}; the first "
+                       f"at log time {t} ns (sequence {seq}): {reason}")  # fmt: skip
+        return out
 
 
 def check_version(path: str, metadata: Mapping[str, str]) -> None:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from recorder import logformat as lf
+from recorder.errors import LogFormatError
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,8 +63,10 @@ class OutputCheck:
         if logged is None:
             self.first = Divergence(t_ns, topic, seq, "<message>", None, "present")
             return
-        spec = lf.JSON_OUTPUT_TOPICS[topic]
-        d = _first_field_difference(spec.decode(logged), spec.decode(data))
+        try:
+            d = _first_field_difference(lf.json_object(topic, logged), lf.json_object(topic, data))
+        except LogFormatError:  # the logged output is garbage (the replayed one is canonical JSON): all differs
+            d = None
         field, x, y = d if d is not None else ("<bytes>", logged.decode(errors="replace"), data.decode(errors="replace"))
         self.first = Divergence(t_ns, topic, seq, field, x, y)
 

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from recorder import logformat as lf
+from recorder.errors import LogFormatError
 
 ANGLE_FIELDS = {"bearing_deg", "heading_deg"}
 """Fields (by their last name: ``bearing_deg``, ``inputs.heading_deg``, ``blob.bearing_deg``) compared
@@ -184,8 +185,10 @@ class TruthCursor:
     at or before ``t_ns`` (received within ``TRUTH_VALID_NS`` of it), for times that do not go back by more
     than ``window_ns``. Holds the truth logged within about ``window_ns`` of the current time."""
 
-    def __init__(self, messages: Iterable[lf.LogMessage], window_ns: int = lf.REORDER_WINDOW_NS) -> None:
+    def __init__(self, messages: Iterable[lf.LogMessage], window_ns: int = lf.REORDER_WINDOW_NS,
+                 bad: lf.BadMessages | None = None) -> None:  # fmt: skip
         self._it: Iterator[lf.LogMessage] = iter(messages)
+        self.bad = bad if bad is not None else lf.BadMessages("truth")  # unusable truth messages: skipped
         self._next = next(self._it, None)
         self._window = window_ns
         self._times: list[int] = []  # render times, sorted (equal ones in file order)
@@ -194,17 +197,21 @@ class TruthCursor:
 
     @classmethod
     def of(cls, path: Path, report: lf.ReadReport | None = None) -> TruthCursor:
-        return cls(lf.iter_log(path, topics={lf.TOPIC_TRUTH}, report=report))
+        return cls(lf.iter_log(path, topics={lf.TOPIC_TRUTH}, report=report), bad=lf.BadMessages(str(path)))
 
     def at(self, t_ns: int) -> dict[str, Any] | None:
         # a frame's truth is logged when received, soon after it was rendered: read what was logged up to a
         # window past t_ns, and forget what was rendered a window before it
         while self._next is not None and self._next.log_time <= t_ns + self._window:
-            row = lf.json_loads(self._next.data)
-            i = bisect.bisect_right(self._times, row["render_time_ns"])
-            self._times.insert(i, row["render_time_ns"])
-            self._rows.insert(i, row)
-            self.seen += 1
+            try:
+                row = lf.decode_truth(self._next.data)
+            except LogFormatError as exc:
+                self.bad.add(self._next, str(exc))
+            else:
+                i = bisect.bisect_right(self._times, row["render_time_ns"])
+                self._times.insert(i, row["render_time_ns"])
+                self._rows.insert(i, row)
+                self.seen += 1
             self._next = next(self._it, None)
         old = bisect.bisect_left(self._times, t_ns - self._window)
         if old:
@@ -222,15 +229,18 @@ class _Accuracy:
         self.sum_sq = {t: dict.fromkeys(TRUTH_FIELDS, 0.0) for t in self.n_view}
 
     def add(self, topic: str, row: Mapping[str, Any], truth: Mapping[str, Any] | None) -> None:
-        if truth is None or not truth.get("fish_in_view"):
+        if truth is None or not truth["fish_in_view"]:
+            return
+        rel = truth["relative"]  # (lf.decode_truth: an object of numbers or nulls)
+        if not all(_is_number(rel.get(tk)) for tk in TRUTH_FIELDS.values()):
             return
         self.n_view[topic] += 1
-        if row.get("range_m") is None:
+        if not all(_is_number(row.get(k)) for k in TRUTH_FIELDS):  # no estimate (or not a usable one)
             return
         self.n_found[topic] += 1
         sq = self.sum_sq[topic]
         for k, tk in TRUTH_FIELDS.items():
-            e = _diff(k, truth["relative"][tk], row[k])
+            e = _diff(k, rel[tk], row[k])
             sq[k] += e * e
 
     def result(self) -> dict[str, float]:
@@ -263,7 +273,8 @@ def _leaves(value: dict[str, Any] | list[Any], out: dict[str, Any], prefix: str 
 
 
 def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    """A finite number (not a flag): NaN or infinity, which no rovlog output holds, compare as values."""
+    return lf.finite_number(v)
 
 
 def _names(key: str) -> list[str]:
@@ -326,6 +337,7 @@ def compare(
     counts = (cmp.frames_a, cmp.frames_b)
     waiting: tuple[dict[tuple[str, int], tuple[int, dict[str, Any], bytes]], ...] = ({}, {})  # (t, body, data)
     reports = [lf.ReadReport(str(a)), lf.ReadReport(str(b))]
+    bad = (lf.BadMessages(str(a)), lf.BadMessages(str(b)))
     truth = _truth_source(truth_from or [], reports)
     accuracy = (_Accuracy(), _Accuracy())
     panels: dict[str, list[tuple[str, str]]] = {}  # topic → (field, panel name)
@@ -371,7 +383,11 @@ def compare(
     # by (log time, topic, sequence), A first on ties
     merged = heapq.merge(_outputs(a, 0, reports[0]), _outputs(b, 1, reports[1]))
     for t_ns, topic, seq, side, m in merged:
-        body = lf.json_loads(m.data)
+        try:
+            body = lf.json_object(topic, m.data)
+        except LogFormatError as exc:  # not compared: as if the run had no output there (and said so)
+            bad[side].add(m, str(exc))
+            continue
         if t0 is None:
             t0 = t_ns
         counts[side][topic] += 1
@@ -410,6 +426,8 @@ def compare(
         cmp.truth = {"a": accuracy[0].result(), "b": accuracy[1].result()}
     # what could not be read (a truncated or damaged log): compared as far as it goes, and said so
     cmp.problems = list(dict.fromkeys(p for r in reports for p in r.problems))
+    for bm in (*bad, *((truth.bad,) if truth is not None else ())):
+        cmp.problems.extend(bm.problems())
     cmp.t0_ns = t0
     for tag, rep in (("a", reports[0]), ("b", reports[1])):
         mark = rep.metadata.get("rovlog.replay", {}).get("counterfactual_from_ns")

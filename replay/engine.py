@@ -26,11 +26,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from processing import pipeline
 from processing.config import CameraModel, RovlogConfig, canonical_json, config_from_dict, config_hash
 from processing.controller import ManualCommand
+from processing.estimator import plan_for
 from recorder import logformat as lf
-from recorder.errors import RecorderError
+from recorder.errors import LogFormatError, RecorderError
 from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
 from replay.check import Divergence, OutputCheck
@@ -66,6 +69,7 @@ class ReplayResult:
     divergence: Divergence | None = None  # with ``check``: the first output that differs from the live one
     problems: list[str] = field(default_factory=list)
     had_live_outputs: bool = False
+    bad_messages: int = 0  # messages skipped as unusable (garbage in a readable log), said in ``problems``
 
 
 @dataclass
@@ -79,39 +83,91 @@ class _LiveFrame:
     outputs: dict[str, bytes] = field(default_factory=dict)  # with ``check``: the live outputs, by topic
 
 
+_BAD_MESSAGE_CONSEQUENCES = {
+    lf.TOPIC_IMAGE: "their frames not replayed",
+    lf.TOPIC_CALIBRATION: "not used (the calibration before stays)",
+    lf.TOPIC_COMPASS: "skipped (the frames take the reading before)",
+    lf.TOPIC_DEPTH: "skipped (the frames take the reading before)",
+    lf.TOPIC_CONTROL: "skipped (those frames take the latest compass and depth instead)",
+    lf.TOPIC_OBSERVATION: "skipped (those frames are stepped)",
+}
+"""What the replay does with an unusable message, by topic (docs/replay.md)."""
+
+
 def log_config(paths: list[Path]) -> RovlogConfig | None:
-    """The configuration a ``rovlog run`` log was made with (its ``config.json`` attachment), if any."""
+    """The configuration a ``rovlog run`` log was made with (its ``config.json`` attachment), if any.
+    ``LogFormatError`` when the attachment is there but is not a rovlog configuration."""
     from mcap.reader import make_reader
 
     for p in paths[:1]:
         try:
             with open(p, "rb") as f:
-                for att in make_reader(f).iter_attachments():
-                    if att.name == "config.json":
-                        return config_from_dict(json.loads(att.data))
+                data = next((a.data for a in make_reader(f).iter_attachments() if a.name == "config.json"), None)
         except Exception as exc:  # a truncated file has no attachment index: read it in file order below
             log.debug("%s: attachments not readable through the index: %s", p, exc)
+            return None
+        if data is None:
+            return None
+        try:
+            return config_from_dict(json.loads(data))
+        except (ValueError, RecursionError) as exc:  # (a JSON error is a ValueError)
+            raise LogFormatError(f"{p}: attachment config.json", f"not a rovlog configuration: {exc}") from None
     return None
 
 
+class _Reading:
+    """The latest message of one telemetry topic (``latest``), decoded only when a frame uses it (replay
+    speed: most telemetry messages are never used), and the last reading that decoded: a garbage message
+    is counted in ``bad`` once, and the frames take the reading before it."""
+
+    def __init__(self, decode: Callable[[bytes], float], bad: lf.BadMessages) -> None:
+        self.decode, self.bad = decode, bad
+        self.latest: lf.LogMessage | None = None
+        self._decoded: tuple[lf.LogMessage | None, int, float | None] = (None, 0, None)  # message, log time, value
+
+    def at(self, t_ns: int) -> float | None:
+        """The reading for a frame at ``t_ns``: None when there is none, or it is stale."""
+        m = self.latest
+        if m is not None and m is not self._decoded[0]:
+            try:
+                self._decoded = (m, m.log_time, self.decode(m.data))
+            except LogFormatError as exc:
+                self.bad.add(m, str(exc))
+                self._decoded = (m, *self._decoded[1:])
+        _, t, v = self._decoded
+        return v if v is not None and t_ns - t <= TELEMETRY_STALE_NS else None
+
+
 def _frame_inputs(
-    frame: lf.LogMessage,
-    control_inputs: dict[str, Any] | None,
-    compass: lf.LogMessage | None,
-    depth: lf.LogMessage | None,
+    frame: lf.LogMessage, control_inputs: dict[str, Any] | None, compass: _Reading, depth: _Reading
 ) -> tuple[float | None, float | None, ManualCommand | None, bool, dict[str, Any]]:
-    if control_inputs is not None:
+    if control_inputs is not None:  # (checked by lf.decode_control)
         ci = control_inputs
         manual = ManualCommand(*ci["manual"]) if ci.get("manual") else None
         return ci.get("heading_deg"), ci.get("depth_m"), manual, bool(ci.get("stop")), ci
-    # telemetry is decoded only here, for the reading a frame actually uses (replay speed)
-    fresh_c = compass is not None and frame.log_time - compass.log_time <= TELEMETRY_STALE_NS
-    fresh_d = depth is not None and frame.log_time - depth.log_time <= TELEMETRY_STALE_NS
-    heading = lf.json_loads(compass.data)["heading_deg"] if fresh_c and compass is not None else None
-    depth_m = lf.json_loads(depth.data)["depth_m"] if fresh_d and depth is not None else None
+    heading, depth_m = compass.at(frame.log_time), depth.at(frame.log_time)
     inputs = {"heading_deg": heading, "depth_m": depth_m, "compass_seq": None, "depth_seq": None,
               "manual": None, "stop": False}  # fmt: skip
     return heading, depth_m, None, False, inputs
+
+
+def _calibration(m: lf.LogMessage, cfg: RovlogConfig) -> CameraModel:
+    """The camera of a ``/camera/calibration`` message, checked to be one the estimator can work with."""
+    try:
+        camera = CameraModel.from_intrinsics(lf.decode_calibration(m.data))
+        plan_for(cfg.estimator, camera)  # (a camera too small for the filter is refused here, not per frame)
+    except ValueError as exc:
+        raise LogFormatError(lf.TOPIC_CALIBRATION, str(exc)) from None
+    return camera
+
+
+def _frame_image(frame: lf.LogMessage, camera: CameraModel) -> np.ndarray:
+    """A camera frame decoded to grey, checked to be of the calibration's size."""
+    image = lf.decode_grey(frame.schema_name, frame.data)
+    if image.shape != (camera.height, camera.width):
+        raise LogFormatError(lf.TOPIC_IMAGE, f"a {image.shape[1]}×{image.shape[0]} frame; the calibration is "
+                             f"{camera.width}×{camera.height}")  # fmt: skip
+    return image
 
 
 def replay(
@@ -130,8 +186,16 @@ def replay(
     output with the live one as the replay goes (``result.divergence``, :class:`~replay.check.OutputCheck`).
     ``tap`` sees every input message and every replayed output (``--rerun`` streams them to a viewer)."""
     paths = [Path(p) for p in paths]
-    cfg = config or log_config(paths) or RovlogConfig()
+    config_problem = None
+    if config is None:
+        try:
+            config = log_config(paths)
+        except LogFormatError as exc:  # replayed all the same, and said so
+            config_problem = f"{exc}: replayed with the default configuration"
+    cfg = config or RovlogConfig()
     res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg))
+    if config_problem is not None:
+        res.problems.append(config_problem)
     meta = {
         "log_format_version": str(lf.LOG_FORMAT_VERSION),
         "mode": "replay",
@@ -158,8 +222,8 @@ def replay(
 
     state = pipeline.initial_state(cfg)
     camera = None
-    compass: lf.LogMessage | None = None
-    depth: lf.LogMessage | None = None
+    bad = lf.BadMessages(str(paths[0]) if len(paths) == 1 else f"{paths[0]} (+{len(paths) - 1} split parts)")
+    compass, depth = _Reading(lf.decode_heading, bad), _Reading(lf.decode_depth, bad)
     pending: lf.LogMessage | None = None
     live: dict[int, _LiveFrame] = {}  # by frame_seq, in log-time order (module docstring)
     checker = OutputCheck() if check else None
@@ -183,9 +247,17 @@ def replay(
         seq = frame.sequence
         forget_before(frame.log_time)
         rec = live.pop(seq, None)
-        heading, depth_m, manual, stop, inputs = _frame_inputs(frame, rec.inputs if rec else None, compass, depth)
         skipped = rec is not None and rec.skipped
-        image = None if skipped else lf.decode_grey(frame.schema_name, frame.data)
+        image = None
+        if not skipped:
+            try:
+                image = _frame_image(frame, camera)
+            except LogFormatError as exc:  # not replayed: its live outputs (if any) were not reproduced
+                bad.add(frame, str(exc))
+                if checker is not None and rec is not None:
+                    checker.not_replayed(seq, rec.t_ns, rec.outputs)
+                return
+        heading, depth_m, manual, stop, inputs = _frame_inputs(frame, rec.inputs if rec else None, compass, depth)
         step_in = pipeline.FrameInput(frame.log_time, seq, image, heading, depth_m, manual, stop)
         state, outp = pipeline.step(state, step_in, cfg, camera)
         res.frames += 1
@@ -219,24 +291,28 @@ def replay(
         if end_s is not None and m.log_time - t_first > end_s * 1e9:
             break
         if topic == lf.TOPIC_COMPASS:
-            compass = m
+            compass.latest = m
         elif topic == lf.TOPIC_DEPTH:
-            depth = m
+            depth.latest = m
         elif topic in live_topics:
             res.had_live_outputs = True
-            body = lf.json_loads(m.data)
             rec = live.get(m.sequence)
             if rec is None:
                 rec = live[m.sequence] = _LiveFrame(m.log_time)
             if checker is not None and (start_s is None or m.log_time - t_first >= start_s * 1e9):
                 rec.outputs[topic] = m.data  # (--check covers the frames replayed: from start_s on)
-            if topic == lf.TOPIC_CONTROL:
-                rec.inputs = body.get("inputs") or {}
-                rec.command = (body["port"], body["starboard"], body["vertical"])
-            elif topic == lf.TOPIC_OBSERVATION and body.get("skipped"):
-                rec.skipped = True
+            try:
+                if topic == lf.TOPIC_CONTROL:  # (unusable: the frame takes the latest telemetry instead)
+                    rec.inputs, rec.command = lf.decode_control(m.data)
+                elif topic == lf.TOPIC_OBSERVATION and lf.decode_skipped(m.data):
+                    rec.skipped = True
+            except LogFormatError as exc:
+                bad.add(m, str(exc))
         elif topic == lf.TOPIC_CALIBRATION:
-            camera = CameraModel.from_intrinsics(lf.decode_calibration(m.data))
+            try:
+                camera = _calibration(m, cfg)
+            except LogFormatError as exc:  # the frames keep the calibration before it (if any)
+                bad.add(m, str(exc))
         elif topic == lf.TOPIC_IMAGE and (start_s is None or m.log_time - t_first >= start_s * 1e9):
             if camera is None:  # (said once, at the end: a log without any calibration would say it per frame)
                 if not n_uncalibrated:
@@ -255,6 +331,8 @@ def replay(
         res.divergence = checker.first
     for rep in reports:
         res.problems.extend(rep.problems)
+    res.problems.extend(bad.problems(_BAD_MESSAGE_CONSEQUENCES))
+    res.bad_messages = bad.total
     if n_uncalibrated:
         seq, t = first_uncalibrated
         res.problems.append(f"{n_uncalibrated} frame(s) before any /camera/calibration, from frame {seq} at {t}: skipped")

@@ -15,7 +15,7 @@ Entities (timelines ``log_time`` and ``frame``):
 
 from __future__ import annotations
 
-import json
+import logging
 import math
 from collections import deque
 from collections.abc import Iterator, Sequence
@@ -25,7 +25,11 @@ from typing import Any
 
 import numpy as np
 
+from processing.config import CameraModel
 from recorder import logformat as lf
+from recorder.errors import LogFormatError
+
+log = logging.getLogger(__name__)
 
 CAM_IN_BODY = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # camera RDF axes in body FRD
 FISH_PATH_POINTS = 400  # the fish's recent path in 3D (20 s at 20 Hz): true and estimated
@@ -37,6 +41,32 @@ class ViewStats:
     messages: int = 0
     frames: int = 0
     entities: set[str] = field(default_factory=set)
+    problems: list[str] = field(default_factory=list)  # what could not be read or shown (one line each)
+
+
+def _num(d: Any, key: str) -> float | None:
+    """``d[key]`` as a float where ``d`` is an object and that is a finite number; else None (a field a
+    message lacks, or garbage in it, is not drawn)."""
+    v = d.get(key) if isinstance(d, dict) else None
+    return float(v) if _drawable(v) else None
+
+
+def _drawable(v: Any) -> bool:
+    """A finite number Rerun can draw (its positions are float32: beyond ±1e30 is garbage anyway)."""
+    return lf.finite_number(v) and -1e30 < v < 1e30
+
+
+def _nums(d: Any, keys: Sequence[str]) -> list[float] | None:
+    """The fields ``keys`` of ``d`` as floats where ``d`` is an object and all are finite numbers; else None."""
+    vals = [_num(d, k) for k in keys]
+    return [x for x in vals if x is not None] if None not in vals else None
+
+
+def _vec(v: Any, n: int) -> list[float] | None:
+    """``v`` as ``n`` floats where it is a list of ``n`` finite numbers; else None."""
+    if isinstance(v, list) and len(v) == n and all(map(_drawable, v)):
+        return [float(x) for x in v]
+    return None
 
 
 def blueprint(labels: list[str]) -> Any:
@@ -69,9 +99,10 @@ def blueprint(labels: list[str]) -> Any:
     )
 
 
-def _messages(path: Path, start_s: float | None, end_s: float | None) -> Iterator[lf.LogMessage]:
+def _messages(path: Path, start_s: float | None, end_s: float | None,
+              report: lf.ReadReport | None = None) -> Iterator[lf.LogMessage]:  # fmt: skip
     t0 = None
-    for m in lf.in_log_order(lf.iter_log(path)):
+    for m in lf.in_log_order(lf.iter_log(path, report=report)):
         t0 = m.log_time if t0 is None else t0
         rel = (m.log_time - t0) / 1e9
         if start_s is not None and rel < start_s:
@@ -101,13 +132,14 @@ class _Viewer:
         self.vehicle_xyz: deque[list[float]] = deque(maxlen=VEHICLE_PATH_POINTS)
         self.est_xyz: dict[str, deque[list[float]]] = {}
         self.held: dict[str, bool] = {}  # per run: the tracker held a confirmed track at its last message
+        self.bad = lf.BadMessages("the log")  # messages not shown: garbage in a readable log
 
     def log(self, path: str, item: Any, static: bool = False) -> None:
         self.rr.log(path, item, recording=self.rec, static=static)
         self.stats.entities.add(path)
 
-    def scalar(self, path: str, value: float | None) -> None:
-        if value is not None and math.isfinite(value):
+    def scalar(self, path: str, value: Any) -> None:
+        if _drawable(value):
             self.log(path, self.rr.Scalars(float(value)))
 
     def time(self, m: lf.LogMessage) -> None:
@@ -139,6 +171,10 @@ class _Viewer:
     # -- per topic -----------------------------------------------------------------------------------
     def calibration(self, m: lf.LogMessage) -> None:
         cam = lf.decode_calibration(m.data)
+        try:
+            CameraModel.from_intrinsics(cam)  # (checks the sizes and focal lengths)
+        except ValueError as exc:
+            raise LogFormatError(lf.TOPIC_CALIBRATION, str(exc)) from None
         self.cal = cam
         self.log("world/vehicle/camera", self.rr.Pinhole(
             image_from_camera=cam.matrix(), resolution=[cam.width, cam.height], image_plane_distance=0.5))  # fmt: skip
@@ -157,25 +193,29 @@ class _Viewer:
         self.stats.frames += 1
 
     def truth(self, m: lf.LogMessage) -> None:
-        t = json.loads(m.data)
-        v = t.get("vehicle") or {}
-        if "x_m" in v:
-            self.vehicle = (v["x_m"], v["y_m"], v["depth_m"], v["heading_deg"])
+        t = lf.json_object(m.topic, m.data)
+        pose = _nums(t.get("vehicle"), ("x_m", "y_m", "depth_m", "heading_deg"))
+        if pose is not None:
+            x, y, d, h = pose
+            self.vehicle = (x, y, d, h)
             self._vehicle_transform()
-            self.vehicle_xyz.append([v["x_m"], v["y_m"], v["depth_m"]])
+            self.vehicle_xyz.append([x, y, d])
             self.log("world/vehicle_path", self.rr.LineStrips3D([list(self.vehicle_xyz)], colors=[[90, 160, 255]]))
-        rel = t.get("relative") or {}
-        self.scalar("plots/range/truth", rel.get("range_m"))
-        self.scalar("plots/bearing/truth", rel.get("bearing_deg"))
-        self.scalar("plots/z/truth", rel.get("z_m"))
-        f = t.get("fish") or {}
-        if "x_m" in f:
-            self.truth_xyz.append([f["x_m"], f["y_m"], f["depth_m"]])
+        rel = t.get("relative")
+        self.scalar("plots/range/truth", _num(rel, "range_m"))
+        self.scalar("plots/bearing/truth", _num(rel, "bearing_deg"))
+        self.scalar("plots/z/truth", _num(rel, "z_m"))
+        where = _nums(t.get("fish"), ("x_m", "y_m", "depth_m"))
+        if where is not None:
+            self.truth_xyz.append(where)
             self.log("world/fish/truth", self.rr.LineStrips3D([list(self.truth_xyz)], colors=[[0, 200, 0]]))
-        if self.cal is not None and t.get("fish_in_view") and rel.get("forward_m"):
-            fwd, right, down = rel["forward_m"], rel.get("right_m", 0.0), rel.get("z_m", 0.0)
+        fwd = _num(rel, "forward_m")
+        if self.cal is not None and t.get("fish_in_view") is True and fwd:
+            right, down = _num(rel, "right_m") or 0.0, _num(rel, "z_m") or 0.0
             u = self.cal.fx * right / fwd + self.cal.cx
             vv = self.cal.fy * down / fwd + self.cal.cy
+            if not (_drawable(u) and _drawable(vv)):
+                return
             self.log("world/vehicle/camera/image/truth", self.rr.Points2D([[u, vv]], radii=6, colors=[[0, 220, 0]],
                                                                          labels=["truth"]))  # fmt: skip
 
@@ -184,36 +224,38 @@ class _Viewer:
         self.log("world/vehicle", self.rr.Transform3D(translation=[x, y, d], mat3x3=_yaw_matrix(h)))
 
     def compass(self, m: lf.LogMessage, has_truth: bool) -> None:
-        c = json.loads(m.data)
-        self.scalar("plots/vehicle/heading", c.get("heading_deg"))
-        if not has_truth and c.get("heading_deg") is not None:
-            self.vehicle = (self.vehicle[0], self.vehicle[1], self.vehicle[2], c["heading_deg"])
+        heading = lf.decode_heading(m.data)
+        self.scalar("plots/vehicle/heading", heading)
+        if not has_truth:
+            self.vehicle = (self.vehicle[0], self.vehicle[1], self.vehicle[2], float(heading))
             self._vehicle_transform()
 
     def depth(self, m: lf.LogMessage, has_truth: bool) -> None:
-        d = json.loads(m.data)
-        self.scalar("plots/vehicle/depth", d.get("depth_m"))
-        if not has_truth and d.get("depth_m") is not None:
-            self.vehicle = (self.vehicle[0], self.vehicle[1], d["depth_m"], self.vehicle[3])
+        depth = lf.decode_depth(m.data)
+        self.scalar("plots/vehicle/depth", depth)
+        if not has_truth:
+            self.vehicle = (self.vehicle[0], self.vehicle[1], float(depth), self.vehicle[3])
 
     def observation(self, m: lf.LogMessage, label: str, primary: bool) -> None:
-        o = json.loads(m.data)
+        o = lf.json_object(m.topic, m.data)
         for q in ("range", "bearing", "z"):
             key = f"{q}_m" if q != "bearing" else "bearing_deg"
             self.scalar(f"plots/{q}/{label}/observation", o.get(key))
         if not primary:
             return
         base = "world/vehicle/camera/image"
-        lines = [o[k] for k in ("tail_line", "body_line") if o.get(k)]
+        lines = [ln for ln in (_vec(o.get(k), 4) for k in ("tail_line", "body_line")) if ln is not None]
         self.log(f"{base}/features", self.rr.LineStrips2D([[[ln[0], ln[1]], [ln[2], ln[3]]] for ln in lines],
                  colors=[[255, 60, 200]], radii=1.5))  # fmt: skip
         boxes = []
-        if self.cal is not None and o.get("row_interval"):
-            r0, r1 = o["row_interval"]
-            c0, c1 = o.get("col_interval") or [0, self.cal.width - 1]
+        rows = _vec(o.get("row_interval"), 2)
+        if self.cal is not None and rows is not None:
+            r0, r1 = rows
+            c0, c1 = _vec(o.get("col_interval"), 2) or [0.0, self.cal.width - 1.0]
             boxes.append([c0, r0, c1 - c0, r1 - r0])
-        self.boxes(f"{base}/segmentation", boxes, [255, 200, 0], o.get("reason") or "kept")
-        win = o.get("window")  # the tracking window the frame was searched in (none: the whole frame)
+        reason = o.get("reason")
+        self.boxes(f"{base}/segmentation", boxes, [255, 200, 0], reason if isinstance(reason, str) and reason else "kept")
+        win = _vec(o.get("window"), 4)  # the tracking window the frame was searched in (none: the whole frame)
         wins = [[win[0], win[1], win[2] - win[0], win[3] - win[1]]] if win else []
         self.boxes(f"{base}/window", wins, [90, 160, 255], "search window")
 
@@ -223,26 +265,28 @@ class _Viewer:
                  array_format=self.rr.Box2DFormat.XYWH, colors=[color], labels=[label] * len(xywh)))  # fmt: skip
 
     def track(self, m: lf.LogMessage, label: str, primary: bool) -> None:
-        t = json.loads(m.data)
-        held = t.get("status") in ("tracking", "coasting")
+        t = lf.json_object(m.topic, m.data)
+        status, seq = t.get("status"), t.get("frame_seq")
+        held = status in ("tracking", "coasting")
         if held != self.held.get(label, False):  # the track's story as events beside the link's
-            what = "confirmed" if held else f"dropped ({t.get('status')})"
-            self.log("log/track", self.rr.TextLog(f"{label}: track {what} at frame {t.get('frame_seq')}"))
+            what = "confirmed" if held else f"dropped ({status})"
+            self.log("log/track", self.rr.TextLog(f"{label}: track {what} at frame {seq}"))
         self.held[label] = held
-        if t.get("replaced"):
-            self.log("log/track", self.rr.TextLog(f"{label}: track replaced at frame {t.get('frame_seq')} by the "
+        if t.get("replaced") is True:
+            self.log("log/track", self.rr.TextLog(f"{label}: track replaced at frame {seq} by the "
                                                   "measurements its gate had rejected"))  # fmt: skip
         for q, key, sd in (("range", "range_m", "range_sd_m"), ("bearing", "bearing_deg", "bearing_sd_deg"),
                            ("z", "z_m", "z_sd_m")):  # fmt: skip
-            v, s = t.get(key), t.get(sd)
+            v, s = _num(t, key), _num(t, sd)
             self.scalar(f"plots/{q}/{label}/estimate", v)
             if v is not None and s is not None:
                 self.scalar(f"plots/{q}/{label}/plus_sd", v + s)
                 self.scalar(f"plots/{q}/{label}/minus_sd", v - s)
-        if t.get("range_m") is None:
+        range_m, bearing, z_m = _num(t, "range_m"), _num(t, "bearing_deg"), _num(t, "z_m")
+        if range_m is None or bearing is None or z_m is None:
             return
-        b = math.radians(t["bearing_deg"])
-        fwd, right, down = t["range_m"] * math.cos(b), t["range_m"] * math.sin(b), t["z_m"]
+        b = math.radians(bearing)
+        fwd, right, down = range_m * math.cos(b), range_m * math.sin(b), z_m
         x, y, d, h = self.vehicle
         p = np.array([x, y, d]) + _yaw_matrix(h) @ np.array([fwd, right, down])
         path = self.est_xyz.setdefault(label, deque(maxlen=FISH_PATH_POINTS))
@@ -250,30 +294,31 @@ class _Viewer:
         self.log(f"world/fish/{label}", self.rr.LineStrips3D([list(path)], colors=[[220, 60, 60]]))
         if primary and self.cal is not None and fwd > 0.05:
             u, v = self.cal.fx * right / fwd + self.cal.cx, self.cal.fy * down / fwd + self.cal.cy
-            r_px = max(4.0, self.cal.fx * (t.get("range_sd_m") or 0.0) / max(fwd, 0.1) * 0.25
-                       + self.cal.fx * math.radians(t.get("bearing_sd_deg") or 0.0))  # fmt: skip
+            r_px = max(4.0, self.cal.fx * (_num(t, "range_sd_m") or 0.0) / max(fwd, 0.1) * 0.25
+                       + self.cal.fx * math.radians(_num(t, "bearing_sd_deg") or 0.0))  # fmt: skip
+            if not (_drawable(u) and _drawable(v) and _drawable(r_px)):
+                return
             self.log("world/vehicle/camera/image/track", self.rr.Points2D([[u, v]], radii=r_px,
-                     colors=[[255, 60, 60, 120]], labels=[f"{label} {t['status']}"]))  # fmt: skip
+                     colors=[[255, 60, 60, 120]], labels=[f"{label} {status}"]))  # fmt: skip
 
     def control(self, m: lf.LogMessage, label: str) -> None:
-        c = json.loads(m.data)
+        c = lf.json_object(m.topic, m.data)
         for name in ("port", "starboard", "vertical"):
             self.scalar(f"plots/commands/{label}/{name}", c.get(name))
 
     def thrusters(self, m: lf.LogMessage, label: str, has_live: bool) -> None:
-        t = json.loads(m.data)
-        if t.get("latency_ms") is not None:
-            self.scalar(f"plots/latency/{label}", t["latency_ms"])
+        t = lf.json_object(m.topic, m.data)
+        self.scalar(f"plots/latency/{label}", t.get("latency_ms"))
         if not has_live:  # a recorded log: the commands actually sent
             for name in ("port", "starboard", "vertical"):
                 self.scalar(f"plots/commands/{label}/{name}", t.get(name))
 
     def link_status(self, m: lf.LogMessage) -> None:
-        s = json.loads(m.data)
+        s = lf.json_object(m.topic, m.data)
         if s.get("kind") == "counters":
+            counters = s.get("counters")
             for k in ("frames_ok", "checksum_errors", "timeouts", "resyncs", "camera_dropped"):
-                v = (s.get("counters") or {}).get(k)
-                self.scalar(f"plots/link/{k}", v)
+                self.scalar(f"plots/link/{k}", counters.get(k) if isinstance(counters, dict) else None)
         else:
             self.log("log/events", self.rr.TextLog(f"{s.get('component')} {s.get('state')}: {s.get('message', '')}"))
 
@@ -282,6 +327,13 @@ def dispatch(v: _Viewer, m: lf.LogMessage, label: str, primary: bool, has_truth:
     """Log one message of one run into the recording."""
     v.stats.messages += 1
     v.time(m)
+    try:
+        _show(v, m, label, primary, has_truth, has_live)
+    except LogFormatError as exc:  # garbage in a readable log: not shown, counted (ViewStats.problems)
+        v.bad.add(m, str(exc))
+
+
+def _show(v: _Viewer, m: lf.LogMessage, label: str, primary: bool, has_truth: bool, has_live: bool) -> None:
     topic = m.topic
     if topic == lf.TOPIC_CALIBRATION and primary:
         v.calibration(m)
@@ -338,6 +390,8 @@ class LiveView:
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
+        for problem in self.viewer.bad.problems("not shown"):
+            log.warning("%s", problem)
 
 
 def view(
@@ -354,8 +408,10 @@ def view(
     for i, (path, label) in enumerate(zip(logs, labels, strict=True)):
         topics = lf.log_topics(path)
         has_truth, has_live = lf.TOPIC_TRUTH in topics, lf.TOPIC_CONTROL in topics
-        for m in _messages(path, start_s, end_s):
+        report, v.bad = lf.ReadReport(str(path)), lf.BadMessages(str(path))
+        for m in _messages(path, start_s, end_s, report):
             dispatch(v, m, label, i == 0, has_truth, has_live)
+        v.stats.problems.extend([*report.problems, *v.bad.problems("not shown")])
     rec.flush()
     if save is not None:
         rec.disconnect()

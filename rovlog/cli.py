@@ -212,6 +212,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     except RecorderError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
+    for problem in stats.problems:
+        print(f"rovlog view: {problem}", file=sys.stderr)
     where = args.save or args.connect or "a spawned viewer"
     print(f"viewed {stats.messages} messages, {stats.frames} frames -> {where}")
     if args.save:

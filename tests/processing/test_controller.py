@@ -226,6 +226,24 @@ def test_config_round_trip_and_unknown_keys() -> None:
         C.ControllerConfig.from_dict({"yaw": {"kq": 1.0}})
 
 
+@pytest.mark.parametrize(
+    ("d", "says"),
+    [
+        ({"max_thrust": None}, "controller.max_thrust must be a finite number, got None"),
+        ({"max_thrust": "0.5"}, "controller.max_thrust must be a finite number, got '0.5'"),
+        ({"max_thrust": True}, "controller.max_thrust must be a finite number, got True"),
+        ({"max_thrust": float("nan")}, "controller.max_thrust must be a finite number, got nan"),
+        ({"max_thrust": 10**400}, "controller.max_thrust must be a finite number"),
+        ({"yaw": {"kp": []}}, r"controller.yaw.kp must be a finite number, got \[\]"),
+        ({"yaw": "fast"}, "controller.yaw must be a table, got 'fast'"),
+        ({"search": "false"}, "controller.search must be true or false, got 'false'"),  # (bool("false") is True)
+    ],
+)  # fmt: skip
+def test_config_values_of_the_wrong_type_are_refused(d: dict[str, object], says: str) -> None:
+    with pytest.raises(ValueError, match=says):
+        C.ControllerConfig.from_dict(d)
+
+
 def test_closed_loop_on_the_simulated_vehicle_with_perfect_tracking() -> None:
     """The gains hold a swimming fish centred on the simulator's dynamics (truth as the tracker)."""
     from hwlink.messages import ThrusterCommand

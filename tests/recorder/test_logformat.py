@@ -226,3 +226,80 @@ def test_in_log_order_holds_a_few_mib_of_large_frames_not_4096_of_them() -> None
     assert yielded == 2000 * len(frame)
     # the 8 MiB batch plus the 2 s window the sort keeps back (40 frames, 12 MB), doubled at most
     assert peak <= lf.REORDER_BATCH_BYTES + 2 * 41 * len(frame)
+
+
+# -- message contents: checked field by field, a LogFormatError naming the field -------------------------
+_CONTROL_OK = {"frame_seq": 3, "port": 0.25, "starboard": -0.5, "vertical": 0, "mode": "tracking",
+               "inputs": {"heading_deg": 12.5, "depth_m": 1.0, "manual": None, "stop": False}}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("data", "says"),
+    [
+        (b"", "/control/command: not JSON"),
+        (b"\xff\xfe{}", "/control/command: not JSON"),
+        (b"[" * 100_000, "/control/command: not JSON"),
+        (b"[0.1, 0.2, 0.3]", "/control/command: not a JSON object but [0.1, 0.2, 0.3]"),
+        (b'{"starboard": 0, "vertical": 0}', "/control/command.port: missing"),
+        (b'{"port": null, "starboard": 0, "vertical": 0}', "/control/command.port: null, expected a number"),
+        (b'{"port": true, "starboard": 0, "vertical": 0}', "/control/command.port: expected a finite number, got true"),
+        (b'{"port": NaN, "starboard": 0, "vertical": 0}', "/control/command.port: expected a finite number, got NaN"),
+        (b'{"port": 1e999, "starboard": 0, "vertical": 0}', "got Infinity"),
+        (b'{"port": 0, "starboard": 1' + b"0" * 400 + b', "vertical": 0}', "/control/command.starboard: expected a finite"),
+        (b'{"port": 0, "starboard": 0, "vertical": "up"}', '/control/command.vertical: expected a finite number, got "up"'),
+        (b'{"port": 0, "starboard": 0, "vertical": 0, "inputs": [1]}', "/control/command.inputs: expected an object"),
+        (b'{"port": 0, "starboard": 0, "vertical": 0, "inputs": {"heading_deg": "n"}}', "/control/command.inputs.heading_deg"),
+        (b'{"port": 0, "starboard": 0, "vertical": 0, "inputs": {"manual": [1, 2]}}', "/control/command.inputs.manual"),
+        (b'{"port": 0, "starboard": 0, "vertical": 0, "inputs": {"stop": "yes"}}', "/control/command.inputs.stop"),
+    ],
+)  # fmt: skip
+def test_decode_control_names_the_field(data: bytes, says: str) -> None:
+    with pytest.raises(LogFormatError, match=None) as exc:
+        lf.decode_control(data)
+    assert says in str(exc.value)
+    assert len(str(exc.value)) < 200 and "\n" not in str(exc.value)  # one line, however long the garbage
+
+
+def test_decoders_take_what_the_writers_write() -> None:
+    inputs, command = lf.decode_control(lf.CONTROL.encode(_CONTROL_OK))
+    assert inputs == _CONTROL_OK["inputs"] and command == (0.25, -0.5, 0)
+    assert type(command[2]) is int  # as written: an int stays an int (replayed outputs keep their bytes)
+    assert lf.decode_control(b'{"port":0,"starboard":0,"vertical":0}')[0] == {}  # no inputs: {}
+    assert lf.decode_heading(b'{"heading_deg":359.5}') == 359.5
+    assert lf.decode_depth(b'{"depth_m":2}') == 2
+    assert lf.decode_skipped(b'{"found":false,"skipped":true}') and not lf.decode_skipped(b'{"found":true}')
+    with pytest.raises(LogFormatError, match=r"/track/observation\.skipped: expected true, false or null"):
+        lf.decode_skipped(b'{"skipped":1}')
+    row = {"render_time_ns": 5, "fish_in_view": True, "relative": {"range_m": 1.5, "bearing_deg": None}}
+    assert lf.decode_truth(lf.canonical_json(row)) == row
+    for bad, field in ((dict(row, render_time_ns=True), "render_time_ns"), (dict(row, fish_in_view=None), "fish_in_view"),
+                       (dict(row, relative=[]), "relative"), (dict(row, relative={"z_m": "deep"}), "relative.z_m")):  # fmt: skip
+        with pytest.raises(LogFormatError, match=rf"/sim/truth\.{field}"):
+            lf.decode_truth(json.dumps(bad).encode())
+
+
+@given(st.binary(max_size=200))
+def test_no_bytes_make_a_decoder_raise_anything_but_a_log_format_error(data: bytes) -> None:
+    for decode in (lf.decode_control, lf.decode_heading, lf.decode_depth, lf.decode_truth, lf.decode_skipped,
+                   lf.decode_calibration, lambda d: lf.decode_grey(lf.COMPRESSED_IMAGE.schema_name, d),
+                   lambda d: lf.decode_grey(lf.RAW_IMAGE.schema_name, d)):  # fmt: skip
+        try:
+            decode(data)
+        except LogFormatError:
+            pass
+
+
+def test_a_calibration_must_be_of_a_camera_that_can_be() -> None:
+    def cal(**kw: object) -> bytes:
+        fields = {"width": 640, "height": 480, "K": [554, 0, 319.5, 0, 554, 239.5, 0, 0, 1], **kw}
+        return bytes(lf.CALIBRATION.message_class(**fields).SerializeToString())
+
+    assert lf.decode_calibration(cal()).width == 640
+    with pytest.raises(LogFormatError, match=r"a 0×480 camera: each side must be 1…16384"):
+        lf.decode_calibration(cal(width=0))
+    with pytest.raises(LogFormatError, match=r"a 640×100000 camera"):  # would size a 6.4 GB frame buffer
+        lf.decode_calibration(cal(height=100_000))
+    with pytest.raises(LogFormatError, match=r"/camera/calibration\.K: not all finite"):
+        lf.decode_calibration(cal(K=[float("nan"), 0, 319.5, 0, 554, 239.5, 0, 0, 1]))
+    with pytest.raises(LogFormatError, match="empty jpeg image"):
+        lf.decode_grey(lf.COMPRESSED_IMAGE.schema_name, lf.COMPRESSED_IMAGE.message_class(format="jpeg").SerializeToString())

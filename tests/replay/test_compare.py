@@ -59,7 +59,7 @@ def test_truth_read_alongside_is_the_truth_of_the_whole_log(
     rows, msgs = [], []
     for k, (jitter, delay) in enumerate(frames):
         render = k * 50_000_000 + jitter
-        rows.append({"frame_seq": k, "render_time_ns": render})
+        rows.append({"frame_seq": k, "render_time_ns": render, "fish_in_view": False, "relative": {}})
         msgs.append((render + delay, k))
     msgs.sort()
     log = [lf.LogMessage(lf.TOPIC_TRUTH, "", "json", t, t, k, lf.canonical_json(rows[k])) for t, k in msgs]
