@@ -186,13 +186,8 @@ class JsonTopic:
             raise LogFormatError(self.topic, f"not encodable as JSON: {exc}") from exc
 
     def decode(self, data: bytes) -> dict[str, Any]:
-        try:
-            obj = json.loads(data)
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise LogFormatError(self.topic, f"bad JSON at byte {getattr(exc, 'pos', 0)}: {exc}") from exc
-        if not isinstance(obj, dict):
-            raise LogFormatError(self.topic, "message is not a JSON object")
-        return obj
+        """The message as a dict (:func:`json_object`)."""
+        return json_object(self.topic, data)
 
 
 COMPASS = JsonTopic(

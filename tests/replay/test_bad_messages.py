@@ -31,18 +31,20 @@ Edit = Callable[[str, int, bytes], bytes | None]
 
 
 def rewrite(dst: Path, edit: Edit, *, src: Path = GOLDEN, topics: set[str] | None = None, end_s: float | None = None,
-            config: bytes | None = None) -> Path:  # fmt: skip
+            config: bytes | None = None, schemas: dict[str, tuple[str, str]] | None = None) -> Path:  # fmt: skip
     """``src`` copied to ``dst`` record for record (schemas, channels, metadata, attachments, messages in log-time order),
     each message's data through ``edit``; only ``topics`` (None: all), only the first ``end_s`` seconds;
-    ``config``: the ``config.json`` attachment's new contents."""
+    ``config``: the ``config.json`` attachment's new contents; ``schemas``: schema name → (new name, new
+    encoding)."""
     with open(src, "rb") as f, open(dst, "wb") as g:
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None
         w = Writer(g)
         w.start(profile=reader.get_header().profile, library="tests")
-        schemas = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
-        channels = {cid: w.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata)
+        renamed = {sid: (schemas or {}).get(s.name, (s.name, s.encoding)) for sid, s in summary.schemas.items()}
+        ids = {sid: w.register_schema(*renamed[sid], s.data) for sid, s in summary.schemas.items()}
+        channels = {cid: w.register_channel(c.topic, c.message_encoding, ids.get(c.schema_id, 0), c.metadata)
                     for cid, c in summary.channels.items() if topics is None or c.topic in topics}  # fmt: skip
         for m in reader.iter_metadata():
             w.add_metadata(m.name, m.metadata)
@@ -112,6 +114,18 @@ def test_a_frame_of_another_size_than_the_calibration_is_not_replayed(tmp_path: 
     res = replay([rewrite(tmp_path / "g.mcap", at(lf.TOPIC_IMAGE, 5, small))], tmp_path / "o.mcap")
     assert res.bad_messages == 1
     assert any("a 64×48 frame; the calibration is 640×480" in p for p in res.problems)
+
+
+def test_frames_of_an_unknown_schema_are_said_not_replayed(tmp_path: Path) -> None:
+    log = rewrite(tmp_path / "g.mcap", lambda *_: None, schemas={"foxglove.CompressedImage": ("sensor_msgs/msg/Image", "ros2msg")})
+    r = rovlog("replay", str(log), "--out", str(tmp_path / "o.mcap"), "--quiet")
+    assert r.returncode == 0 and "Traceback" not in r.stderr
+    frames = sum(1 for _ in lf.iter_log(GOLDEN, topics={lf.TOPIC_IMAGE}))
+    skipped = sum(lf.decode_skipped(m.data) for m in lf.iter_log(GOLDEN, topics={lf.TOPIC_OBSERVATION}))
+    assert skipped  # (the frames the live loop skipped are stepped without their image, as live)
+    assert f"{frames - skipped} /camera/image message(s) not usable, their frames not replayed" in r.stderr
+    assert "unknown image schema 'sensor_msgs/msg/Image'" in r.stderr
+    assert f": {skipped} frames ({skipped} skipped live)" in r.stdout
 
 
 def test_garbage_telemetry_takes_the_reading_before_it(tmp_path: Path) -> None:
