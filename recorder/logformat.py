@@ -306,12 +306,17 @@ def decode_depth(data: bytes) -> float:
 
 
 def decode_truth(data: bytes) -> dict[str, Any]:
-    """``/sim/truth``, with the fields a comparison reads checked: ``render_time_ns`` an integer,
-    ``fish_in_view`` a flag, ``relative`` an object whose range, bearing and Z are numbers or null."""
-    obj = json_object(TOPIC_TRUTH, data)
-    t = obj.get("render_time_ns")
-    if type(t) is not int:
-        raise LogFormatError(f"{TOPIC_TRUTH}.render_time_ns", f"expected an integer, got {_shown(t)}")
+    """``/sim/truth`` as read from a log, checked (:func:`check_truth`)."""
+    return check_truth(json_object(TOPIC_TRUTH, data))
+
+
+def check_truth(obj: dict[str, Any]) -> dict[str, Any]:
+    """A ``/sim/truth`` record with the fields its readers use checked (``LogFormatError`` naming the first
+    that is not as the schema says): ``frame_seq`` and ``render_time_ns`` integers, ``fish_in_view`` a flag,
+    ``relative`` an object whose range, bearing and Z are numbers or null. Returns ``obj``."""
+    for key in ("frame_seq", "render_time_ns"):
+        if type(obj.get(key)) is not int:
+            raise LogFormatError(f"{TOPIC_TRUTH}.{key}", f"expected an integer, got {_shown(obj.get(key))}")
     if type(obj.get("fish_in_view")) is not bool:
         raise LogFormatError(f"{TOPIC_TRUTH}.fish_in_view", f"expected true or false, got {_shown(obj.get('fish_in_view'))}")
     rel = obj.get("relative")

@@ -22,6 +22,7 @@ from hwlink.link import CommandSample, LinkConfig, LinkEvent, LinkMessage, RovLi
 from hwlink.protocols import get_protocol
 from recorder import logformat as lf
 from recorder.calibration import load_calibration
+from recorder.errors import LogFormatError
 from recorder.sources import CameraSource, Frame, SourceEvent, TruthLine, TruthSource
 from recorder.writer import LogWriter, WriterConfig, check_writable
 
@@ -97,7 +98,8 @@ class Recorder:
         self.telemetry = 0
         self.write_errors = 0
         self.problems: list[str] = []
-        self.truth_bad = 0
+        self.truth_bad = 0  # truth records (JSON objects) whose fields are not as the schema says
+        self.truth_first_bad = ""
         self.taps: list[Callable[[lf.LogMessage], None]] = []  # see every message written (--rerun)
         self._seq_lock = threading.Lock()
         self._status_seq = 0
@@ -222,13 +224,16 @@ class Recorder:
         self._status_event(ev.t_ns, ev.component, ev.state, ev.message, None)
 
     def _on_truth(self, line: TruthLine) -> None:
-        rec = line.record
-        if not all(k in rec for k in lf.TRUTH.required):
+        try:
+            rec = lf.check_truth(line.record)
+            data = lf.TRUTH.encode(rec)  # (a NaN, say, is not encodable)
+        except LogFormatError as exc:  # counted (the counters, and a problem at the end), not recorded
             self.truth_bad += 1
+            if self.truth_bad == 1:
+                self.truth_first_bad = str(exc)
+                log.warning("truth record not usable, skipped: %s", exc)
             return
-        publish = int(rec.get("render_time_ns", line.t_ns))
-        seq = int(rec.get("frame_seq", 0))
-        self._put((lf.TOPIC_TRUTH, line.t_ns, publish, seq, lf.TRUTH.encode(rec)))
+        self._put((lf.TOPIC_TRUTH, line.t_ns, rec["render_time_ns"], rec["frame_seq"], data))
 
     def _status_event(self, t_ns: int, component: str, state: str, message: str, counters: dict[str, int] | None) -> None:
         if not self._stop.is_set() and state in ("disconnected", "ended", "unavailable", "reconnecting", "no-reply"):
@@ -267,6 +272,7 @@ class Recorder:
                 "read_failures": self.camera.read_failures,
             },
             "writer": {"messages": self.writer.messages, "bytes": self.writer.bytes_written, "errors": self.write_errors},
+            **({"truth": {"lines": self.truth.lines, "bad": self.truth.bad_lines + self.truth_bad}} if self.truth else {}),
         }
 
     def _write(self, item: Item) -> None:
@@ -322,6 +328,10 @@ class Recorder:
                         self._status(self.status_line((now - t0) / 1e9))
         finally:
             self._shutdown()
+        if self.truth is not None and (self.truth.bad_lines or self.truth_bad):
+            first = f"; the first: {self.truth_first_bad}" if self.truth_bad else ""
+            self.problems.append(f"truth: {self.truth.bad_lines} line(s) from {self.truth.url} not JSON objects and "
+                                 f"{self.truth_bad} record(s) not as the schema says, skipped{first}")  # fmt: skip
         return RecordResult(
             paths=list(self.writer.paths),
             frames=self.frames,
@@ -339,7 +349,8 @@ class Recorder:
         body = {"kind": "counters", "component": "recorder", "state": self.link.state, "message": "", "counters": {}}
         c = self.counters()
         body["counters"] = {**c["link"], **{f"camera_{k}": v for k, v in c["camera"].items()},
-                            **{f"writer_{k}": v for k, v in c["writer"].items()}}  # fmt: skip
+                            **{f"writer_{k}": v for k, v in c["writer"].items()},
+                            **{f"truth_{k}": v for k, v in c.get("truth", {}).items()}}  # fmt: skip
         seq, t = self._status_stamp(t)
         item = (lf.TOPIC_LINK_STATUS, t, t, seq, lf.LINK_STATUS.encode(body))
         self._write(item)

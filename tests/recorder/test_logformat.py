@@ -270,9 +270,10 @@ def test_decoders_take_what_the_writers_write() -> None:
     assert lf.decode_skipped(b'{"found":false,"skipped":true}') and not lf.decode_skipped(b'{"found":true}')
     with pytest.raises(LogFormatError, match=r"/track/observation\.skipped: expected true, false or null"):
         lf.decode_skipped(b'{"skipped":1}')
-    row = {"render_time_ns": 5, "fish_in_view": True, "relative": {"range_m": 1.5, "bearing_deg": None}}
+    row = {"frame_seq": 2, "render_time_ns": 5, "fish_in_view": True, "relative": {"range_m": 1.5, "bearing_deg": None}}
     assert lf.decode_truth(lf.canonical_json(row)) == row
-    for bad, field in ((dict(row, render_time_ns=True), "render_time_ns"), (dict(row, fish_in_view=None), "fish_in_view"),
+    for bad, field in ((dict(row, frame_seq=2.0), "frame_seq"), (dict(row, render_time_ns=True), "render_time_ns"),
+                       (dict(row, fish_in_view=None), "fish_in_view"),
                        (dict(row, relative=[]), "relative"), (dict(row, relative={"z_m": "deep"}), "relative.z_m")):  # fmt: skip
         with pytest.raises(LogFormatError, match=rf"/sim/truth\.{field}"):
             lf.decode_truth(json.dumps(bad).encode())

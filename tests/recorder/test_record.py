@@ -291,3 +291,51 @@ def test_status_stamps_never_go_back_in_sequence_order() -> None:
     stamps = [Recorder._status_stamp(r, t) for t in (100, 250, 200, 300, 300, 120)]  # type: ignore[arg-type]
     assert [s for s, _ in stamps] == [1, 2, 3, 4, 5, 6]
     assert [t for _, t in stamps] == [100, 250, 250, 300, 300, 300]
+
+
+def test_garbage_truth_lines_are_counted_and_said_not_recorded(sim: SimProcess, tmp_path: Path) -> None:
+    """A truth stream (a real HTTP server) with lines that are not JSON objects, and records whose fields
+    are not as the schema says: the good ones are recorded, the rest counted and said, the stream kept."""
+    import http.server
+    import threading
+
+    good = [{"frame_seq": k, "render_time_ns": 1000 * k, "fish_in_view": True,
+             "relative": {"range_m": 1.0, "bearing_deg": 2.0, "z_m": 0.1}} for k in range(6)]  # fmt: skip
+    lines = [json.dumps(good[0]), "not json", json.dumps(good[1]), "[1, 2]",
+             json.dumps({**good[2], "frame_seq": "x"}), json.dumps(good[3]),
+             json.dumps({**good[2], "relative": {"range_m": float("nan")}}),
+             json.dumps({k: v for k, v in good[4].items() if k != "fish_in_view"}), json.dumps(good[5])]  # fmt: skip
+    done = threading.Event()
+
+    class Truth(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            self.send_response(200)
+            self.end_headers()
+            self.wfile.write("".join(x + "\n" for x in lines).encode())
+            self.wfile.flush()
+            done.wait(30)  # the stream stays open, as the simulator's does
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Truth)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    url = f"http://127.0.0.1:{server.server_address[1]}/truth"
+    out = tmp_path / "dive.mcap"
+    try:
+        r = subprocess.run(
+            [*ROVLOG, "record", "--link", sim.link, "--camera", sim.camera, "--truth", url,
+             "--protocol", sim.protocol, "--out", str(out), "--duration", "2.5"],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+    finally:
+        done.set()
+        server.shutdown()
+    assert r.returncode == 0, r.stderr
+    assert (f"truth: 2 line(s) from {url} not JSON objects and 3 record(s) not as the schema says, skipped; "
+            'the first: /sim/truth.frame_seq: expected an integer, got "x"') in r.stderr  # fmt: skip
+    recorded = [json.loads(m.data) for m in lf.iter_log(out, topics={lf.TOPIC_TRUTH})]
+    assert recorded == [good[k] for k in (0, 1, 3, 5)]  # (2 and 4 were sent only spoilt)
+    counters = [json.loads(m.data)["counters"] for m in lf.iter_log(out, topics={lf.TOPIC_LINK_STATUS})
+                if json.loads(m.data)["kind"] == "counters"]  # fmt: skip
+    assert counters[-1]["truth_lines"] == 9 - 2 and counters[-1]["truth_bad"] == 5

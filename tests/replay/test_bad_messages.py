@@ -195,7 +195,7 @@ def test_compare_skips_garbage_outputs_and_truth_and_says_so(tmp_path: Path) -> 
         if topic == lf.TOPIC_TRACK and seq in (3, 4):
             return b"[1,2,3]"
         if topic == lf.TOPIC_TRUTH and seq == 66:  # (the simulator's frame numbers)
-            return b'{"render_time_ns":"soon","fish_in_view":true,"relative":{}}'
+            return b'{"frame_seq":66,"render_time_ns":"soon","fish_in_view":true,"relative":{}}'
         return None
 
     log = rewrite(tmp_path / "g.mcap", edit)
