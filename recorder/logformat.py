@@ -34,7 +34,7 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import InvalidMagic
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from hwlink.camera_model import CameraIntrinsics
@@ -745,13 +745,17 @@ def check_version(path: str, metadata: Mapping[str, str]) -> None:
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _TOP_LEVEL: Mapping[int, Any] = {0x06: Chunk, 0x03: Schema, 0x04: Channel, 0x0C: Metadata, 0x02: Footer}
 _OP_FOOTER = 0x02
+_ATTACHMENT_RECORDS: Mapping[int, Any] = {0x09: Attachment, _OP_FOOTER: Footer}
 
 
-def _records(f: BinaryIO, size: int, pos: list[int]) -> Iterator[Any]:
+def _records(
+    f: BinaryIO, size: int, pos: list[int], parse: Mapping[int, Any] = _TOP_LEVEL, messages: bool = True
+) -> Iterator[Any]:
     """Top-level records in file order: the ones a reader of messages needs (chunks, schemas, channels,
-    messages, metadata, footer) are parsed; indexes and statistics are skipped unread (parsing mcap's
-    message indexes costs as much as the messages themselves). ``pos[0]`` is the end of the last whole
-    record. Raises on the first damaged or missing byte."""
+    messages, metadata, footer; or the record types ``parse`` names, and messages only if ``messages``) are
+    parsed; indexes and statistics are skipped unread (parsing mcap's message indexes costs as much as the
+    messages themselves). ``pos[0]`` is the end of the last whole record. Raises on the first damaged or
+    missing byte."""
     if f.read(8) != MCAP_MAGIC:
         raise InvalidMagic(0)
     pos[0] = 8
@@ -762,8 +766,8 @@ def _records(f: BinaryIO, size: int, pos: list[int]) -> Iterator[Any]:
         op, length = _RECORD_HEAD.unpack(head)
         if length > RECORD_SIZE_LIMIT:
             raise LogFormatError("record", f"length {length} of opcode 0x{op:02x} is beyond any real record")
-        cls = _TOP_LEVEL.get(op)
-        if cls is None and op != _OP_MESSAGE:
+        cls = parse.get(op)
+        if cls is None and not (messages and op == _OP_MESSAGE):
             if pos[0] + 9 + length > size:
                 raise LogFormatError("record", f"opcode 0x{op:02x} record cut by the end of the file")
             f.seek(length, io.SEEK_CUR)
@@ -826,6 +830,24 @@ def _chunk_records(chunk: Chunk) -> list[Any]:
 
 RECORD_SIZE_LIMIT = 512 * 2**20
 """No record rovlog writes is near this; a larger length field is garbage, not a reason to allocate."""
+
+
+def iter_attachments(path: str | Path) -> Iterator[tuple[str, str, bytes]]:
+    """A log's attachments ``(name, media type, data)`` in file order, as far as the file can be read: what a
+    truncated file (a killed recorder) still holds, whose index — what mcap's reader finds them by — is
+    gone. Everything else is skipped unread (a seek per record)."""
+    with open(path, "rb") as f:
+        records = _records(f, os.fstat(f.fileno()).st_size, [0], parse=_ATTACHMENT_RECORDS, messages=False)
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                return
+            except Exception as exc:  # damaged, cut, or not MCAP at all: the attachments before are all there are
+                log.debug("%s: attachments read up to a damaged record: %s", path, exc)
+                return
+            if isinstance(rec, Attachment):
+                yield rec.name, rec.media_type, bytes(rec.data)
 
 
 def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadReport | None = None) -> Iterator[LogMessage]:

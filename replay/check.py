@@ -55,13 +55,22 @@ class OutputCheck:
 
     def __init__(self) -> None:
         self.first: Divergence | None = None
+        self._unmatched: Divergence | None = None  # the first replayed output with no live one (finish())
+        self._last_logged_ns: int | None = None
+
+    def logged(self, t_ns: int) -> None:
+        """A live output of log time ``t_ns`` was read."""
+        if self._last_logged_ns is None or t_ns > self._last_logged_ns:
+            self._last_logged_ns = t_ns
 
     def replayed(self, topic: str, seq: int, t_ns: int, data: bytes, logged: bytes | None) -> None:
         """A replayed output (``data``) and the live one of its frame and topic (None: the log has none)."""
         if logged == data or not self._earlier(t_ns, topic):
             return
         if logged is None:
-            self.first = Divergence(t_ns, topic, seq, "<message>", None, "present")
+            u = self._unmatched
+            if u is None or (t_ns, topic) < (u.t_ns, u.topic):
+                self._unmatched = Divergence(t_ns, topic, seq, "<message>", None, "present")
             return
         try:
             d = _first_field_difference(lf.json_object(topic, logged), lf.json_object(topic, data))
@@ -75,6 +84,19 @@ class OutputCheck:
         for topic in sorted(logged):
             if self._earlier(t_ns, topic):
                 self.first = Divergence(t_ns, topic, seq, "<message>", "present", None)
+
+    def finish(self, cut: bool) -> tuple[Divergence | None, int | None]:
+        """The first divergence, and where the check stopped short (None: it did not). In a ``cut`` log (a
+        killed recorder's) the live outputs of the last frames were lost with the cut: a replayed output
+        with no live one from the last live output's log time on is not a divergence, and the check
+        stops short there (every live output a frame's step wrote precedes those of the frames after it,
+        so a live output read later means this one was never written)."""
+        u, last = self._unmatched, self._last_logged_ns
+        if u is not None and cut and last is not None and u.t_ns >= last:
+            return self.first, last
+        if u is not None and self._earlier(u.t_ns, u.topic):
+            return u, None
+        return self.first, None
 
     def _earlier(self, t_ns: int, topic: str) -> bool:
         return self.first is None or (t_ns, topic) < (self.first.t_ns, self.first.topic)

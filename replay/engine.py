@@ -95,17 +95,11 @@ _BAD_MESSAGE_CONSEQUENCES = {
 
 
 def log_config(paths: list[Path]) -> RovlogConfig | None:
-    """The configuration a ``rovlog run`` log was made with (its ``config.json`` attachment), if any.
-    ``LogFormatError`` when the attachment is there but is not a rovlog configuration."""
-    from mcap.reader import make_reader
-
+    """The configuration a ``rovlog run`` log was made with (its ``config.json`` attachment, which the
+    recorder writes at the start of every file: a truncated file has it too), if any. ``LogFormatError``
+    when the attachment is there but is not a rovlog configuration."""
     for p in paths[:1]:
-        try:
-            with open(p, "rb") as f:
-                data = next((a.data for a in make_reader(f).iter_attachments() if a.name == "config.json"), None)
-        except Exception as exc:  # a truncated file has no attachment index: read it in file order below
-            log.debug("%s: attachments not readable through the index: %s", p, exc)
-            return None
+        data = next((d for name, _, d in lf.iter_attachments(p) if name == "config.json"), None)
         if data is None:
             return None
         try:
@@ -227,6 +221,7 @@ def replay(
     pending: lf.LogMessage | None = None
     live: dict[int, _LiveFrame] = {}  # by frame_seq, in log-time order (module docstring)
     checker = OutputCheck() if check else None
+    short: int | None = None  # with check, in a cut log: where the check stopped short
     t_first: int | None = None
     n_uncalibrated, first_uncalibrated = 0, (0, 0)  # frames skipped for want of a calibration; the first's seq, t
     total = 0
@@ -301,6 +296,7 @@ def replay(
                 rec = live[m.sequence] = _LiveFrame(m.log_time)
             if checker is not None and (start_s is None or m.log_time - t_first >= start_s * 1e9):
                 rec.outputs[topic] = m.data  # (--check covers the frames replayed: from start_s on)
+                checker.logged(m.log_time)
             try:
                 if topic == lf.TOPIC_CONTROL:  # (unusable: the frame takes the latest telemetry instead)
                     rec.inputs, rec.command = lf.decode_control(m.data)
@@ -328,9 +324,12 @@ def replay(
         process(pending)
     if checker is not None:
         forget_before(_END_OF_LOG)  # (at end_s: none was read of a frame after it)
-        res.divergence = checker.first
+        res.divergence, short = checker.finish(cut=any(r.truncated for r in reports))
     for rep in reports:
         res.problems.extend(rep.problems)
+    if checker is not None and short is not None:
+        res.problems.append(f"--check: the log is cut; its live outputs from log time {short} ns on are "
+                            "incomplete, and the replayed ones there were not checked")  # fmt: skip
     res.problems.extend(bad.problems(_BAD_MESSAGE_CONSEQUENCES))
     res.bad_messages = bad.total
     if n_uncalibrated:

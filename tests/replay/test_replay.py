@@ -161,6 +161,42 @@ def test_truncated_log_replays_what_is_readable(run_log: Path, tmp_path: Path) -
     assert frames > 10
 
 
+def test_a_killed_run_replays_with_its_own_configuration_and_checks_up_to_the_cut(
+    sim: SimProcess, tmp_path: Path
+) -> None:
+    # a run with a configuration of its own; a killed recorder leaves a prefix of the file (chunks are
+    # closed at least once a second), without the index an attachment is found by
+    from dataclasses import replace
+
+    base = RovlogConfig()
+    cfg = replace(base, controller=replace(base.controller, max_thrust=0.7))
+    toml = tmp_path / "cfg.toml"
+    toml.write_text(dumps_toml(cfg))
+    run = tmp_path / "run.mcap"
+    r = subprocess.run(
+        [*ROVLOG, "run", "--link", sim.link, "--camera", sim.camera, "--out", str(run), "--duration", "4",
+         "--no-keys", "--config", str(toml)], capture_output=True, text=True, timeout=90,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    data = run.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    res = replay([cut], tmp_path / "o.mcap", check=True)
+    from processing.config import config_hash
+
+    assert res.config_sha256 == config_hash(cfg)  # (before: the defaults, and --check failed at frame 0)
+    assert res.frames > 20 and res.divergence is None
+    assert any("unreadable after byte" in p for p in res.problems)
+    # (where the cut left a frame's image without its live outputs, the check says it stopped short there)
+    assert all(p.startswith("--check: the log is cut") for p in res.problems[1:])
+    # a replay that does differ is still caught before the cut
+    other = tmp_path / "other.toml"
+    # (commands capped at 0.05: tracking or searching, the controller commands more within a second)
+    other.write_text(dumps_toml(replace(cfg, controller=replace(cfg.controller, max_thrust=0.05))))
+    r = rovlog("replay", str(cut), "--out", str(tmp_path / "o2.mcap"), "--check", "--config", str(other), "--quiet")
+    assert r.returncode == 1 and "check FAILED" in r.stdout
+
+
 def test_a_recorded_log_replays_too(sim: SimProcess, tmp_path: Path) -> None:
     rec = tmp_path / "rec.mcap"
     r = subprocess.run(
