@@ -14,6 +14,11 @@ command and, for ``check``, its three outputs) is held only from the frame's log
 replayed: a live output carries its frame's log time, so by the time a frame is stepped every live record
 of it has been read, and the records of frames not replayed (before ``start_s``, before any calibration)
 are dropped once replay passes their time. Memory does not grow with the log's length.
+
+A message whose contents are not usable (garbage in a readable file) is counted per topic in a
+:class:`~recorder.logformat.BadMessages` and said once; what the replay does instead is in
+``_BAD_MESSAGE_CONSEQUENCES`` (docs/replay.md). Nothing of the log stops a replay but a file that cannot be
+read at all.
 """
 
 from __future__ import annotations
