@@ -11,6 +11,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -110,7 +111,7 @@ def test_an_undecodable_frame_is_not_replayed_and_the_rest_are(live: Path, tmp_p
 
 
 def test_a_frame_of_another_size_than_the_calibration_is_not_replayed(tmp_path: Path) -> None:
-    small = lf.get_image_codec("jpeg").encode(__import__("numpy").zeros((48, 64, 3), "uint8"), 0)
+    small = lf.get_image_codec("jpeg").encode(np.zeros((48, 64, 3), np.uint8), 0)
     res = replay([rewrite(tmp_path / "g.mcap", at(lf.TOPIC_IMAGE, 5, small))], tmp_path / "o.mcap")
     assert res.bad_messages == 1
     assert any("a 64×48 frame; the calibration is 640×480" in p for p in res.problems)
