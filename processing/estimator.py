@@ -26,8 +26,8 @@ Input contract (:func:`check_image`): an H×W×3 uint8 BGR or H×W uint8 grey fr
 
 Everything that depends only on the configuration and the camera — the filter design, its kernel and
 separable terms, the segmentation priors — is computed once by :func:`make_plan` into a frozen
-:class:`EstimatorPlan` (its arrays read-only). :func:`estimate` memoises the plan per (config, camera) (:func:`plan_for`);
-:meth:`EstimatorPlan.estimate` uses a plan directly.
+:class:`EstimatorPlan` (its arrays read-only). :func:`estimate` memoises the plan per (config, camera)
+(:func:`plan_for`); :meth:`EstimatorPlan.estimate` uses a plan directly.
 """
 
 from __future__ import annotations

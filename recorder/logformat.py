@@ -131,6 +131,13 @@ def number_field(obj: Mapping[str, Any], key: str, where: str, *, nullable: bool
     return v  # type: ignore[no-any-return]
 
 
+def required_number(obj: Mapping[str, Any], key: str, where: str) -> float:
+    """:func:`number_field` of a field that must be there."""
+    v = number_field(obj, key, where)
+    assert v is not None  # (number_field raises for a missing or null one)
+    return v
+
+
 def finite_number(v: object) -> bool:
     """An int or float (not a bool) that converts to a finite float."""
     if type(v) is float:
@@ -293,16 +300,12 @@ def encode_depth(t: Telemetry) -> bytes | None:
 
 def decode_heading(data: bytes) -> float:
     """``/rov/compass``: the heading, checked (``LogFormatError`` naming the field)."""
-    v = number_field(json_object(TOPIC_COMPASS, data), "heading_deg", TOPIC_COMPASS)
-    assert v is not None
-    return v
+    return required_number(json_object(TOPIC_COMPASS, data), "heading_deg", TOPIC_COMPASS)
 
 
 def decode_depth(data: bytes) -> float:
     """``/rov/depth``: the depth, checked (``LogFormatError`` naming the field)."""
-    v = number_field(json_object(TOPIC_DEPTH, data), "depth_m", TOPIC_DEPTH)
-    assert v is not None
-    return v
+    return required_number(json_object(TOPIC_DEPTH, data), "depth_m", TOPIC_DEPTH)
 
 
 def decode_truth(data: bytes) -> dict[str, Any]:
@@ -443,8 +446,7 @@ def decode_control(data: bytes) -> tuple[dict[str, Any], tuple[float, float, flo
     number or null; ``manual`` null or three numbers; ``stop`` a flag or null; absent: ``{}``) and the
     command ``(port, starboard, vertical)``, every field checked (``LogFormatError`` naming it)."""
     obj = json_object(TOPIC_CONTROL, data)
-    port, starboard, vertical = (number_field(obj, k, TOPIC_CONTROL) for k in ("port", "starboard", "vertical"))
-    assert port is not None and starboard is not None and vertical is not None
+    port, starboard, vertical = (required_number(obj, k, TOPIC_CONTROL) for k in ("port", "starboard", "vertical"))
     inputs = obj.get("inputs") or {}
     where = f"{TOPIC_CONTROL}.inputs"
     if not isinstance(inputs, dict):

@@ -272,9 +272,9 @@ def _leaves(value: dict[str, Any] | list[Any], out: dict[str, Any], prefix: str 
     return out
 
 
-def _is_number(v: Any) -> bool:
-    """A finite number (not a flag): NaN or infinity, which no rovlog output holds, compare as values."""
-    return lf.finite_number(v)
+_is_number = lf.finite_number
+"""A finite number (not a flag): NaN or infinity, which no rovlog output holds, compare as values. (The
+format's own test, bound here: it runs per field per frame.)"""
 
 
 def _names(key: str) -> list[str]:

@@ -185,16 +185,14 @@ def replay(
     output with the live one as the replay goes (``result.divergence``, :class:`~replay.check.OutputCheck`).
     ``tap`` sees every input message and every replayed output (``--rerun`` streams them to a viewer)."""
     paths = [Path(p) for p in paths]
-    config_problem = None
+    problems: list[str] = []
     if config is None:
         try:
             config = log_config(paths)
         except LogFormatError as exc:  # replayed all the same, and said so
-            config_problem = f"{exc}: replayed with the default configuration"
+            problems.append(f"{exc}: replayed with the default configuration")
     cfg = config or RovlogConfig()
-    res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg))
-    if config_problem is not None:
-        res.problems.append(config_problem)
+    res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg), problems=problems)
     meta = {
         "log_format_version": str(lf.LOG_FORMAT_VERSION),
         "mode": "replay",
@@ -231,15 +229,18 @@ def replay(
     n_uncalibrated, first_uncalibrated = 0, (0, 0)  # frames skipped for want of a calibration; the first's seq, t
     total = 0
 
+    def unreproduced(seq: int, rec: _LiveFrame | None) -> None:
+        # (with check) the live outputs of a frame left in its record: the replay did not reproduce them
+        if checker is not None and rec is not None:
+            checker.not_replayed(seq, rec.t_ns, rec.outputs)
+
     def forget_before(t_ns: int) -> None:
         # live records of frames earlier than t_ns that were not replayed: nothing will claim them now
         while live:
             seq = next(iter(live))
             if live[seq].t_ns >= t_ns:
                 break
-            old = live.pop(seq)
-            if checker is not None:
-                checker.not_replayed(seq, old.t_ns, old.outputs)
+            unreproduced(seq, live.pop(seq))
 
     def process(frame: lf.LogMessage) -> None:
         nonlocal state, camera
@@ -254,8 +255,7 @@ def replay(
                 image = _frame_image(frame, camera)
             except LogFormatError as exc:  # not replayed: its live outputs (if any) were not reproduced
                 bad.add(frame, str(exc))
-                if checker is not None and rec is not None:
-                    checker.not_replayed(seq, rec.t_ns, rec.outputs)
+                unreproduced(seq, rec)
                 return
         heading, depth_m, manual, stop, inputs = _frame_inputs(frame, rec.inputs if rec else None, compass, depth)
         step_in = pipeline.FrameInput(frame.log_time, seq, image, heading, depth_m, manual, stop)
@@ -270,8 +270,7 @@ def replay(
                 tap(lf.LogMessage(topic, schema, "json", frame.log_time, frame.log_time, seq, data))
             if checker is not None and res.had_live_outputs:
                 checker.replayed(topic, seq, frame.log_time, data, rec.outputs.pop(topic, None) if rec else None)
-        if checker is not None and rec is not None:
-            checker.not_replayed(seq, rec.t_ns, rec.outputs)  # live outputs of a topic the replay did not write
+        unreproduced(seq, rec)  # live outputs of a topic the replay did not write
         c = outp.control
         if res.counterfactual_from_ns is None and rec is not None and rec.command is not None \
                 and rec.command != (c.port, c.starboard, c.vertical):  # fmt: skip
@@ -332,7 +331,7 @@ def replay(
         res.divergence, short = checker.finish(cut=any(r.truncated for r in reports))
     for rep in reports:
         res.problems.extend(rep.problems)
-    if checker is not None and short is not None:
+    if short is not None:
         res.problems.append(f"--check: the log is cut; its live outputs from log time {short} ns on are "
                             "incomplete, and the replayed ones there were not checked")  # fmt: skip
     res.problems.extend(bad.problems(_BAD_MESSAGE_CONSEQUENCES))
