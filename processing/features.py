@@ -35,13 +35,12 @@ import numpy as np
 
 from processing.config import EstimatorConfig
 from processing.gabor import level_to_full
+from processing.jit import add_reduce, jit
 from processing.segment import ColumnSegment, Rejection, RowSegment
 
 __all__ = [
     "LineFit",
     "Features",
-    "row_extremes",
-    "column_extremes",
     "centre_points",
     "fit_line",
     "tail_centre_points",
@@ -101,28 +100,6 @@ class Features:
 # --------------------------------------------------------------------------------------------------
 
 
-def _as_bool(sub: np.ndarray) -> np.ndarray:
-    return sub.view(np.bool_) if sub.dtype == np.uint8 else sub.astype(bool, copy=False)
-
-
-def row_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each row of an h×w 0/1 array: (has pixels, leftmost column, rightmost column), (h,) each."""
-    b = _as_bool(sub)
-    has = np.logical_or.reduce(b, axis=1)  # b.any(axis=1) without its Python wrapper
-    left = b.argmax(axis=1)
-    right = b.shape[1] - 1 - b[:, ::-1].argmax(axis=1)
-    return has, left, right
-
-
-def column_extremes(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each column of an h×w 0/1 array: (has pixels, topmost row, bottommost row), (w,) each."""
-    b = _as_bool(sub)
-    has = np.logical_or.reduce(b, axis=0)
-    top = b.argmax(axis=0)
-    bottom = b.shape[0] - 1 - b[::-1].argmax(axis=0)
-    return has, top, bottom
-
-
 def centre_points(
     u1: np.ndarray, v1: np.ndarray, u2: np.ndarray, v2: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -137,58 +114,27 @@ def fit_line(ind: np.ndarray, dep: np.ndarray) -> LineFit:
     n = x.size
     if n == 0:
         raise ValueError("fit_line needs at least one point")
-    mx, my = float(np.add.reduce(x)) / n, float(np.add.reduce(y)) / n
-    dx, dy = x - mx, y - my
-    sxx = float(dx.dot(dx))  # (ndarray.dot = np.dot, without the module function's dispatch)
-    slope = float(dx.dot(dy)) / sxx if sxx > 0 else 0.0
-    r = dy - slope * dx
-    return LineFit(slope=slope, intercept=my - slope * mx, n=n, rms=math.sqrt(float(r.dot(r)) / n))
+    slope, intercept, rms = _k_fit_line(x.ravel(), y.ravel())  # means, then Σdx², Σdx·dy and Σr² about them
+    return LineFit(slope=slope, intercept=intercept, n=n, rms=rms)
 
 
 def tail_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Centre points (U0, V0) (level-ℓ pixels) of the tail: per row of ``rows``, the mid-point of the
     leftmost and rightmost pixels within ``cols`` (eq. 9); rows without pixels are skipped."""
-    sub = mask[rows[0] : rows[1] + 1, cols[0] : cols[1] + 1]
-    has, left, right = row_extremes(sub)
     # eq. 9, U0 = (U1 + U2)/2 with U1 = c0 + left, U2 = c0 + right, V0 = V1 = V2 = the row (exact: integers)
-    u0 = ((left + right)[has] + 2 * cols[0]) * 0.5
-    v0 = has.nonzero()[0] + float(rows[0])
-    return u0, v0
+    return _k_row_centres(mask[rows[0] : rows[1] + 1, cols[0] : cols[1] + 1], cols[0], rows[0])
 
 
 def body_centre_points(mask: np.ndarray, rows: tuple[int, int], cols: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Centre points (U0, V0) (level-ℓ pixels) of the body line: per column of ``cols``, the mid-point of
     the topmost and bottommost pixels within ``rows`` (eq. 9); empty columns are skipped."""
-    sub = mask[rows[0] : rows[1] + 1, cols[0] : cols[1] + 1]
-    has, top, bottom = column_extremes(sub)
     # eq. 9, V0 = (V1 + V2)/2 with V1 = r0 + top, V2 = r0 + bottom, U0 = U1 = U2 = the column (exact)
-    u0 = has.nonzero()[0] + float(cols[0])
-    v0 = ((top + bottom)[has] + 2 * rows[0]) * 0.5
-    return u0, v0
+    return _k_column_centres(mask[rows[0] : rows[1] + 1, cols[0] : cols[1] + 1], cols[0], rows[0])
 
 
 # --------------------------------------------------------------------------------------------------
 # Sub-pixel measurements on the full-resolution grey frame
 # --------------------------------------------------------------------------------------------------
-
-
-def _subpixel_peak(y: np.ndarray | list[float], i: int) -> float:
-    """Parabolic interpolation of the extremum of ``y`` at index ``i`` (0 < i < len − 1)."""
-    if i <= 0 or i >= len(y) - 1:
-        return float(i)
-    a, b, c = float(y[i - 1]), float(y[i]), float(y[i + 1])
-    den = a - 2.0 * b + c
-    if den == 0.0:
-        return float(i)
-    return float(i) + 0.5 * (a - c) / den
-
-
-def _median(x: np.ndarray) -> float:
-    """Median (upper middle for even sizes) by partial sort: cheaper than ``np.median`` on small arrays."""
-    k = x.size // 2
-    y = x.copy()
-    y.partition(k)
-    return float(y[k])
 
 
 def tail_length(
@@ -203,49 +149,10 @@ def tail_length(
     side; sub-pixel by a parabola. An outer step (fin membrane to water, a frond beyond the fin) is not
     taken even when it is the steeper. Returns ``(v_top, v_bottom)`` or None.
     """
-    h, w = grey.shape
-    r = math.ceil(reach) + 3
-    v0, v1 = max(0, math.floor(v_centre) - r), min(h - 1, math.ceil(v_centre) + r)
-    if not v0 < v_centre < v1:
-        return None
-    n = v1 - v0 + 1
-    if slope == 0.0:  # one column (block) of the frame
-        u = min(max(round(u_band), half_width), w - 1 - half_width)
-        block = grey[v0 : v1 + 1, u - half_width : u + half_width + 1]
-        prof = cv2.reduce(block, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() / (2 * half_width + 1)
-    else:
-        v = np.arange(v0, v1 + 1)
-        u = np.minimum(np.maximum(np.rint(u_band + slope * (v - v_centre)).astype(np.int64), half_width), w - 1 - half_width)
-        prof = grey[v[:, None], u[:, None] + np.arange(-half_width, half_width + 1)].sum(axis=1, dtype=np.float64) / (
-            2 * half_width + 1
-        )
-    grad = [0.0, *(0.5 * (prof[2:] - prof[:-2])).tolist(), 0.0]  # central differences, 0 at both ends
-    ic = int(round(v_centre)) - v0
-    k = max(1, int(core))
-    if ic - k < 2 or ic + k > n - 3:
-        return None
-    g_in = sorted(grad[ic - k : ic + k + 1])
-    med = g_in[len(g_in) // 2]
-    noise = 1.4826 * sorted([abs(x - med) for x in g_in])[len(g_in) // 2]
-    # local maxima of the rising-outward gradient g, walking out from the band's core: g = grad going
-    # down, g = −grad going up — there the tests on g are written on grad with the signs turned (exact);
-    # both walks are non-empty (ic − k ≥ 2, ic + k ≤ n − 3)
-    thr = max(4.0 * noise, -0.25 * min(grad[1 : ic - k + 1]))  # up: 0.25·max g
-    j = next(
-        (i for i in range(ic - k, 0, -1) if grad[i] <= grad[i - 1] and grad[i] <= grad[i + 1] and -grad[i] >= thr and grad[i] < 0),
-        -1,
+    top, bottom, ok = _k_tail_length(
+        grey, float(u_band), float(slope), float(v_centre), float(reach), int(half_width), float(core)
     )
-    if j < 0:
-        return None
-    top = v0 + _subpixel_peak(grad, j)  # the parabola's vertex is the same for −grad
-    thr = max(4.0 * noise, 0.25 * max(grad[ic + k : n - 1]))  # down
-    j = next(
-        (i for i in range(ic + k, n - 1) if grad[i] >= grad[i - 1] and grad[i] >= grad[i + 1] and grad[i] >= thr and grad[i] > 0),
-        -1,
-    )
-    if j < 0:
-        return None
-    return top, v0 + _subpixel_peak(grad, j)
+    return (top, bottom) if ok else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -322,37 +229,9 @@ class LineStrip:
         u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1, step, dtype=np.float64)
         if u.size == 0:
             return None
-        r0 = np.rint(fit.slope * u + fit.intercept).astype(np.int64)
-        r0 -= half
-        lo_r, hi_r = sorted((int(r0[0]), int(r0[-1])))  # r0 is monotonic in u: its extremes are its ends
-        if lo_r < 0 or hi_r + 2 * half > h - 1:
-            return None
-        g = np.ascontiguousarray(grey)
-        sr, sc = g.strides
-        # windows[r, x, k] = grey[r + k, x]: a strided view of the frame, read at (row0, u) of each column
-        windows = np.ndarray((h - 2 * half, w, 2 * half + 1), g.dtype, g, 0, (sr, sc, sr))
-        vals = windows[r0, u.astype(np.int64)].astype(np.float64)
-        return LineStrip(u=u, row0=r0, values=vals, deriv=0.5 * (vals[:, 2:] - vals[:, :-2]))
-
-    def at_offset(self, k: np.ndarray) -> np.ndarray:
-        """Linear interpolation down each column at offsets ``k = v − row0`` from its first row (float,
-        one per column, or (j, n) for j rows per column); clamped."""
-        n, m = self.values.shape
-        k0 = k.astype(np.int64)
-        np.maximum(k0, 0, out=k0)
-        np.minimum(k0, m - 2, out=k0)
-        f = k - k0
-        np.maximum(f, 0.0, out=f)
-        np.minimum(f, 1.0, out=f)
-        k0 += np.arange(0, n * m, m)  # flat index of (column, k0)
-        flat = self.values.ravel()
-        a = flat.take(k0)
-        k0 += 1
-        b = flat.take(k0)
-        b -= a
-        b *= f
-        b += a
-        return b  # a + f·(b − a)
+        # row0 = round(v_line(u)) − half; values[i, k] = grey[row0[i] + k, u[i]]
+        r0, vals, deriv, ok = _k_sample(grey, u, float(fit.slope), float(fit.intercept), int(half))
+        return LineStrip(u=u, row0=r0, values=vals, deriv=deriv) if ok else None
 
     def pooled_derivative(
         self, fit: LineFit, ranges: list[tuple[int, int]], reach: float, bin_px: float = 0.25
@@ -368,56 +247,12 @@ class LineStrip:
         pooling many sub-pixel phases samples the blurred edge profile finely. Only the groups' columns
         are read, and samples outside [−reach, reach] go to an overflow bin at each end of their group's
         bins, which is dropped."""
-        lo, hi = ranges[0][0], ranges[-1][1]
-        n_groups = len(ranges)
-        m = self.deriv.shape[1]
-        nb = int(round(2.0 * reach / bin_px))
-        span = nb + 2
-        b = (self.row0[lo:hi] - (fit.slope * self.u[lo:hi] + fit.intercept))[:, None] + np.arange(1.0, m + 1.0)  # y
-        b += reach
-        b *= 1.0 / bin_px
-        np.floor(b, out=b)  # the bin of y, −1 and nb the overflow bins
-        np.maximum(b, -1.0, out=b)
-        np.minimum(b, float(nb), out=b)
-        flat = b.astype(np.int64)
-        # each group's bins from g·span (its overflow bin below −reach) to g·span + nb + 1; the columns
-        # between groups go to the dropped block n_groups·span … (n_groups + 1)·span − 1
-        end = lo
-        for g, (a, e) in enumerate(ranges):
-            if a > end:
-                flat[end - lo : a - lo] = n_groups * span
-            flat[a - lo : e - lo] += g * span + 1
-            end = e
-        flat = flat.ravel()
-        size = (n_groups + 1) * span
-        cnt = np.bincount(flat, minlength=size).reshape(n_groups + 1, span)[:n_groups, 1 : nb + 1]
-        tot = np.bincount(flat, weights=self.deriv[lo:hi].ravel(), minlength=size).reshape(n_groups + 1, span)
-        tot = tot[:n_groups, 1 : nb + 1]
-        yc = np.arange(0.5, nb, 1.0)  # i + ½, exact
-        yc *= bin_px
-        yc -= reach  # bin centres −reach + (i + ½)·bin_px
-        filled = cnt > 0
-        if nb >= 3 and np.count_nonzero(filled) == filled.size:  # no empty bin to interpolate (np.interp at its own abscissae returns its values)
-            return yc, tot / cnt, filled
-        out = np.empty((n_groups, nb))
-        for g in range(n_groups):
-            has = filled[g]
-            if np.count_nonzero(has) < 3:
-                return None
-            out[g] = np.interp(yc, yc[has], tot[g, has] / cnt[g, has])
-        return yc, out, filled
-
-
-def _vertex(x: np.ndarray, y: np.ndarray) -> float:
-    """Abscissa of the vertex of the parabola through three points (any spacing); the middle x if flat."""
-    x0, x1, x2 = x.tolist()
-    y0, y1, y2 = y.tolist()
-    den = (x0 - x1) * (x0 - x2) * (x1 - x2)
-    a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
-    b = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / den
-    if a == 0.0:
-        return x1
-    return min(max(-b / (2.0 * a), x0), x2)
+        starts = np.array([a for a, _ in ranges], dtype=np.int64)
+        ends = np.array([e for _, e in ranges], dtype=np.int64)
+        yc, d, filled, ok = _k_pooled(
+            self.row0, self.u, self.deriv, float(fit.slope), float(fit.intercept), starts, ends, float(reach), float(bin_px)
+        )
+        return (yc, d, filled) if ok else None
 
 
 def edge_separation(
@@ -433,27 +268,12 @@ def edge_separation(
         idx = filled.nonzero()[0]
         if idx.size < y.size:
             yy, dd = y[idx], d[idx]
-    if yy.size < 5:
-        return None
-    # y is increasing: the windows [−reach, 1] and [−1, reach] are index ranges (bisect_left/right on the
-    # sorted values = np.searchsorted "left"/"right")
-    yl = yy.tolist()
-    t0, b0 = bisect.bisect_left(yl, -reach), bisect.bisect_left(yl, -1.0)
-    t1, b1 = bisect.bisect_right(yl, 1.0), bisect.bisect_right(yl, reach)
-    if t1 - t0 < 3 or b1 - b0 < 3:
-        return None
-    it = t0 + int(dd[t0:t1].argmin())
-    ib = b0 + int(dd[b0:b1].argmax())
-    if it < 1 or ib < 1 or it > yy.size - 2 or ib > yy.size - 2:
-        return None
-    # the lobes of a blurred edge's derivative are near-Gaussian: the parabola through log|dI/dy| has its
-    # vertex at the peak with far less bias than the parabola through dI/dy when samples are 1 px apart
-    lt, lb = -dd[it - 1 : it + 2], dd[ib - 1 : ib + 2]
-    yt = _vertex(yy[it - 1 : it + 2], np.log(np.maximum(lt, 1e-6 * max(max(lt.tolist()), 1e-12))))
-    yb = _vertex(yy[ib - 1 : ib + 2], np.log(np.maximum(lb, 1e-6 * max(max(lb.tolist()), 1e-12))))
-    if not yb > yt:
-        return None
-    return yb - yt, yt, 0.5 * (float(dd[ib]) - float(dd[it]))
+    # (the lobes of a blurred edge's derivative are near-Gaussian: the parabola through log|dI/dy| has its
+    # vertex at the peak with far less bias than the parabola through dI/dy when samples are 1 px apart)
+    sep, y_top, contrast, ok = _k_edge_separation(
+        np.ascontiguousarray(yy, dtype=np.float64), np.ascontiguousarray(dd, dtype=np.float64), float(reach)
+    )
+    return (sep, y_top, contrast) if ok else None
 
 
 def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
@@ -462,79 +282,467 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
     detrended by the straight line through the mean levels of its parts beyond ±``inner``; the centre is
     the centroid of the dip (detrended darkness) where it is deeper than half its maximum, around the
     maximum within ±``inner`` — the middle of a wide flat-bottomed band as of a thin one. float64 (k,)."""
-    step = float(y[1] - y[0])
-    nb = y.size
-    lo = int(y.searchsorted(-inner, side="left"))
-    hi = int(y.searchsorted(inner, side="right"))  # inner bins: lo … hi − 1
-    if lo < 2 or nb - hi < 2 or hi - lo < 3:
-        return None
-    prof = d.cumsum(axis=1) * step
-    # (np.add.reduce = ndarray.sum, without its Python wrapper)
-    yl, yr = float(np.add.reduce(y[:lo])) / lo, float(np.add.reduce(y[hi:])) / (nb - hi)
-    pl, pr = np.add.reduce(prof[:, :lo], axis=1) / lo, np.add.reduce(prof[:, hi:], axis=1) / (nb - hi)
-    slope = (pr - pl) / (yr - yl)
-    dip = (pl[:, None] + slope[:, None] * (y[lo:hi] - yl)) - prof[:, lo:hi]
-    yi = y[lo:hi]
-    out = np.empty(d.shape[0])
-    for r, row in enumerate(dip.tolist()):
-        i = row.index(max(row))
-        half = 0.5 * row[i]
-        if not half > 0:
-            return None
-        a = i  # walking left from i − 1 to the first bin below half (exclusive)
-        while a > 0 and not row[a - 1] < half:
-            a -= 1
-        b = i  # and right from i
-        while b < len(row) and not row[b] < half:
-            b += 1
-        seg = dip[r, a:b]
-        out[r] = float(yi[a:b].dot(seg) / np.add.reduce(seg))
-    return out
+    out, ok = _k_dip_centre(np.ascontiguousarray(y, dtype=np.float64), np.ascontiguousarray(d, dtype=np.float64), float(inner))
+    return out if ok else None
 
 
 def _dark_run_centre(prof: np.ndarray | list[float]) -> float:
     """Centre of the darkest run of a 1-D profile: from its minimum, out to where it rises half-way to
     the brighter of its two sides' maxima (linear interpolation); robust for wide, flat-bottomed runs."""
-    p = prof.tolist() if isinstance(prof, np.ndarray) else prof
-    n = len(p)
-    j = p.index(min(p))
-    lo_v = float(p[j])
-    level = 0.5 * (lo_v + min(float(max(p[: j + 1])), float(max(p[j:]))))
-    if not level > lo_v:
-        return float(j)
-    i = next((t for t in range(j, -1, -1) if p[t] >= level), -1)  # the first sample at/above the level
-    left = 0.0
-    if 0 <= i < j:
-        a0, a1 = float(p[i + 1]), float(p[i])  # inside, outside
-        left = (i + 1) - (level - a0) / (a1 - a0)
-    k = next((t for t in range(j, n) if p[t] >= level), -1)
-    right = float(n - 1)
-    if k > j:
-        a0, a1 = float(p[k - 1]), float(p[k])
-        right = (k - 1) + (level - a0) / (a1 - a0)
-    return 0.5 * (left + right)
+    return _k_dark_run_centre(np.asarray(prof, dtype=np.float64).ravel())
 
 
 def _walk_end(c: np.ndarray, level: float, start: int, step: int, persist: int) -> float:
     """From index ``start`` walking by ``step`` (±1), the fractional index where ``c`` drops below
     ``level`` and stays below for ``persist`` samples (linear interpolation at the drop); gaps shorter
     than that (a speck of marine snow on the line) are walked over. The last index if it never drops."""
-    seq = c[start::step] if step > 0 else c[start::-1]
-    n = seq.size
+    return _k_walk_end(np.ascontiguousarray(c, dtype=np.float64), float(level), int(start), int(step), int(persist))
+
+
+# --------------------------------------------------------------------------------------------------
+# Compiled kernels (processing.jit): each does what the array code it replaced did, operation for operation
+# (numpy's summation order included), except that dot products are summed in index order rather than in
+# the BLAS kernel's blocks
+# --------------------------------------------------------------------------------------------------
+
+
+@jit
+def _k_fit_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    n = x.size
+    mx = add_reduce(x, 0, n) / n
+    my = add_reduce(y, 0, n) / n
+    sxx = 0.0
+    sxy = 0.0
+    for i in range(n):
+        dx = x[i] - mx
+        sxx += dx * dx
+        sxy += dx * (y[i] - my)
+    slope = sxy / sxx if sxx > 0 else 0.0
+    rr = 0.0
+    for i in range(n):
+        r = (y[i] - my) - slope * (x[i] - mx)
+        rr += r * r
+    return slope, my - slope * mx, math.sqrt(rr / n)
+
+
+@jit
+def _k_row_centres(sub: np.ndarray, c0: int, r0: int) -> tuple[np.ndarray, np.ndarray]:
+    # eq. 9 per row: the mid-point of the leftmost and rightmost pixels, rows without pixels skipped
+    h, w = sub.shape
+    u0 = np.empty(h)
+    v0 = np.empty(h)
+    n = 0
+    for r in range(h):
+        left = -1
+        for c in range(w):
+            if sub[r, c]:
+                left = c
+                break
+        if left < 0:
+            continue
+        right = left
+        for c in range(w - 1, left, -1):
+            if sub[r, c]:
+                right = c
+                break
+        u0[n] = ((left + right) + 2 * c0) * 0.5
+        v0[n] = r + float(r0)
+        n += 1
+    return u0[:n].copy(), v0[:n].copy()
+
+
+@jit
+def _k_column_centres(sub: np.ndarray, c0: int, r0: int) -> tuple[np.ndarray, np.ndarray]:
+    # eq. 9 per column: the mid-point of the topmost and bottommost pixels, empty columns skipped
+    h, w = sub.shape
+    top = np.full(w, -1, np.int64)
+    bottom = np.zeros(w, np.int64)
+    for r in range(h):
+        for c in range(w):
+            if sub[r, c]:
+                if top[c] < 0:
+                    top[c] = r
+                bottom[c] = r
+    u0 = np.empty(w)
+    v0 = np.empty(w)
+    n = 0
+    for c in range(w):
+        if top[c] >= 0:
+            u0[n] = c + float(c0)
+            v0[n] = ((top[c] + bottom[c]) + 2 * r0) * 0.5
+            n += 1
+    return u0[:n].copy(), v0[:n].copy()
+
+
+@jit
+def _k_subpixel_peak(y: np.ndarray, i: int) -> float:
+    if i <= 0 or i >= y.size - 1:
+        return float(i)
+    a, b, c = y[i - 1], y[i], y[i + 1]
+    den = a - 2.0 * b + c
+    if den == 0.0:
+        return float(i)
+    return float(i) + 0.5 * (a - c) / den
+
+
+@jit
+def _k_tail_length(
+    grey: np.ndarray, u_band: float, slope: float, v_centre: float, reach: float, half_width: int, core: float
+) -> tuple[float, float, bool]:
+    h, w = grey.shape
+    r = math.ceil(reach) + 3
+    v0, v1 = max(0, math.floor(v_centre) - r), min(h - 1, math.ceil(v_centre) + r)
+    if not v0 < v_centre < v1:
+        return 0.0, 0.0, False
+    n = v1 - v0 + 1
+    width = 2 * half_width + 1
+    prof = np.empty(n)
+    for i in range(n):
+        v = v0 + i
+        if slope == 0.0:
+            u = min(max(round(u_band), half_width), w - 1 - half_width)
+        else:
+            u = min(max(int(np.rint(u_band + slope * (v - v_centre))), half_width), w - 1 - half_width)
+        s = 0  # integer sums: exact in any order
+        for j in range(u - half_width, u + half_width + 1):
+            s += grey[v, j]
+        prof[i] = s / width
+    grad = np.zeros(n)  # central differences, 0 at both ends
+    for i in range(1, n - 1):
+        grad[i] = 0.5 * (prof[i + 1] - prof[i - 1])
+    ic = int(round(v_centre)) - v0
+    k = max(1, int(core))
+    if ic - k < 2 or ic + k > n - 3:
+        return 0.0, 0.0, False
+    g_in = np.sort(grad[ic - k : ic + k + 1])
+    med = g_in[g_in.size // 2]
+    noise = 1.4826 * np.sort(np.abs(g_in - med))[g_in.size // 2]
+    # local maxima of the rising-outward gradient, walking out from the band's core (see tail_length)
+    thr = max(4.0 * noise, -0.25 * grad[1 : ic - k + 1].min())  # up
+    j = -1
+    for i in range(ic - k, 0, -1):
+        if grad[i] <= grad[i - 1] and grad[i] <= grad[i + 1] and -grad[i] >= thr and grad[i] < 0:
+            j = i
+            break
+    if j < 0:
+        return 0.0, 0.0, False
+    top = v0 + _k_subpixel_peak(grad, j)
+    thr = max(4.0 * noise, 0.25 * grad[ic + k : n - 1].max())  # down
+    j = -1
+    for i in range(ic + k, n - 1):
+        if grad[i] >= grad[i - 1] and grad[i] >= grad[i + 1] and grad[i] >= thr and grad[i] > 0:
+            j = i
+            break
+    if j < 0:
+        return 0.0, 0.0, False
+    return top, v0 + _k_subpixel_peak(grad, j), True
+
+
+@jit
+def _k_sample(
+    grey: np.ndarray, u: np.ndarray, slope: float, intercept: float, half: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    h = grey.shape[0]
+    n = u.size
+    m = 2 * half + 1
+    r0 = np.empty(n, np.int64)
+    for i in range(n):
+        r0[i] = int(np.rint(slope * u[i] + intercept)) - half
+    lo_r, hi_r = min(r0[0], r0[n - 1]), max(r0[0], r0[n - 1])  # r0 is monotonic in u
+    vals = np.empty((n, m))
+    deriv = np.empty((n, m - 2))
+    if lo_r < 0 or hi_r + 2 * half > h - 1:
+        return r0, vals, deriv, False
+    for i in range(n):
+        c = int(u[i])
+        for k in range(m):
+            vals[i, k] = grey[r0[i] + k, c]
+        for k in range(m - 2):
+            deriv[i, k] = 0.5 * (vals[i, k + 2] - vals[i, k])
+    return r0, vals, deriv, True
+
+
+@jit
+def _k_at_offset(values: np.ndarray, k: np.ndarray) -> np.ndarray:
+    # k (j, n): linear interpolation down column i at offset k[·, i], clamped
+    n, m = values.shape
+    rows = k.shape[0]
+    out = np.empty((rows, n))
+    for q in range(rows):
+        for i in range(n):
+            kk = k[q, i]
+            k0 = int(kk)
+            k0 = min(max(k0, 0), m - 2)
+            f = min(max(kk - k0, 0.0), 1.0)
+            a = values[i, k0]
+            out[q, i] = (values[i, k0 + 1] - a) * f + a
+    return out
+
+
+@jit
+def _k_pooled(
+    row0: np.ndarray, u: np.ndarray, deriv: np.ndarray, slope: float, intercept: float,
+    starts: np.ndarray, ends: np.ndarray, reach: float, bin_px: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:  # fmt: skip
+    n_groups = starts.size
+    m = deriv.shape[1]
+    nb = int(round(2.0 * reach / bin_px))
+    inv = 1.0 / bin_px
+    cnt = np.zeros((n_groups, nb), np.int64)
+    tot = np.zeros((n_groups, nb))
+    for g in range(n_groups):
+        for i in range(starts[g], ends[g]):
+            base = row0[i] - (slope * u[i] + intercept)
+            for k in range(m):
+                b = math.floor(((base + (k + 1.0)) + reach) * inv)  # the bin of y; outside: overflow, dropped
+                if 0 <= b < nb:
+                    cnt[g, b] += 1
+                    tot[g, b] += deriv[i, k]
+    yc = np.empty(nb)
+    for i in range(nb):
+        yc[i] = (i + 0.5) * bin_px - reach  # bin centres −reach + (i + ½)·bin_px
+    filled = cnt > 0
+    out = np.empty((n_groups, nb))
+    for g in range(n_groups):
+        nf = 0
+        for i in range(nb):
+            if filled[g, i]:
+                nf += 1
+        if nf < 3 and not (nb >= 3 and nf == nb):
+            return yc, out, filled, False
+        # empty bins filled by np.interp over the filled ones (its formula; constant beyond the ends)
+        xs = np.empty(nf)
+        fs = np.empty(nf)
+        j = 0
+        for i in range(nb):
+            if filled[g, i]:
+                xs[j] = yc[i]
+                fs[j] = tot[g, i] / cnt[g, i]
+                j += 1
+        j = 0
+        for i in range(nb):
+            x = yc[i]
+            if filled[g, i]:
+                out[g, i] = tot[g, i] / cnt[g, i]
+                while j < nf - 1 and xs[j + 1] <= x:
+                    j += 1
+            elif x < xs[0]:
+                out[g, i] = fs[0]
+            elif x > xs[nf - 1]:
+                out[g, i] = fs[nf - 1]
+            else:
+                while xs[j + 1] <= x:
+                    j += 1
+                s = (fs[j + 1] - fs[j]) / (xs[j + 1] - xs[j])
+                v = s * (x - xs[j]) + fs[j]
+                if np.isnan(v):
+                    v = s * (x - xs[j + 1]) + fs[j + 1]
+                    if np.isnan(v) and fs[j] == fs[j + 1]:
+                        v = fs[j]
+                out[g, i] = v
+    return yc, out, filled, True
+
+
+@jit
+def _k_vertex(x0: float, x1: float, x2: float, y0: float, y1: float, y2: float) -> float:
+    den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+    a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+    b = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / den
+    if a == 0.0:
+        return x1
+    return min(max(-b / (2.0 * a), x0), x2)
+
+
+@jit
+def _k_log_vertex(yy: np.ndarray, lobe: np.ndarray, i: int) -> float:
+    # the parabola through log|lobe| at i − 1, i, i + 1 (floored at 1e-6 of the largest, as in edge_separation)
+    lo = 1e-6 * max(max(lobe[0], max(lobe[1], lobe[2])), 1e-12)
+    return _k_vertex(
+        yy[i - 1], yy[i], yy[i + 1],
+        math.log(max(lobe[0], lo)), math.log(max(lobe[1], lo)), math.log(max(lobe[2], lo)),
+    )  # fmt: skip
+
+
+@jit
+def _k_edge_separation(yy: np.ndarray, dd: np.ndarray, reach: float) -> tuple[float, float, float, bool]:
+    if yy.size < 5:
+        return 0.0, 0.0, 0.0, False
+    t0, b0 = np.searchsorted(yy, -reach, side="left"), np.searchsorted(yy, -1.0, side="left")
+    t1, b1 = np.searchsorted(yy, 1.0, side="right"), np.searchsorted(yy, reach, side="right")
+    if t1 - t0 < 3 or b1 - b0 < 3:
+        return 0.0, 0.0, 0.0, False
+    it = t0 + np.argmin(dd[t0:t1])
+    ib = b0 + np.argmax(dd[b0:b1])
+    if it < 1 or ib < 1 or it > yy.size - 2 or ib > yy.size - 2:
+        return 0.0, 0.0, 0.0, False
+    lt = np.empty(3)
+    lb = np.empty(3)
+    for q in range(3):
+        lt[q] = -dd[it - 1 + q]
+        lb[q] = dd[ib - 1 + q]
+    yt = _k_log_vertex(yy, lt, it)
+    yb = _k_log_vertex(yy, lb, ib)
+    if not yb > yt:
+        return 0.0, 0.0, 0.0, False
+    return yb - yt, yt, 0.5 * (dd[ib] - dd[it]), True
+
+
+@jit
+def _k_dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> tuple[np.ndarray, bool]:
+    step = y[1] - y[0]
+    nb = y.size
+    lo = np.searchsorted(y, -inner, side="left")
+    hi = np.searchsorted(y, inner, side="right")  # inner bins: lo … hi − 1
+    k = d.shape[0]
+    out = np.empty(k)
+    if lo < 2 or nb - hi < 2 or hi - lo < 3:
+        return out, False
+    yl, yr = add_reduce(y, 0, lo) / lo, add_reduce(y, hi, nb) / (nb - hi)
+    prof = np.empty(nb)
+    n = hi - lo
+    dip = np.empty(n)
+    for r in range(k):
+        acc = 0.0
+        for j in range(nb):
+            acc += d[r, j]
+            prof[j] = acc * step  # the running sum: the intensity, up to a constant
+        pl, pr = add_reduce(prof, 0, lo) / lo, add_reduce(prof, hi, nb) / (nb - hi)
+        slope = (pr - pl) / (yr - yl)
+        i = 0
+        for j in range(n):
+            dip[j] = (pl + slope * (y[lo + j] - yl)) - prof[lo + j]
+            if dip[j] > dip[i]:
+                i = j
+        half = 0.5 * dip[i]
+        if not half > 0:
+            return out, False
+        a = i  # walking left from i − 1 to the first bin below half (exclusive)
+        while a > 0 and not dip[a - 1] < half:
+            a -= 1
+        b = i  # and right from i
+        while b < n and not dip[b] < half:
+            b += 1
+        s1 = 0.0
+        for j in range(a, b):
+            s1 += y[lo + j] * dip[j]
+        out[r] = s1 / add_reduce(dip, a, b)
+    return out, True
+
+
+@jit
+def _k_dark_run_centre(p: np.ndarray) -> float:
+    n = p.size
+    j = np.argmin(p)
+    lo_v = p[j]
+    level = 0.5 * (lo_v + min(p[: j + 1].max(), p[j:].max()))
+    if not level > lo_v:
+        return float(j)
+    i = -1  # the first sample at/above the level, walking left
+    for t in range(j, -1, -1):
+        if p[t] >= level:
+            i = t
+            break
+    left = 0.0
+    if 0 <= i < j:
+        a0, a1 = p[i + 1], p[i]  # inside, outside
+        left = (i + 1) - (level - a0) / (a1 - a0)
+    q = -1
+    for t in range(j, n):
+        if p[t] >= level:
+            q = t
+            break
+    right = float(n - 1)
+    if q > j:
+        a0, a1 = p[q - 1], p[q]
+        right = (q - 1) + (level - a0) / (a1 - a0)
+    return 0.5 * (left + right)
+
+
+@jit
+def _k_walk_end(c: np.ndarray, level: float, start: int, step: int, persist: int) -> float:
+    n = c.size - start if step > 0 else start + 1
     if n <= 1:
         return float(start)
-    below = (seq < level).tobytes()  # 0/1 per sample
     # the first j ≥ 1 that starts ``persist`` below-level samples, or fewer reaching the end of the array
-    j = below.find(b"\x01" * persist, 1)
+    j = -1
+    run = 0
+    for q in range(1, n):
+        if c[start + step * q] < level:
+            run += 1
+            if run == persist:
+                j = q - persist + 1
+                break
+        else:
+            run = 0
     if j < 0:
-        last = max(below.rfind(b"\x00"), 0)  # the last sample not below the level
+        last = 0  # the last sample not below the level
+        for q in range(n - 1, -1, -1):
+            if not c[start + step * q] < level:
+                last = q
+                break
         if last < n - 1:
             j = last + 1
         else:
             return float(start + step * (n - 1))
-    a0, a1 = float(seq[j - 1]), float(seq[j])
+    a0, a1 = c[start + step * (j - 1)], c[start + step * j]
     t = (a0 - level) / (a0 - a1) if a0 != a1 else 0.5
-    return float(start + step * ((j - 1) + min(1.0, max(0.0, float(t)))))
+    return float(start + step * ((j - 1) + min(1.0, max(0.0, t))))
+
+
+_BAND_ENDS_REJECTIONS = {
+    1: "body line profile out of its strip",
+    2: "body line too short for its profile",
+    3: "no intensity dip along the body line",
+}
+"""What a non-zero status of :func:`_k_band_ends` means."""
+
+
+@jit
+def _k_band_ends(
+    values: np.ndarray, row0: np.ndarray, uu: np.ndarray, slope: float, intercept: float, r: float,
+    min_columns: int, k_s: int, centre_lo: float, centre_hi: float, persist: int, col_step: float,
+) -> tuple[int, float, float]:  # fmt: skip
+    # the body line's ends: its darkness ½(I(v − r) + I(v + r)) − I(v) in each column (0 where v ± r leaves
+    # the strip), smoothed by a k_s box (np.convolve "same"), walked out from the plateau's centre to where
+    # it falls below half its median there (_walk_end). (status, u_left, u_right); status: see
+    # _BAND_ENDS_REJECTIONS
+    n = uu.size
+    vq = np.empty((3, n))  # rows v − r, v + r, v of each column, as offsets from its first row
+    inside = np.empty(n, np.bool_)
+    n_in = 0
+    for i in range(n):
+        vline = slope * uu[i] + intercept
+        vq[0, i] = (vline - r) - row0[i]
+        vq[1, i] = (vline + r) - row0[i]
+        vq[2, i] = vline - row0[i]
+        inside[i] = vq[0, i] >= 0 and vq[1, i] <= values.shape[1] - 1
+        n_in += inside[i]
+    if n_in < min_columns:
+        return 1, 0.0, 0.0
+    iq = _k_at_offset(values, vq)
+    c = np.empty(n)
+    for i in range(n):
+        c[i] = 0.5 * (iq[0, i] + iq[1, i]) - iq[2, i] if inside[i] else 0.0
+    w = 1.0 / k_s
+    h = (k_s - 1) // 2
+    cs = np.empty(n)
+    for i in range(n):  # np.convolve(c, np.full(k_s, w), "same"): each sum in increasing index order
+        acc = 0.0
+        for m in range(max(0, i - h), min(n, i + h + 1)):
+            acc += c[m] * w
+        cs[i] = acc
+    c0_i = np.searchsorted(uu, centre_lo, side="left")
+    c1_i = np.searchsorted(uu, centre_hi, side="right")
+    n_c = max(0, c1_i - c0_i)
+    if n_c < 3:
+        return 2, 0.0, 0.0
+    ref = np.sort(cs[c0_i:c1_i])[n_c // 2]  # the median (upper middle for even sizes)
+    if not ref > 0:
+        return 3, 0.0, 0.0
+    mid_i = c0_i + n_c // 2
+    u_left = uu[0] + col_step * _k_walk_end(cs, 0.5 * ref, mid_i, -1, persist)
+    u_right = uu[0] + col_step * _k_walk_end(cs, 0.5 * ref, mid_i, 1, persist)
+    return 0, u_left, u_right
 
 
 # --------------------------------------------------------------------------------------------------
@@ -641,33 +849,15 @@ def extract_features(
     # ends: where the line's darkness ½(I(v − r) + I(v + r)) − I(v) (linear shading cancels), smoothed
     # along the line, falls below half its median over the plateau's centre and stays below
     r = max(2.0, 0.5 * l_body + 2.0 * fc.psf_sigma_px)
-    vline = body_fit.slope * uu + body_fit.intercept
-    vq = np.empty((3, uu.size))  # rows v − r, v + r, v of each column, as offsets from its first row
-    np.subtract(vline, r, out=vq[0])
-    np.add(vline, r, out=vq[1])
-    vq[2] = vline
-    vq -= strip.row0
-    inside = (vq[0] >= 0) & (vq[1] <= strip.values.shape[1] - 1)
-    if np.count_nonzero(inside) < fc.min_body_columns:
-        return Rejection("features", "body line profile out of its strip")
-    iq = strip.at_offset(vq)
-    c = 0.5 * (iq[0] + iq[1]) - iq[2]
-    c = np.where(inside, c, 0.0)
     k_s = max(3, 2 * round(0.015 * length_guess / col_step) + 1)
-    c = np.convolve(c, np.full(k_s, 1.0 / k_s), mode="same")
-    # the plateau's centre, u in [p0f + L/4, p1f − L/4]: an index range of the increasing u
-    c0_i = int(uu.searchsorted(p0f + 0.25 * length_guess, "left"))
-    c1_i = int(uu.searchsorted(p1f - 0.25 * length_guess, "right"))
-    n_c = max(0, c1_i - c0_i)
-    if n_c < 3:
-        return Rejection("features", "body line too short for its profile")
-    ref = _median(c[c0_i:c1_i])
-    if not ref > 0:
-        return Rejection("features", "no intensity dip along the body line")
-    mid_i = c0_i + n_c // 2
     persist = max(3, round(0.06 * length_guess / col_step))
-    u_left = float(uu[0]) + col_step * _walk_end(c, 0.5 * ref, mid_i, -1, persist)
-    u_right = float(uu[0]) + col_step * _walk_end(c, 0.5 * ref, mid_i, +1, persist)
+    # the plateau's centre, u in [p0f + L/4, p1f − L/4]: an index range of the increasing u
+    status, u_left, u_right = _k_band_ends(
+        strip.values, strip.row0, uu, body_fit.slope, body_fit.intercept, r, fc.min_body_columns, k_s,
+        p0f + 0.25 * length_guess, p1f - 0.25 * length_guess, persist, float(col_step),
+    )  # fmt: skip
+    if status:
+        return Rejection("features", _BAND_ENDS_REJECTIONS[status])
     if u_right - u_left < fc.min_body_columns:
         return Rejection("features", "body line too short")
     u_c = 0.5 * (u_left + u_right)  # the centre point: the band's midpoint
@@ -705,7 +895,7 @@ def extract_features(
         if c_hi - c_lo < 2 or r_hi < r_lo:
             return Rejection("features", "tail region too small")
         colsum = cv2.reduce(grey[r_lo : r_hi + 1, c_lo : c_hi + 1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
-        pts.append((c_lo + _dark_run_centre(colsum.ravel().tolist()), 0.5 * (r_lo + r_hi)))
+        pts.append((c_lo + _dark_run_centre(colsum.ravel()), 0.5 * (r_lo + r_hi)))
     (u_up, v_up), (u_dn, v_dn) = pts
     band_slope = (u_dn - u_up) / (v_dn - v_up) if v_dn > v_up else 0.0
     # the band is vertical in the fish's plane, and so in the image of a camera without roll: a tilt is

@@ -44,6 +44,7 @@ import cv2
 import numpy as np
 
 from processing.config import CameraModel, EstimatorConfig, SegmentConfig
+from processing.jit import add_reduce, jit
 
 __all__ = [
     "SegmentPrior",
@@ -278,9 +279,20 @@ def _sheared_counts(mask: np.ndarray, table: ShearTable) -> np.ndarray:
     leave the frame) are dropped."""
     h, pad = table.height, table.pad
     n = len(table.shears)
-    flat = mask.view(np.bool_).ravel().nonzero()[0]
-    bins = table.pixel_bin.take(flat, axis=0).ravel()
-    return np.bincount(bins, minlength=(h + 2 * pad) * n).reshape(h + 2 * pad, n)[pad : pad + h]
+    counts = _k_bin_pixels(np.ascontiguousarray(mask).reshape(-1), table.pixel_bin, (h + 2 * pad) * n)
+    return counts.reshape(h + 2 * pad, n)[pad : pad + h]
+
+
+@jit
+def _k_bin_pixels(flat_mask: np.ndarray, pixel_bin: np.ndarray, size: int) -> np.ndarray:
+    # np.bincount of pixel_bin's rows of the set pixels (integer counts: exact in any order)
+    counts = np.zeros(size, np.int64)
+    n = pixel_bin.shape[1]
+    for p in range(flat_mask.size):
+        if flat_mask[p]:
+            for j in range(n):
+                counts[pixel_bin[p, j]] += 1
+    return counts
 
 
 def _core_half(prior: SegmentPrior) -> int:
@@ -308,28 +320,35 @@ def _prominence(counts: np.ndarray, prior: SegmentPrior) -> np.ndarray:
 
     All window sums are differences of one cumulative sum, padded so that every window is a slice of it
     (exact: the counts are integers)."""
-    h, k = counts.shape
+    h = counts.shape[0]
     rc, wf = _core_half(prior), 6
     fi = prior.flank_index
     if fi is None or fi[0].shape[0] != h:
         fi = _flank_weights(h, rc, wf)
-    inv_l, inv_r = fi
-    if inv_l.shape[1] != k:  # (H, 1) columns broadcast to any k
-        inv_l, inv_r = inv_l[:, :1], inv_r[:, :1]
+    return _k_prominence(counts, rc, wf, fi[0][:, 0], fi[1][:, 0])
+
+
+@jit
+def _k_prominence(counts: np.ndarray, rc: int, wf: int, inv_l: np.ndarray, inv_r: np.ndarray) -> np.ndarray:
+    # every window sum a difference of one cumulative sum (in the counts' own dtype: exact for integers),
+    # padded so that every window lies inside it: ext[p + j] = Σ counts[0 : clip(j, 0, h)]
+    h, k = counts.shape
     p = rc + wf + 1
-    ext = np.empty((h + 1 + 2 * p, k))  # ext[p + j] = Σ counts[0 : clip(j, 0, h)]
-    ext[: p + 1] = 0.0
-    ext[p + 1 : p + h + 1] = counts.cumsum(axis=0)  # (in the counts' own dtype: exact for integers)
-    ext[p + h + 1 :] = ext[p + h]
-    s3 = ext[p + 2 : p + h + 2] - ext[p - 1 : p + h - 1]  # rows y − 1 … y + 1
-    left = ext[p - rc : p + h - rc] - ext[p - rc - wf : p + h - rc - wf]  # rows y − rc − wf … y − rc − 1
-    right = ext[p + rc + 1 + wf : p + h + rc + 1 + wf] - ext[p + rc + 1 : p + h + rc + 1]  # y + rc + 1 … y + rc + wf
-    left *= inv_l
-    right *= inv_r
-    np.maximum(left, right, out=left)
-    left *= 3.0
-    s3 -= left
-    return s3
+    out = np.empty((h, k))
+    ext = np.zeros(h + 1 + 2 * p)
+    for c in range(k):
+        acc = counts[0, c] - counts[0, c]
+        for j in range(h):
+            acc += counts[j, c]
+            ext[p + 1 + j] = acc
+        for j in range(p + h + 1, h + 1 + 2 * p):
+            ext[j] = ext[p + h]
+        for y in range(h):
+            s3 = ext[p + 2 + y] - ext[p - 1 + y]  # rows y − 1 … y + 1
+            left = (ext[p - rc + y] - ext[p - rc - wf + y]) * inv_l[y]  # rows y − rc − wf … y − rc − 1
+            right = (ext[p + rc + 1 + wf + y] - ext[p + rc + 1 + y]) * inv_r[y]  # rows y + rc + 1 … y + rc + wf
+            out[y, c] = s3 - max(left, right) * 3.0
+    return out
 
 
 def spike_candidates(h_v: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> list[tuple[int, float]]:
@@ -340,29 +359,49 @@ def spike_candidates(h_v: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -
 
 def _candidates(counts: np.ndarray, prior: SegmentPrior, cfg: SegmentConfig) -> list[tuple[float, int, int]]:
     """``(prominence, direction index, row)`` over all directions' histograms (the columns of ``counts``,
-    (H, n)), strongest first."""
+    (H, n)), strongest first (equal prominences: the lower direction index, then the lower row)."""
     if counts.shape[0] < 3:
         return []
-    prom = _prominence(counts, prior).T  # (n, H): rows ranked in the order direction, row
+    prom = _prominence(counts, prior)
     need = cfg.spike_min_frac * prior.body_len_min_px
-    rc = _core_half(prior)
-    neg = -prom.ravel()  # a copy in (direction, row) order
-    n = prom.shape[1]
-    top = min(neg.size, 8 * cfg.max_candidates + 8)
-    part = neg.argpartition(top - 1)[:top]
-    order = part[neg[part].argsort(kind="stable")]
-    blocked = bytearray(neg.size)  # per (direction, row): 1 within 2·r_c rows of a pick along its direction
-    out: list[tuple[float, int, int]] = []
-    for q, k in zip((-neg[order]).tolist(), order.tolist(), strict=True):
-        if q < need or len(out) >= cfg.max_candidates:
+    qs, dirs, ys = _k_candidates(prom, float(need), _core_half(prior), cfg.max_candidates)
+    return list(zip(qs.tolist(), dirs.tolist(), ys.tolist(), strict=True))
+
+
+@jit
+def _k_candidates(prom: np.ndarray, need: float, rc: int, max_candidates: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # (direction, row) pairs ranked by prominence, ties by direction then row; of the first 8·max + 8,
+    # those at least ``need`` and not within 2·r_c rows of a stronger pick along the same direction
+    h, n_dir = prom.shape
+    size = h * n_dir
+    top = min(size, 8 * max_candidates + 8)
+    keys = np.empty(size, np.int64)
+    vals = np.empty(size)
+    m = 0
+    for i in range(n_dir):
+        for y in range(h):
+            if prom[y, i] >= need:
+                keys[m] = i * h + y
+                vals[m] = -prom[y, i]
+                m += 1
+    order = np.argsort(vals[:m], kind="mergesort")
+    blocked = np.zeros(size, np.bool_)
+    qs = np.empty(max_candidates)
+    dirs = np.empty(max_candidates, np.int64)
+    ys = np.empty(max_candidates, np.int64)
+    n = 0
+    for t in range(min(m, top)):
+        if n >= max_candidates:
             break
+        k = keys[order[t]]
         if blocked[k]:
             continue
-        i, y = divmod(k, n)
-        out.append((q, i, y))
-        t0, t1 = i * n + max(0, y - 2 * rc), i * n + min(n, y + 2 * rc + 1)
-        blocked[t0:t1] = b"\x01" * (t1 - t0)
-    return out
+        i, y = k // h, k % h
+        qs[n], dirs[n], ys[n] = -vals[order[t]], i, y
+        n += 1
+        for j in range(i * h + max(0, y - 2 * rc), i * h + min(h, y + 2 * rc + 1)):
+            blocked[j] = True
+    return qs[:n], dirs[:n], ys[:n]
 
 
 def _ls_slope(values: list[int] | np.ndarray) -> float:
@@ -379,24 +418,8 @@ def _ls_slope(values: list[int] | np.ndarray) -> float:
     return float(num / den)
 
 
-def _leading(values: list[float], level: float) -> int:
-    """How many of ``values``, from the first, are ≥ ``level`` before the first that is not."""
-    k = 0
-    for v in values:
-        if not v >= level:
-            break
-        k += 1
-    return k
 
 
-def _extent(occ: bytes | np.ndarray, max_miss: int = 2) -> int:
-    """How far a run of True continues from the start of ``occ`` (a 1-D bool array, or bytes 0/1 such as
-    its ``tobytes()``, walked from index 0), bridging gaps of up to ``max_miss`` False entries: the index
-    of its last True + 1 (0 if none)."""
-    if isinstance(occ, np.ndarray):
-        occ = occ.astype(np.bool_, copy=False).tobytes()
-    end = occ.find(bytes(max_miss + 1))  # the first gap of max_miss + 1 False: the run ended before it
-    return occ.rfind(b"\x01", 0, len(occ) if end < 0 else end) + 1
 
 
 # --------------------------------------------------------------------------------------------------
@@ -414,58 +437,57 @@ def segment_rows(
     x_ref: float = 0.0,
 ) -> RowSegment | Rejection:
     """Peak (eq. 8), its core rows, and the tail interval (eq. 7) around the candidate spike ``y_peak``."""
-    n = h_v.size
-    lo, hi = max(0, y_peak - 1), min(n, y_peak + 2)
-    win = h_v[lo:hi].tolist()
-    y_max = lo + win.index(max(win))  # eq. 8
-    half_peak = 0.5 * win[y_max - lo]
-    rc = _core_half(prior)
-    a = y_max - _leading(h_v[max(0, y_max - rc) : y_max][::-1].tolist(), half_peak)
-    b = y_max + _leading(h_v[y_max + 1 : y_max + 1 + rc].tolist(), half_peak)
-    # eq. 7: rows around the spike whose count above the background (the median row) exceeds A
-    part = h_v.copy()
-    part.partition(n // 2)
-    median = float(part[n // 2])
     big_a = cfg.a_frac * prior.tail_width_min_px
     half_min = math.ceil(prior.tail_half_min_px)
     half_max = math.ceil(prior.tail_half_max_px)
-    y0 = a - _extent(((h_v[max(0, y_max - half_max) : a][::-1] - median) > big_a).tobytes())
-    y1 = b + _extent(((h_v[b + 1 : y_max + half_max + 1] - median) > big_a).tobytes())
-    y0 = max(0, min(y0, y_max - half_min))
-    y1 = min(n - 1, max(y1, y_max + half_min))
+    y_max, a, b, y0, y1 = _k_rows(h_v, int(y_peak), _core_half(prior), float(big_a), half_min, half_max)
     return RowSegment(
         y_max=y_max, core=(a, b), interval=(y0, y1), prominence=prominence, shear=shear, x_ref=x_ref
     )
 
 
+@jit
+def _k_extent_above(h_v: np.ndarray, first: int, count: int, step: int, median: float, big_a: float) -> int:
+    # _extent of (h_v[first + step·t] − median > A) for t = 0 … count − 1, gaps of up to 2 rows bridged
+    last, miss = -1, 0
+    for t in range(count):
+        if (h_v[first + step * t] - median) > big_a:
+            last, miss = t, 0
+        else:
+            miss += 1
+            if miss > 2:
+                break
+    return last + 1
+
+
+@jit
+def _k_rows(h_v: np.ndarray, y_peak: int, rc: int, big_a: float, half_min: int, half_max: int) -> tuple[int, int, int, int, int]:
+    n = h_v.size
+    lo, hi = max(0, y_peak - 1), min(n, y_peak + 2)
+    y_max = lo  # eq. 8: the highest of the spike's three rows (the first of equals)
+    for j in range(lo + 1, hi):
+        if h_v[j] > h_v[y_max]:
+            y_max = j
+    half_peak = 0.5 * h_v[y_max]
+    # the core: rows next to the peak, within r_c, at least half its count
+    a = y_max
+    while a - 1 >= max(0, y_max - rc) and h_v[a - 1] >= half_peak:
+        a -= 1
+    b = y_max
+    while b + 1 < min(n, y_max + 1 + rc) and h_v[b + 1] >= half_peak:
+        b += 1
+    # eq. 7: rows around the spike whose count above the background (the median row) exceeds A
+    median = float(np.sort(h_v)[n // 2])
+    y0 = a - _k_extent_above(h_v, a - 1, a - max(0, y_max - half_max), -1, median, big_a)
+    y1 = b + _k_extent_above(h_v, b + 1, min(n, y_max + half_max + 1) - (b + 1), 1, median, big_a)
+    y0 = max(0, min(y0, y_max - half_min))
+    y1 = min(n - 1, max(y1, y_max + half_min))
+    return y_max, a, b, y0, y1
+
+
 # --------------------------------------------------------------------------------------------------
 # Columns
 # --------------------------------------------------------------------------------------------------
-
-
-def _runs(occupied: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
-    """Inclusive runs of True of a 1-D bool array, merging runs separated by at most ``max_gap`` False
-    entries.
-
-    Walked on its bytes (0/1) with ``bytes.find``, one step per run: the masks' rows hold a few runs, and
-    this is a third of the time of the index arithmetic on ``nonzero()`` (the same runs: a run ends
-    where the next True is more than ``max_gap`` entries past the last one's end)."""
-    b = occupied.astype(np.bool_, copy=False).tobytes()
-    out: list[tuple[int, int]] = []
-    start = b.find(1)
-    while start >= 0:
-        end = b.find(0, start)  # one past the run's last True (−1: the run reaches the end)
-        while end >= 0:
-            nxt = b.find(1, end)
-            if nxt < 0 or nxt - end > max_gap:  # no True further on, or a gap of more than max_gap
-                break
-            end = b.find(0, nxt)  # the gap is bridged: the run goes on
-        if end < 0:
-            out.append((start, len(b) - 1))
-            break
-        out.append((start, end - 1))
-        start = b.find(1, end)
-    return out
 
 
 def _column_sums(mask: np.ndarray, r0: int, r1: int) -> np.ndarray:
@@ -478,29 +500,8 @@ def _row_sums(mask: np.ndarray, c0: int, c1: int) -> np.ndarray:
     return cv2.reduce(mask[:, c0 : c1 + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
 
 
-def _tail_groups(
-    h_h: np.ndarray, h_body: np.ndarray, lo: int, hi: int, need: float, max_gap: int
-) -> list[tuple[int, int]]:
-    """Column groups among lo…hi (inclusive) whose count over the tail interval exceeds the body line's own
-    by ``need``, grouped with gaps of up to ``max_gap``."""
-    lo, hi = max(0, lo), min(h_h.size - 1, hi)
-    if hi < lo:
-        return []
-    excess = h_h[lo : hi + 1] - h_body[lo : hi + 1]
-    return [(lo + g0, lo + g1) for g0, g1 in _runs(excess >= need, max_gap)]
 
 
-def _tail_extent(row_sums: np.ndarray, core: tuple[int, int], y_max: int, half_max: int) -> tuple[int, int]:
-    """Rows up and down from ``y_max`` occupied in the tail columns (their ``row_sums``, (H,)), walking out
-    from the spike's core rows (gaps of up to two rows bridged)."""
-    y_lo, y_hi = max(0, y_max - half_max), min(row_sums.size - 1, y_max + half_max)
-    occ = (row_sums[y_lo : y_hi + 1] > 0).tobytes()
-    a = min(max(core[0] - y_lo, 0), len(occ) - 1)
-    b = min(max(core[1] - y_lo, 0), len(occ) - 1)
-    top = a - _extent(occ[:a][::-1])
-    bottom = b + _extent(occ[b + 1 :])
-    i_max = y_max - y_lo
-    return i_max - top, bottom - i_max
 
 
 def _column_shifts(rows: RowSegment, width: int) -> np.ndarray | None:
@@ -510,20 +511,119 @@ def _column_shifts(rows: RowSegment, width: int) -> np.ndarray | None:
     return np.rint((np.arange(width) - rows.x_ref) * rows.shear).astype(np.int64)
 
 
-def _strength(
-    weight: np.ndarray, mask: np.ndarray, cols: tuple[int, int], y0: int, y1: int, shift: np.ndarray | None
-) -> float:
-    """Σ weight over the mask's pixels in sheared-frame rows y0…y1 (within the frame) of columns ``cols``
-    (the weight is in the unsheared frame: each column is read at its own ``shift``, clamped to the
-    frame; None: no shear)."""
-    c0, c1 = cols
-    sub = mask[y0 : y1 + 1, c0 : c1 + 1]
-    # (np.add.reduce over all axes = ndarray.sum, without its Python wrapper)
-    if shift is None:
-        return float(np.add.reduce(sub * weight[y0 : y1 + 1, c0 : c1 + 1], axis=None))
-    xs = np.arange(c0, c1 + 1)
-    src = np.minimum(np.maximum(np.arange(y0, y1 + 1)[:, None] + shift[c0 : c1 + 1], 0), weight.shape[0] - 1)
-    return float(np.add.reduce(sub * weight[src, xs], axis=None))
+
+
+@jit
+def _k_run_end(occ: np.ndarray, first: int, count: int, step: int) -> int:
+    # _extent of occ[first + step·t], t = 0 … count − 1: the last True before a gap of 3 False, + 1
+    last, miss = -1, 0
+    for t in range(count):
+        if occ[first + step * t]:
+            last, miss = t, 0
+        else:
+            miss += 1
+            if miss > 2:
+                break
+    return last + 1
+
+
+@jit
+def _k_best_spike(
+    mask: np.ndarray, weight: np.ndarray, shift: np.ndarray, h_h: np.ndarray, h_body: np.ndarray,
+    lo: int, hi: int, need: float, max_gap: int, core_a: int, core_b: int, y_max: int, half_max: int,
+    expect_lp: float, h_lo: float, h_hi: float, by_tier: bool,
+) -> tuple[int, int, int, float, int]:  # fmt: skip
+    # segment_columns' best_spike: (c0, c1, half, strength, tier) of the best tail group among columns
+    # lo…hi, c0 = −1 if none. The groups: runs (gaps ≤ max_gap bridged) of columns whose count over the
+    # tail interval exceeds the body line's own by ``need`` (_tail_groups)
+    height = mask.shape[0]
+    lo, hi = max(0, lo), min(h_h.size - 1, hi)
+    gs = np.empty(max(0, hi - lo + 1), np.int64)
+    ge = np.empty(max(0, hi - lo + 1), np.int64)
+    ng, start, last = 0, -1, -1
+    for x in range(lo, hi + 1):
+        if (h_h[x] - h_body[x]) >= need:
+            if start < 0:
+                start = x
+            elif x - (last + 1) > max_gap:
+                gs[ng], ge[ng] = start, last
+                ng += 1
+                start = x
+            last = x
+    if start >= 0:
+        gs[ng], ge[ng] = start, last
+        ng += 1
+    best = (-1, -1, 0, 0.0, 0)
+    bk = (-1.0, 0.0, 0.0)  # (tier, centred, strength), or (strength, tier, centred): compared in order
+    y_lo, y_hi = max(0, y_max - half_max), min(height - 1, y_max + half_max)
+    occ = np.zeros(y_hi - y_lo + 1, np.bool_)
+    for g in range(ng):
+        g0, g1 = gs[g], ge[g]
+        # the group's rows occupied, walked out from the spike's core (_tail_extent, gaps of 2 bridged)
+        n_occ = occ.size
+        for r in range(n_occ):
+            row_sum = 0
+            for c in range(g0, g1 + 1):
+                row_sum += mask[y_lo + r, c]
+            occ[r] = row_sum > 0
+        a = min(max(core_a - y_lo, 0), n_occ - 1)
+        b = min(max(core_b - y_lo, 0), n_occ - 1)
+        top = a - _k_run_end(occ, a - 1, a, -1)
+        bottom = b + _k_run_end(occ, b + 1, n_occ - (b + 1), 1)
+        up, down = (y_max - y_lo) - top, bottom - (y_max - y_lo)
+        ends_up, ends_down = up < half_max - 1, down < half_max - 1
+        centred = False
+        if ends_up and ends_down:
+            half, tier = min(up, down), 2
+            centred = abs(up - down) <= max(3.0, 0.35 * max(up, down))
+        elif ends_up or ends_down:
+            half, tier = (up if ends_up else down), 1
+        else:
+            half, tier = int(np.rint(0.5 * expect_lp)), 0
+        if not h_lo <= 2 * half + 1 <= h_hi:
+            continue
+        y0, y1 = max(0, y_max - half), min(height - 1, y_max + half)
+        if weight.size:  # Σ weight over the group's pixels (in float32, numpy's order: _strength)
+            prod = np.empty((y1 - y0 + 1) * (g1 - g0 + 1), np.float32)
+            q = 0
+            for y in range(y0, y1 + 1):
+                for c in range(g0, g1 + 1):
+                    src = y
+                    if shift.size:
+                        src = min(max(y + shift[c], 0), weight.shape[0] - 1)
+                    prod[q] = np.float32(mask[y, c]) * weight[src, c]
+                    q += 1
+            strength = add_reduce(prod, 0, prod.size)
+        else:
+            total = 0
+            for y in range(y0, y1 + 1):
+                for c in range(g0, g1 + 1):
+                    total += mask[y, c]
+            strength = float(total)
+        if strength <= 0.0:
+            continue
+        cen = 1.0 if centred else 0.0
+        key = (float(tier), cen, strength) if by_tier else (strength, float(tier), cen)
+        if key[0] > bk[0] or (key[0] == bk[0] and (key[1] > bk[1] or (key[1] == bk[1] and key[2] > bk[2]))):
+            best, bk = (g0, g1, half, strength, tier), key
+    return best
+
+
+@jit
+def _k_longest_run(counts: np.ndarray, max_gap: int) -> tuple[int, int]:
+    # the first longest of _runs(counts >= 1, max_gap); (−1, −1) if no count is ≥ 1
+    best0, best1, start, last = -1, -1, -1, -1
+    for x in range(counts.size + 1):
+        on = x < counts.size and counts[x] >= 1
+        if start >= 0 and (x == counts.size or (on and x - (last + 1) > max_gap)):
+            if best0 < 0 or last - start > best1 - best0:
+                best0, best1 = start, last
+            start = -1
+        if on:
+            if start < 0:
+                start = x
+            last = x
+    return best0, best1
 
 
 def body_plateau(
@@ -532,11 +632,10 @@ def body_plateau(
     """The body plateau: the longest run of columns occupied in the spike's core rows (``h_body``, their
     column sums, (W,)), gaps of ``plateau_gap_px`` bridged; rejected if shorter than ``plateau_min_frac``
     of the shortest expected body line."""
-    runs = _runs(h_body >= 1, cfg.plateau_gap_px)
+    p0, p1 = _k_longest_run(h_body, cfg.plateau_gap_px)
     min_len = cfg.plateau_min_frac * prior.body_len_min_px
-    if not runs:
+    if p0 < 0:
         return Rejection("columns", f"no body plateau in row {rows.y_max}")
-    p0, p1 = max(runs, key=lambda r: r[1] - r[0])
     lp = p1 - p0 + 1
     if lp < min_len:
         return Rejection("columns", f"no body plateau: longest run {lp} px < {min_len:.1f} px")
@@ -590,10 +689,12 @@ def segment_columns(
         shift = None
     elif shift is None:
         shift = _column_shifts(rows, width)
-    row_sums: dict[tuple[int, int], np.ndarray] = {}  # per tail group, shared with _finish
 
     expect_lp = prior.tail_per_body * lp
     h_lo, h_hi = cfg.tail_min_height_frac * expect_lp, cfg.tail_max_height_frac * expect_lp
+
+    no_shift = np.zeros(0, np.int64)
+    w_arr = weight if weight is not None else np.zeros((0, 0), np.float32)
 
     def best_spike(lo: int, hi: int) -> tuple[int, int, int, float, int] | None:
         # the tail band is centred on the body line, and it ends (the fin is bounded): a group whose
@@ -601,33 +702,11 @@ def segment_columns(
         # 2·min(up, down) + 1 (tier 2); a weed frond behind the fin runs on past one end or both — then the
         # bounded end gives the height (tier 1), or, if neither ends, the plateau's expectation (tier 0).
         # Within a tier the strongest group (Gabor response summed over its pixels) wins.
-        best, best_key = None, (-1, False, 0.0)
-        for c0, c1 in _tail_groups(h_h, h_body, lo, hi, need, gap):
-            rs = row_sums.get((c0, c1))
-            if rs is None:
-                rs = row_sums[c0, c1] = _row_sums(mask, c0, c1)
-            up, down = _tail_extent(rs, rows.core, rows.y_max, half_max)
-            ends_up, ends_down = up < half_max - 1, down < half_max - 1
-            if ends_up and ends_down:
-                half, tier = min(up, down), 2
-                centred = abs(up - down) <= max(3, 0.35 * max(up, down))
-            elif ends_up or ends_down:
-                half, tier, centred = (up if ends_up else down), 1, False
-            else:
-                half, tier, centred = round(0.5 * expect_lp), 0, False
-            if not h_lo <= 2 * half + 1 <= h_hi:
-                continue
-            y0, y1 = max(0, rows.y_max - half), min(height - 1, rows.y_max + half)
-            if weight is not None:
-                strength = _strength(weight, mask, (c0, c1), y0, y1, shift)
-            else:
-                strength = float(mask[y0 : y1 + 1, c0 : c1 + 1].sum())
-            if strength <= 0.0:
-                continue
-            key = (tier, centred, strength) if cfg.tail_rank_by_tier else (strength, tier, centred)
-            if key > best_key:
-                best, best_key = (c0, c1, half, strength, tier), key
-        return best
+        c0, c1, half, strength, tier = _k_best_spike(
+            mask, w_arr, shift if shift is not None else no_shift, h_h, h_body, lo, hi, need, gap,
+            rows.core[0], rows.core[1], rows.y_max, half_max, expect_lp, h_lo, h_hi, cfg.tail_rank_by_tier,
+        )  # fmt: skip
+        return None if c0 < 0 else (c0, c1, half, strength, tier)
 
     out = max(3, round(cfg.tail_reach_frac * lp))
     right = best_spike(p1 - win, p1 + out)
@@ -651,12 +730,12 @@ def segment_columns(
             "columns",
             f"two tail spikes (strengths {tail[3]:.0f} and {other_mass:.0f}) at both ends of the body",
         )
-    first = _finish(mask, rows, prior, cfg, (p0, p1), h_body, tail, on_right, other_mass, row_sums[tail[0], tail[1]])
+    first = _finish(mask, rows, prior, cfg, (p0, p1), h_body, tail, on_right, other_mass, _row_sums(mask, tail[0], tail[1]))
     if isinstance(first, Rejection) or other is None or other[4] < 1:
         return first
     # the other end, bounded at least on one side, as an alternative for stage 5 (weeds beside the tail
     # can make the wrong end look the better one)
-    alt = _finish(mask, rows, prior, cfg, (p0, p1), h_body, other, not on_right, tail[3], row_sums[other[0], other[1]])
+    alt = _finish(mask, rows, prior, cfg, (p0, p1), h_body, other, not on_right, tail[3], _row_sums(mask, other[0], other[1]))
     if isinstance(alt, Rejection):
         return first
     return replace(first, alternative=alt)
@@ -752,6 +831,7 @@ def shear_image(image: np.ndarray, shear: float, x_ref: float) -> np.ndarray:
     return cv2.warpAffine(
         image, m, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT, borderValue=0
     )
+
 
 
 @dataclass(frozen=True)

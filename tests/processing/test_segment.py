@@ -180,4 +180,6 @@ def test_spike_candidates_rank_by_prominence() -> None:
     [([1, 1, 0, 1, 0, 0, 0, 1], 4), ([0, 0, 0, 1], 0), ([1, 0, 0, 1, 1], 5), ([], 0), ([0, 1], 2)],
 )
 def test_extent_bridges_gaps_of_two(occ: list[int], expected: int) -> None:
-    assert segment._extent(np.array(occ, dtype=bool)) == expected
+    a = np.array(occ, dtype=bool)
+    assert segment._k_run_end(a, 0, a.size, 1) == expected  # walked forwards from the start
+    assert segment._k_run_end(a[::-1].copy(), a.size - 1, a.size, -1) == expected  # and backwards from the end

@@ -991,9 +991,10 @@ def test_constant_velocity_process_noise_is_filterpys(dt: float) -> None:
 
 def test_importing_the_pipeline_does_not_import_filterpy() -> None:
     # filterpy's package import pulls in scipy.stats (about a second); only the tau = 0 model needs it
+    # (numba, for the compiled kernels, imports scipy's top-level package alone: 16 ms)
     import subprocess
     import sys
 
-    code = "import sys, replay.engine; print('filterpy' in sys.modules, 'scipy' in sys.modules)"
+    code = "import sys, replay.engine; print('filterpy' in sys.modules, 'scipy.stats' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "False"]
