@@ -447,11 +447,11 @@ def segment_rows(
 
 
 @jit
-def _k_extent_above(h_v: np.ndarray, first: int, count: int, step: int, median: float, big_a: float) -> int:
-    # _extent of (h_v[first + step·t] − median > A) for t = 0 … count − 1, gaps of up to 2 rows bridged
+def _k_run_end(occ: np.ndarray, first: int, count: int, step: int) -> int:
+    # _extent of occ[first + step·t], t = 0 … count − 1: the last True before a gap of 3 False, + 1
     last, miss = -1, 0
     for t in range(count):
-        if (h_v[first + step * t] - median) > big_a:
+        if occ[first + step * t]:
             last, miss = t, 0
         else:
             miss += 1
@@ -478,8 +478,11 @@ def _k_rows(h_v: np.ndarray, y_peak: int, rc: int, big_a: float, half_min: int, 
         b += 1
     # eq. 7: rows around the spike whose count above the background (the median row) exceeds A
     median = float(np.sort(h_v)[n // 2])
-    y0 = a - _k_extent_above(h_v, a - 1, a - max(0, y_max - half_max), -1, median, big_a)
-    y1 = b + _k_extent_above(h_v, b + 1, min(n, y_max + half_max + 1) - (b + 1), 1, median, big_a)
+    above = np.empty(n, np.bool_)
+    for j in range(n):
+        above[j] = (h_v[j] - median) > big_a
+    y0 = a - _k_run_end(above, a - 1, a - max(0, y_max - half_max), -1)
+    y1 = b + _k_run_end(above, b + 1, min(n, y_max + half_max + 1) - (b + 1), 1)
     y0 = max(0, min(y0, y_max - half_min))
     y1 = min(n - 1, max(y1, y_max + half_min))
     return y_max, a, b, y0, y1
@@ -511,20 +514,6 @@ def _column_shifts(rows: RowSegment, width: int) -> np.ndarray | None:
     return np.rint((np.arange(width) - rows.x_ref) * rows.shear).astype(np.int64)
 
 
-
-
-@jit
-def _k_run_end(occ: np.ndarray, first: int, count: int, step: int) -> int:
-    # _extent of occ[first + step·t], t = 0 … count − 1: the last True before a gap of 3 False, + 1
-    last, miss = -1, 0
-    for t in range(count):
-        if occ[first + step * t]:
-            last, miss = t, 0
-        else:
-            miss += 1
-            if miss > 2:
-                break
-    return last + 1
 
 
 @jit
