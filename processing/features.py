@@ -225,7 +225,7 @@ class LineStrip:
     def sample(grey: np.ndarray, fit: LineFit, u_lo: int, u_hi: int, half: int, step: int = 1) -> LineStrip | None:
         """Every ``step``-th column of u_lo…u_hi (clipped to the frame), rows round(v_line(u)) ± half; None
         if a window would leave the frame or no column is left."""
-        h, w = grey.shape
+        w = grey.shape[1]
         u = np.arange(max(0, u_lo), min(w - 1, u_hi) + 1, step, dtype=np.float64)
         if u.size == 0:
             return None
@@ -397,11 +397,10 @@ def _k_tail_length(
     n = v1 - v0 + 1
     width = 2 * half_width + 1
     prof = np.empty(n)
+    u = min(max(round(u_band), half_width), w - 1 - half_width)  # slope 0: one column (block)
     for i in range(n):
         v = v0 + i
-        if slope == 0.0:
-            u = min(max(round(u_band), half_width), w - 1 - half_width)
-        else:
+        if slope != 0.0:
             u = min(max(int(np.rint(u_band + slope * (v - v_centre))), half_width), w - 1 - half_width)
         s = 0  # integer sums: exact in any order
         for j in range(u - half_width, u + half_width + 1):
@@ -508,7 +507,7 @@ def _k_pooled(
         for i in range(nb):
             if filled[g, i]:
                 nf += 1
-        if nf < 3 and not (nb >= 3 and nf == nb):
+        if nf < 3:
             return yc, out, filled, False
         # empty bins filled by np.interp over the filled ones (its formula; constant beyond the ends)
         xs = np.empty(nf)

@@ -418,10 +418,6 @@ def _ls_slope(values: list[int] | np.ndarray) -> float:
     return float(num / den)
 
 
-
-
-
-
 # --------------------------------------------------------------------------------------------------
 # Rows
 # --------------------------------------------------------------------------------------------------
@@ -448,7 +444,8 @@ def segment_rows(
 
 @jit
 def _k_run_end(occ: np.ndarray, first: int, count: int, step: int) -> int:
-    # _extent of occ[first + step·t], t = 0 … count − 1: the last True before a gap of 3 False, + 1
+    # how far a run of True continues along occ[first + step·t], t = 0 … count − 1, gaps of up to two
+    # False bridged: the t of its last True before a gap of three, + 1 (0 if none)
     last, miss = -1, 0
     for t in range(count):
         if occ[first + step * t]:
@@ -503,17 +500,11 @@ def _row_sums(mask: np.ndarray, c0: int, c1: int) -> np.ndarray:
     return cv2.reduce(mask[:, c0 : c1 + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
 
 
-
-
-
-
 def _column_shifts(rows: RowSegment, width: int) -> np.ndarray | None:
     """The row shift round((x − x_ref)·shear) of every column for the rows' shear; None for shear 0."""
     if not rows.shear:
         return None
     return np.rint((np.arange(width) - rows.x_ref) * rows.shear).astype(np.int64)
-
-
 
 
 @jit
@@ -524,7 +515,7 @@ def _k_best_spike(
 ) -> tuple[int, int, int, float, int]:  # fmt: skip
     # segment_columns' best_spike: (c0, c1, half, strength, tier) of the best tail group among columns
     # lo…hi, c0 = −1 if none. The groups: runs (gaps ≤ max_gap bridged) of columns whose count over the
-    # tail interval exceeds the body line's own by ``need`` (_tail_groups)
+    # tail interval exceeds the body line's own by ``need``
     height = mask.shape[0]
     lo, hi = max(0, lo), min(h_h.size - 1, hi)
     gs = np.empty(max(0, hi - lo + 1), np.int64)
@@ -546,10 +537,10 @@ def _k_best_spike(
     bk = (-1.0, 0.0, 0.0)  # (tier, centred, strength), or (strength, tier, centred): compared in order
     y_lo, y_hi = max(0, y_max - half_max), min(height - 1, y_max + half_max)
     occ = np.zeros(y_hi - y_lo + 1, np.bool_)
+    n_occ = occ.size
     for g in range(ng):
         g0, g1 = gs[g], ge[g]
-        # the group's rows occupied, walked out from the spike's core (_tail_extent, gaps of 2 bridged)
-        n_occ = occ.size
+        # the group's rows occupied within half_max of the spike, walked out from its core (gaps of 2 bridged)
         for r in range(n_occ):
             row_sum = 0
             for c in range(g0, g1 + 1):
@@ -572,7 +563,7 @@ def _k_best_spike(
         if not h_lo <= 2 * half + 1 <= h_hi:
             continue
         y0, y1 = max(0, y_max - half), min(height - 1, y_max + half)
-        if weight.size:  # Σ weight over the group's pixels (in float32, numpy's order: _strength)
+        if weight.size:  # Σ weight over the group's pixels, read at each column's shift (float32, numpy's order)
             prod = np.empty((y1 - y0 + 1) * (g1 - g0 + 1), np.float32)
             q = 0
             for y in range(y0, y1 + 1):
@@ -600,7 +591,7 @@ def _k_best_spike(
 
 @jit
 def _k_longest_run(counts: np.ndarray, max_gap: int) -> tuple[int, int]:
-    # the first longest of _runs(counts >= 1, max_gap); (−1, −1) if no count is ≥ 1
+    # the first longest run of columns with a count ≥ 1, gaps of up to max_gap bridged; (−1, −1) if none
     best0, best1, start, last = -1, -1, -1, -1
     for x in range(counts.size + 1):
         on = x < counts.size and counts[x] >= 1
@@ -820,7 +811,6 @@ def shear_image(image: np.ndarray, shear: float, x_ref: float) -> np.ndarray:
     return cv2.warpAffine(
         image, m, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT, borderValue=0
     )
-
 
 
 @dataclass(frozen=True)
