@@ -34,16 +34,22 @@ def find_blob(
     min_area = cfg.min_area_px / float(s * s)  # level-ℓ pixels
     if cv2.countNonZero(mask) < min_area:  # the whole mask is too small: no labelling needed
         return None
-    # BBDT: the same labels, stats and centroids as the default (Spaghetti) here, a third of its time
-    # on one thread (0.17 against 0.52 ms on a 320×240 frame of snow)
-    n, _labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
+    # Labelled inside the set pixels' bounding box only (a few per cent of a frame's mask: a fifth of the
+    # time), from an even row and column, so that BBDT's 2×2 blocks lie as on the whole mask: the same
+    # regions, labelled in the same order. BBDT: the same labels, stats and centroids as the default
+    # (Spaghetti) here, a third of its time on one thread (0.17 against 0.52 ms on a 320×240 frame of snow)
+    bx, by, bw, bh = cv2.boundingRect(mask)
+    x0, y0 = bx & ~1, by & ~1
+    box = mask[y0 : by + bh, x0 : bx + bw]
+    n, _labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(box, 8, cv2.CV_32S, cv2.CCL_BBDT)
     if n < 2:
         return None
     areas = stats[1:, cv2.CC_STAT_AREA]
     i = int(np.argmax(areas))  # first of the largest
-    if float(areas[i]) < min_area:
+    area = int(areas[i])
+    if float(area) < min_area:
         return None
-    cx_l, cy_l = (float(c) for c in centroids[i + 1])
+    cx_l, cy_l = (_shifted_mean(float(c), area, o) for c, o in zip(centroids[i + 1], (x0, y0), strict=True))
     u = s * (cx_l + 0.5) - 0.5  # level-ℓ pixel centre → full resolution (gabor.level_to_full)
     v = s * (cy_l + 0.5) - 0.5
     width = float(stats[i + 1, cv2.CC_STAT_WIDTH] * s)
@@ -62,7 +68,7 @@ def find_blob(
         v_px=v,
         width_px=width,
         height_px=height,
-        area_px=float(areas[i]) * s * s,
+        area_px=float(area) * s * s,
         bearing_deg=math.degrees(math.atan2(u - camera.cx, camera.fx)),  # ψ = atan(p_u/(kf)), as eq. 13
         elevation=(v - camera.cy) / camera.fy,  # Z / forward = p_v/(kf), as eq. 13
         # dψ/du = f_x / (f_x² + (u − c_x)²) rad per pixel
@@ -71,3 +77,10 @@ def find_blob(
         range_m=rng,
         range_sd_m=cfg.range_sd_frac * rng,
     )
+
+
+def _shifted_mean(mean: float, count: int, offset: int) -> float:
+    """The whole mask's centroid coordinate from the box's: OpenCV divides the exact integer sum of a region's
+    coordinates by its area, so the box's sum is ``round(mean·count)`` (the quotient is within an ulp, far
+    under ½), and the whole mask's ``(sum + offset·count) / count`` is the quotient OpenCV would have given."""
+    return (round(mean * count) + offset * count) / count

@@ -96,6 +96,37 @@ def test_the_largest_region_is_the_default_labelling_s() -> None:
         assert b.u_px == 2 * (float(cents[i][0]) + 0.5) - 0.5 and b.area_px == 4.0 * float(stats[i, cv2.CC_STAT_AREA])
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_labelling_the_bounding_box_gives_the_whole_masks_region_exactly(seed: int) -> None:
+    """find_blob labels only the set pixels' bounding box (from an even row and column); wherever a patch
+    of regions lies — odd offsets, the edges — its region, centroid (to the bit) and extent are the whole
+    mask's, as BBDT labels it, ties in area included."""
+    rng = np.random.default_rng(seed)
+    cfg = dataclasses.replace(CFG, min_area_px=4.0)
+    for _ in range(150):
+        h, w = (int(v) for v in rng.integers(1, 50, 2))
+        patch = (rng.random((h, w)) < rng.uniform(0.05, 0.6)).astype(np.uint8)
+        m = _mask()
+        y, x = int(rng.integers(0, m.shape[0] - h + 1)), int(rng.integers(0, m.shape[1] - w + 1))
+        m[y : y + h, x : x + w] = patch
+        b = find_blob(m, 1, CAM, cfg, (0.0, 1e9))
+        n, _, stats, cents = cv2.connectedComponentsWithStatsWithAlgorithm(m, 8, cv2.CV_32S, cv2.CCL_BBDT)
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        if n < 2 or areas.max() < 1:
+            assert b is None
+            continue
+        i = 1 + int(np.argmax(areas))
+        assert b is not None
+        assert (
+            b.u_px == 2 * (float(cents[i][0]) + 0.5) - 0.5 and b.v_px == 2 * (float(cents[i][1]) + 0.5) - 0.5
+        )
+        assert (b.width_px, b.height_px, b.area_px) == (
+            2.0 * float(stats[i, cv2.CC_STAT_WIDTH]),
+            2.0 * float(stats[i, cv2.CC_STAT_HEIGHT]),
+            4.0 * float(stats[i, cv2.CC_STAT_AREA]),
+        )
+
+
 def test_bearing_sd_carries_the_centres_lateral_offset_at_the_regions_range() -> None:
     m = _mask()
     m[100:130, 200:210] = 1
