@@ -1,7 +1,7 @@
 """Compiled kernels: the one place the project meets numba.
 
 Stages 4–5 made hundreds of numpy calls per frame on arrays of a few dozen to a few thousand elements,
-where each call's fixed cost (1–20 µs) was most of the work. Their inner loops are compiled with numba
+and the tracker dozens on 6×6 matrices, where each call's fixed cost (1–20 µs) was most of the work. Their inner loops are compiled with numba
 instead, through :func:`jit`: compiled on first use (not on import), cached on disk
 beside the module (so a process pays the compilation once per machine and then only loads it), IEEE
 arithmetic as written (no fast-math: no reassociation, no contraction into fused multiply-adds), and
@@ -9,8 +9,8 @@ numpy's error model (a division by zero gives inf or nan, as the array code it r
 than raising).
 
 Where a kernel replaces a numpy reduction, it reproduces numpy's own order of operations
-(:func:`add_reduce`), so the compiled kernel gives the same floats as the array code it replaced (dot
-products excepted: they are summed in index order, where BLAS sums CPU-dependent blocks).
+(:func:`add_reduce`), so the compiled kernel gives the same floats as the array code it replaced (dot and
+matrix products excepted: they are summed in index order, where BLAS sums CPU-dependent blocks).
 """
 
 from __future__ import annotations

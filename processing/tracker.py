@@ -94,9 +94,10 @@ Time: dt ≤ 0 (a repeated or backwards timestamp) is treated as 0 — no predic
 goes backwards, and such a measurement is applied at the filter's current time.
 
 :func:`step` is pure and deterministic: the state is an immutable value (its arrays are read-only copies);
-filterpy's functional Kalman equations (``filterpy.kalman.predict``, ``update``) are applied to it in each step
-— written out in :func:`_predict` and :func:`_update` as the same numpy operations in the same order (so the
-same floats), without filterpy's per-call handling of scalars, control inputs and fading memory.
+filterpy's functional Kalman equations (``filterpy.kalman.predict``, and ``update`` in the Joseph form) are
+applied to it in each step, compiled (:func:`_predict`, :func:`_update`; :mod:`processing.jit`): each matrix
+product summed in index order, so the floats are the same on every CPU whatever BLAS numpy has, and equal to
+filterpy's to rounding (tests compare them).
 """
 
 from __future__ import annotations
@@ -109,6 +110,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from processing.jit import jit
 from processing.observation import Blob, Observation
 
 __all__ = (
@@ -137,9 +139,6 @@ _RHO_EPS_M = 1e-6
 _VAR_EPS = 1e-12
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
 _H.setflags(write=False)
-_H_T = _H.T  # a read-only view
-_I6 = np.eye(6)
-_I6.setflags(write=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -329,8 +328,8 @@ def polar_to_cartesian(
             (0.0, 0.0, 1.0),
         )
     )
-    cart = jac @ np.asarray(cov, dtype=float) @ jac.T
-    return mean, 0.5 * (cart + cart.T)
+    cart = _k_congruence3(jac, np.asarray(cov, dtype=float).reshape(3, 3))
+    return mean, _k_symmetric(cart)
 
 
 @dataclass(frozen=True, slots=True)
@@ -386,7 +385,7 @@ def _polar_cov(f: float, r: float, rho_safe: float, P: np.ndarray) -> np.ndarray
             (0.0, 0.0, 1.0),
         )
     )
-    return g @ P[:3, :3] @ g.T
+    return _k_congruence3(g, P)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -554,17 +553,8 @@ def _turned(hits: int, yaw_change_deg: float) -> bool:
 def _rotate(x: np.ndarray, P: np.ndarray, yaw_change_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """T x and T P Tᵀ of :func:`ego_rotate`, read-only."""
     c, s_ = math.cos(math.radians(yaw_change_deg)), math.sin(math.radians(yaw_change_deg))
-    T = np.array(  # [[rot, 0], [0, rot]], rot = [[c, s], [−s, c]] ⊕ 1
-        (
-            (c, s_, 0.0, 0.0, 0.0, 0.0),
-            (-s_, c, 0.0, 0.0, 0.0, 0.0),
-            (0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
-            (0.0, 0.0, 0.0, c, s_, 0.0),
-            (0.0, 0.0, 0.0, -s_, c, 0.0),
-            (0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
-        )
-    )
-    return _freeze(T @ x), _freeze(T @ P @ T.T)
+    x_rot, P_rot = _k_rotate(x, P, c, s_)
+    return _freeze(x_rot), _freeze(P_rot)
 
 
 def _rotate_candidate(cand: Candidate | None, yaw_change_deg: float) -> Candidate | None:
@@ -657,12 +647,12 @@ def _measurement(
         return None
     if rho <= 0.0 or rho < cfg.min_range_m or rho > cfg.max_range_m or abs(down) > cfg.max_range_m:
         return None
-    if cov.shape != (3, 3) or not math.isfinite(_add_reduce(cov, None)):  # (cov.sum(), see _finite)
+    if cov.shape != (3, 3) or not _k_finite(cov):
         return None
     cov, polar_var = _measurement_cov(cov, rho, down, cfg)
     with np.errstate(over="ignore", invalid="ignore"):  # absurd magnitudes: rejected just below
         z, R = polar_to_cartesian(rho, psi, down, cov)
-    if not _finite(z, R):
+    if not (_k_finite(z) and _k_finite(R)):
         return None
     return z, R, polar_var
 
@@ -713,48 +703,165 @@ def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[n
     return x, P
 
 
-_dot = np.dot  # filterpy's ``dot``: the same BLAS calls (``@`` may take other ones)
+# The filter's linear algebra, compiled (processing.jit): a 6-state filter's matrices are too small for
+# numpy, whose fixed cost per call (1–5 µs) was most of the tracker's time. Products are summed in index
+# order, in IEEE arithmetic as written (no fused multiply-adds): the floats do not depend on the CPU or on
+# which BLAS numpy has. The equations are filterpy's (``filterpy.kalman.predict`` and ``update``, the Joseph
+# form); tests check the kernels against filterpy's functions to rounding.
+
+_UPDATED, _OVER_GATE, _SINGULAR, _OVERFLOW = 0, 1, 2, 3
+""":func:`_k_update`'s outcomes: applied; d² over the gate; S singular or d² not finite; the result not finite."""
 
 
-def _predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``filterpy.kalman.predict(x, P, F, Q)`` (u = 0, B = 1, alpha = 1): its operations, in its order."""
-    x_pred = _dot(F, x) + 0  # x⁻ = F x + B u   (filterpy: dot(F, x) + dot(B, u), dot(1, 0) = 0)
-    # P⁻ = α² F P Fᵀ + Q   (filterpy: (alpha * alpha) * dot(dot(F, P), F.T) + Q; α² = 1: exact, left out)
-    P_pred = _dot(_dot(F, P), F.T) + Q
-    return x_pred, P_pred
+@jit
+def _k_matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # a b, each element summed in index order
+    n, k = a.shape
+    m = b.shape[1]
+    out = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for q in range(k):
+                acc += a[i, q] * b[q, j]
+            out[i, j] = acc
+    return out
 
 
-def _update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``filterpy.kalman.update(x, P, z, R, H)`` with H = [I₃ 0₃], z of shape (3,): its operations, in its
-    order (filterpy's reshaping of z and of Hx leaves their values as they are)."""
-    y = z - _dot(_H, x)  # y = z − H x
-    S = _dot(_dot(_H, P), _H_T) + R  # S = H P Hᵀ + R
-    try:
-        S_inv = np.linalg.inv(S)
-    except np.linalg.LinAlgError:  # filterpy's fallback (never taken here: the gate's solve failed first)
-        S_inv = 1.0 / S
-    return _joseph(x, P, y, _H, R, _dot(P, _H_T), S_inv)
+@jit
+def _k_matvec(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    n, k = a.shape
+    out = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for q in range(k):
+            acc += a[i, q] * v[q]
+        out[i] = acc
+    return out
 
 
-def _joseph(
-    x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R: np.ndarray, PHt: np.ndarray, S_inv: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """The update from the innovation y, with P Hᵀ and S⁻¹ already at hand (filterpy's order):
-    K = P Hᵀ S⁻¹, x = x⁻ + K y, P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (the Joseph form)."""
-    K = _dot(PHt, S_inv)  # K = P Hᵀ S⁻¹
-    x_upd = x + _dot(K, y)  # x = x⁻ + K y
-    I_KH = _I6 - _dot(K, H)  # I − K H
-    P_upd = _dot(_dot(I_KH, P), I_KH.T) + _dot(_dot(K, R), K.T)
-    return x_upd, P_upd
+@jit
+def _k_symmetric(a: np.ndarray) -> np.ndarray:
+    # ½(A + Aᵀ), element by element
+    n = a.shape[0]
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = 0.5 * (a[i, j] + a[j, i])
+    return out
 
 
-def _finite(a: np.ndarray, b: np.ndarray) -> bool:
-    # a sum is finite only if every element is (an overflowing sum of finite values also counts as not);
-    # np.add.reduce over all axes is what ndarray.sum() calls, without its Python wrapper
-    return math.isfinite(_add_reduce(a, None)) and math.isfinite(_add_reduce(b, None))
+@jit
+def _k_finite(a: np.ndarray) -> bool:
+    for v in a.ravel():
+        if not np.isfinite(v):
+            return False
+    return True
 
 
-_add_reduce = np.add.reduce
+@jit
+def _k_inverse(a: np.ndarray) -> tuple[np.ndarray, bool]:
+    # A⁻¹ by Gauss–Jordan elimination with partial pivoting (LAPACK's getrf pivot rule: the largest
+    # magnitude in the column); (_, False) when a pivot is exactly zero: singular, as numpy.linalg.inv says
+    n = a.shape[0]
+    m = a.copy()
+    inv = np.eye(n)
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(m[r, c]) > abs(m[p, c]):
+                p = r
+        if m[p, c] == 0.0:
+            return inv, False
+        if p != c:
+            for j in range(n):
+                m[c, j], m[p, j] = m[p, j], m[c, j]
+                inv[c, j], inv[p, j] = inv[p, j], inv[c, j]
+        d = m[c, c]
+        for j in range(n):
+            m[c, j] /= d
+            inv[c, j] /= d
+        for r in range(n):
+            if r != c:
+                f = m[r, c]
+                if f != 0.0:
+                    for j in range(n):
+                        m[r, j] -= f * m[c, j]
+                        inv[r, j] -= f * inv[c, j]
+    return inv, True
+
+
+@jit
+def _k_predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    x_pred = _k_matvec(F, x)  # x⁻ = F x   (filterpy.kalman.predict with u = 0, B = 1, α = 1)
+    P_pred = _k_matmul(_k_matmul(F, P), F.T) + Q  # P⁻ = F P Fᵀ + Q
+    P_pred = _k_symmetric(P_pred)  # P⁻ = ½(P⁻ + P⁻ᵀ)
+    return x_pred, P_pred, _k_finite(x_pred) and _k_finite(P_pred)
+
+
+@jit
+def _k_update(
+    x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray, R: np.ndarray, chi2: float
+) -> tuple[float, np.ndarray, np.ndarray, int]:
+    # the gated (extended) Kalman update by the innovation y of a measurement with Jacobian H and noise R:
+    # (d², x⁺, P⁺, outcome); x⁺ and P⁺ are empty unless the outcome is _UPDATED
+    none_x, none_P = np.empty(0), np.empty((0, 0))
+    PHt = _k_matmul(P, H.T)  # P⁻ Hᵀ
+    S = _k_matmul(H, PHt) + R  # S = H P⁻ Hᵀ + R
+    S_inv, ok = _k_inverse(S)
+    if not ok:
+        return np.inf, none_x, none_P, 2  # _SINGULAR
+    d2 = 0.0  # d² = yᵀ S⁻¹ y
+    for i in range(y.shape[0]):
+        acc = 0.0
+        for j in range(y.shape[0]):
+            acc += S_inv[i, j] * y[j]
+        d2 += y[i] * acc
+    if not np.isfinite(d2):
+        return d2, none_x, none_P, 2  # _SINGULAR
+    if not d2 <= chi2:
+        return d2, none_x, none_P, 1  # _OVER_GATE
+    K = _k_matmul(PHt, S_inv)  # K = P⁻ Hᵀ S⁻¹
+    x_upd = x + _k_matvec(K, y)  # x⁺ = x⁻ + K y
+    I_KH = np.eye(x.shape[0]) - _k_matmul(K, H)  # I − K H
+    # P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ   (the Joseph form), then ½(P⁺ + P⁺ᵀ)
+    P_upd = _k_symmetric(_k_matmul(_k_matmul(I_KH, P), I_KH.T) + _k_matmul(_k_matmul(K, R), K.T))
+    if not (_k_finite(x_upd) and _k_finite(P_upd)):
+        return d2, none_x, none_P, 3  # _OVERFLOW
+    return d2, x_upd, P_upd, 0  # _UPDATED
+
+
+@jit
+def _k_rotate(x: np.ndarray, P: np.ndarray, c: float, s: float) -> tuple[np.ndarray, np.ndarray]:
+    # T x and T P Tᵀ, T = [[rot, 0], [0, rot]], rot = [[c, s], [−s, c]] ⊕ 1
+    T = np.zeros((6, 6))
+    for b in (0, 3):
+        T[b, b], T[b, b + 1] = c, s
+        T[b + 1, b], T[b + 1, b + 1] = -s, c
+        T[b + 2, b + 2] = 1.0
+    return _k_matvec(T, x), _k_matmul(_k_matmul(T, P), T.T)
+
+
+@jit
+def _k_congruence3(g: np.ndarray, c: np.ndarray) -> np.ndarray:
+    # G C Gᵀ of two 3×3 matrices (the top-left 3×3 of c)
+    return _k_matmul(_k_matmul(g, c[:3, :3]), g.T)
+
+
+def _predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """x⁻ = F x, P⁻ = ½(P' + P'ᵀ) with P' = F P Fᵀ + Q (filterpy's ``predict``, then symmetrised), read-only;
+    None where it overflows."""
+    x_pred, P_pred, ok = _k_predict(x, P, F, Q)
+    return (_freeze(x_pred), _freeze(P_pred)) if ok else None
+
+
+def _update(
+    x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray, R: np.ndarray, chi2: float
+) -> tuple[float, int, tuple[np.ndarray, np.ndarray] | None]:
+    """The gated update (filterpy's ``update`` in the Joseph form, then P = ½(P + Pᵀ)): d² = yᵀS⁻¹y, the
+    outcome (``_UPDATED`` … ``_OVERFLOW``), and the read-only (x⁺, P⁺) when it was applied."""
+    d2, x_upd, P_upd, outcome = _k_update(x, P, H, y, R, chi2)
+    return d2, outcome, (_freeze(x_upd), _freeze(P_upd)) if outcome == _UPDATED else None
 
 
 def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput]:
@@ -805,9 +912,9 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     #    x⁻ = F x,  P⁻ = F P Fᵀ + Q.
     have_filter = hits > 0
     if have_filter and dt > 0.0:
-        x_pred, P_pred = _predict_over(x, P, dt, cfg)
-        if _finite(x_pred, P_pred):
-            x, P = _freeze(x_pred), _freeze(P_pred)
+        pred = _predict_over(x, P, dt, cfg)
+        if pred is not None:
+            x, P = pred
         else:  # only on overflow: never let a non-finite value into the state
             hits, confirmed, have_filter = 0, False, False
 
@@ -819,9 +926,8 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         z, R, polar_var = meas
         start_new = not have_filter
         if have_filter:
-            d2 = _gate_d2(x, P, z, R)
-            if math.isfinite(d2) and d2 <= cfg.gate_chi2:
-                upd = _apply(x, P, z, R)
+            d2, outcome, upd = _position_update(x, P, z, R, cfg.gate_chi2)
+            if outcome in (_UPDATED, _OVERFLOW):  # (passed the gate; an overflowing update is not applied)
                 if upd is not None:
                     x, P = upd
                     hits += 1
@@ -858,7 +964,7 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
         if upd is not None:
             d2, new = upd
             if new is not None:
-                x, P = _freeze(new[0]), _freeze(new[1])
+                x, P = new
                 blob_used = True
                 last_blob_ns = t_now
                 if cfg.measurement_sd_floor:  # a blob's errors persist too (head or tail half, its height)
@@ -906,33 +1012,20 @@ def step(state: TrackState, inputs: TrackInput) -> tuple[TrackState, TrackOutput
     return new_state, out
 
 
-def _predict_over(x: np.ndarray, P: np.ndarray, dt: float, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The prediction over dt > 0 s: x⁻ = F x, P⁻ = F P Fᵀ + Q (the model's F and Q), then P⁻ = ½(P⁻ + P⁻ᵀ)."""
+def _predict_over(
+    x: np.ndarray, P: np.ndarray, dt: float, cfg: TrackerConfig
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The prediction over dt > 0 s by the model's F and Q (:func:`_predict`), or None where it overflows."""
     F, Q = _transition(dt, cfg.velocity_tau_s), _process_noise(dt, cfg.accel_psd_m2ps3, cfg.velocity_tau_s)
-    x_pred, P_pred = _predict(x, P, F, Q)
-    return x_pred, 0.5 * (P_pred + P_pred.T)
+    return _predict(x, P, F, Q)
 
 
-def _gate_d2(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> float:
-    """The innovation's squared Mahalanobis distance: y = z − Hx, S = HPHᵀ + R, d² = yᵀS⁻¹y (H selects
-    the position); ∞ when S is singular."""
-    y = z - x[:3]
-    S = P[:3, :3] + R
-    try:
-        with np.errstate(over="ignore", invalid="ignore"):
-            return float(y @ np.linalg.solve(S, y))
-    except np.linalg.LinAlgError:
-        return math.inf
-
-
-def _apply(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """The update by (z, R), read-only, or None where it overflows: K = P⁻Hᵀ S⁻¹, x = x⁻ + K y,
-    P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's Joseph form), then P = ½(P + Pᵀ)."""
-    x_upd, P_upd = _update(x, P, z, R)
-    P_upd = 0.5 * (P_upd + P_upd.T)
-    if not _finite(x_upd, P_upd):
-        return None
-    return _freeze(x_upd), _freeze(P_upd)
+def _position_update(
+    x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, chi2: float
+) -> tuple[float, int, tuple[np.ndarray, np.ndarray] | None]:
+    """The gated update by a position measurement (z, R): H = [I₃ 0₃] selects the position, y = z − Hx,
+    d² = yᵀS⁻¹y with S = HPHᵀ + R (∞ when S is singular); :func:`_update`."""
+    return _update(x, P, _H, z - x[:3], R, chi2)
 
 
 def _grow_candidate(cand: Candidate | None, z: np.ndarray, R: np.ndarray, t_ns: int, cfg: TrackerConfig) -> Candidate:
@@ -940,11 +1033,8 @@ def _grow_candidate(cand: Candidate | None, z: np.ndarray, R: np.ndarray, t_ns: 
     measurement passes its gate within ``init_max_gap_s`` of its last one, else a new candidate from it."""
     dt = math.inf if cand is None else (t_ns - cand.t_ns) / _NS_PER_S
     if cand is not None and dt <= cfg.init_max_gap_s:
-        x, P = cand.x, cand.P
-        if dt > 0.0:  # over the time since its last measurement
-            x, P = _predict_over(x, P, dt, cfg)
-        d2 = _gate_d2(x, P, z, R)
-        upd = _apply(x, P, z, R) if math.isfinite(d2) and d2 <= cfg.gate_chi2 else None
+        pred = (cand.x, cand.P) if dt <= 0.0 else _predict_over(cand.x, cand.P, dt, cfg)  # to its last measurement
+        upd = None if pred is None else _position_update(*pred, z, R, cfg.gate_chi2)[2]
         if upd is not None:
             return Candidate(upd[0], upd[1], t_ns, cand.hits + 1)
     x0, P0 = _initial_filter(z, R, cfg)
@@ -984,22 +1074,10 @@ def _blob_update(
         ]
     )
     y = np.array([(psi - h_psi + 180.0) % 360.0 - 180.0, w - h_w, rho - h_rho])  # innovation, ψ wrapped
-    PHt = P @ H.T
-    S = H @ PHt + R  # S = H P⁻ Hᵀ + R
-    try:
-        Si = np.linalg.inv(S)
-    except np.linalg.LinAlgError:
-        return None
-    d2 = float(y @ Si @ y)
-    if not math.isfinite(d2):
-        return None
-    if d2 > cfg.blob_gate_chi2:
+    d2, outcome, upd = _update(x, P, H, y, R, cfg.blob_gate_chi2)  # S = H P⁻ Hᵀ + R; as the full update
+    if outcome == _OVER_GATE:
         return d2, None
-    x_new, P_new = _joseph(x, P, y, H, R, PHt, Si)  # as the full update
-    P_new = 0.5 * (P_new + P_new.T)
-    if not _finite(x_new, P_new):
-        return None
-    return d2, (x_new, P_new)
+    return (d2, upd) if upd is not None else None  # (S singular, d² or the result not finite: not applied)
 
 
 def _estimate(

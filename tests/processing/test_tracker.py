@@ -949,7 +949,7 @@ def test_blob_update_is_in_the_json_and_pure() -> None:
 
 
 # --------------------------------------------------------------------------------------------------------
-# The written-out Kalman equations are filterpy's, bit for bit
+# The compiled Kalman equations are filterpy's
 # --------------------------------------------------------------------------------------------------------
 
 
@@ -958,8 +958,16 @@ def _random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
     return a @ a.T + n * np.eye(n)
 
 
+def _close(a: np.ndarray, b: np.ndarray) -> bool:
+    # to rounding: the kernels sum in index order, numpy's BLAS in its own blocks
+    return bool(np.allclose(a, b, rtol=1e-12, atol=1e-12 * float(np.abs(b).max())))
+
+
 @pytest.mark.parametrize("seed", range(20))
-def test_predict_and_update_are_filterpys_bit_for_bit(seed: int) -> None:
+def test_predict_and_update_are_filterpys(seed: int) -> None:
+    """x⁻ = Fx, P⁻ = FPFᵀ + Q and the Joseph-form update with K = PHᵀS⁻¹ are filterpy's ``predict`` and
+    ``update`` to rounding (then symmetrised), for the position measurement (H = [I 0]) and for an
+    end-on blob's linearised one (a full 3×6 H, the innovation given)."""
     from filterpy.kalman import predict as fp_predict
     from filterpy.kalman import update as fp_update
 
@@ -969,13 +977,52 @@ def test_predict_and_update_are_filterpys_bit_for_bit(seed: int) -> None:
     x, P = rng.normal(size=6), _random_spd(rng, 6)
     dt = float(rng.uniform(0.01, 0.5))
     F, Q = tr._transition(dt, 2.0), tr._process_noise(dt, 0.5, 2.0)
-    x_ours, P_ours = tr._predict(x, P, F, Q)
+    pred = tr._predict(x, P, F, Q)
+    assert pred is not None
+    x_ours, P_ours = pred
     x_fp, P_fp = fp_predict(x, P, F, Q)
-    assert np.array_equal(x_ours, x_fp) and np.array_equal(P_ours, P_fp)
+    assert _close(x_ours, x_fp) and _close(P_ours, 0.5 * (P_fp + P_fp.T))
+    assert np.array_equal(P_ours, P_ours.T) and not P_ours.flags.writeable
     z, R = rng.normal(size=3), _random_spd(rng, 3)
-    x_ours, P_ours = tr._update(x_ours, P_ours, z, R)
-    x_fp, P_fp = fp_update(x_fp, P_fp, z, R, H=tr._H)
-    assert np.array_equal(x_ours, x_fp) and np.array_equal(P_ours, P_fp)
+    d2, outcome, upd = tr._position_update(x_ours, P_ours, z, R, math.inf)
+    assert outcome == tr._UPDATED and upd is not None
+    y, S = z - x_ours[:3], P_ours[:3, :3] + R
+    assert d2 == pytest.approx(float(y @ np.linalg.solve(S, y)), rel=1e-12)
+    x_fp, P_fp = fp_update(x_ours.copy(), P_ours.copy(), z, R, H=tr._H)
+    assert _close(upd[0], x_fp) and _close(upd[1], 0.5 * (P_fp + P_fp.T))
+    H = rng.normal(size=(3, 6))
+    innovation = rng.normal(size=3)
+    d2, outcome, upd = tr._update(x_ours, P_ours, H, innovation, R, math.inf)
+    assert outcome == tr._UPDATED and upd is not None
+    x_fp, P_fp = fp_update(x_ours.copy(), P_ours.copy(), innovation + H @ x_ours, R, H=H)
+    assert _close(upd[0], x_fp) and _close(upd[1], 0.5 * (P_fp + P_fp.T))
+
+
+def test_the_update_gates_and_refuses_a_singular_innovation_covariance() -> None:
+    from processing import tracker as tr
+
+    x, P, R = np.zeros(6), np.eye(6), np.eye(3)
+    z = np.array([3.0, 0.0, 0.0])  # y = (3, 0, 0), S = 2I: d² = 4.5
+    d2, outcome, upd = tr._position_update(x, P, z, R, 4.0)
+    assert (d2, outcome, upd) == (4.5, tr._OVER_GATE, None)
+    d2, outcome, upd = tr._position_update(x, P, z, R, 4.5)
+    assert d2 == 4.5 and outcome == tr._UPDATED and upd is not None
+    d2, outcome, upd = tr._position_update(x, np.zeros((6, 6)), z, np.zeros((3, 3)), 10.0)  # S = 0
+    assert (d2, outcome, upd) == (math.inf, tr._SINGULAR, None)
+    rank2 = np.diag([1.0, 1.0, 0.0])  # S = diag(1, 1, 0): singular however it is pivoted
+    assert tr._position_update(x, np.zeros((6, 6)), z, rank2, 10.0)[1] == tr._SINGULAR
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_the_inverse_is_numpys(seed: int) -> None:
+    from processing import tracker as tr
+
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(3, 3)) * 10.0 ** float(rng.uniform(-6, 6))
+    inv, ok = tr._k_inverse(a)
+    assert ok and np.allclose(inv, np.linalg.inv(a), rtol=1e-9, atol=0)
+    inv, ok = tr._k_inverse(np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]]))  # row 2 = 2 · row 1
+    assert not ok
 
 
 @pytest.mark.parametrize("dt", [0.05, 0.1, 0.37])
