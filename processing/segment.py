@@ -63,6 +63,7 @@ __all__ = [
     "body_plateau",
     "Segmentation",
     "shear_image",
+    "shift_columns",
     "shear_angles",
     "segment",
 ]
@@ -813,6 +814,31 @@ def shear_image(image: np.ndarray, shear: float, x_ref: float) -> np.ndarray:
     )
 
 
+def shift_columns(mask: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """``out[y, x] = mask[y + shift[x], x]`` (0 where that row leaves the frame): an H×W uint8 0/1 mask's
+    columns shifted by whole rows — :func:`shear_image` where the shear table says the warp is exactly these
+    shifts (``ShearTable.warp_exact``), the same bytes, made by moving only the set pixels inside their
+    bounding box (a few per cent of a frame's mask: a quarter of ``warpAffine``'s time)."""
+    bx, by, bw, bh = cv2.boundingRect(mask)
+    return _k_shift_columns(mask, shift, bx, by, bx + bw, by + bh)
+
+
+@jit
+def _k_shift_columns(mask: np.ndarray, shift: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+    # each set pixel (y, x) of the box [x0, x1) × [y0, y1) moves to row y − shift[x] of its column (for
+    # each column a one-to-one map of rows: the same as gathering out[y, x] = mask[y + shift[x], x])
+    h, w = mask.shape
+    out = np.zeros((h, w), np.uint8)
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            v = mask[y, x]
+            if v:
+                yy = y - shift[x]
+                if 0 <= yy < h:
+                    out[yy, x] = v
+    return out
+
+
 @dataclass(frozen=True)
 class Segmentation:
     """Stage 4's result: rows and columns, and the (sheared) mask they refer to."""
@@ -873,7 +899,7 @@ def segment(
                 continue
             body = (h_body, run)
             if i not in sheared:
-                sheared[i] = shear_image(mask, t, x_ref)
+                sheared[i] = shift_columns(mask, table.shift[i])
         m = sheared[i]
         cols = segment_columns(m, rows, prior, cfg, weight, table.shift[i] if t != 0.0 else None, body)
         if isinstance(cols, Rejection):

@@ -134,6 +134,31 @@ def test_a_tilted_body_line_is_found_by_a_sheared_projection(tilt: float) -> Non
         assert plain.cols.plateau[1] - plain.cols.plateau[0] < res.cols.plateau[1] - res.cols.plateau[0]
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_shifting_columns_is_the_warp_wherever_the_table_says_it_is_exact(seed: int) -> None:
+    """segment() makes a sheared mask by moving the set pixels of each column (shift_columns) where the shear
+    table says warpAffine is exactly those shifts: the same bytes as shear_image, for patches anywhere in
+    the frame (the edges, where rows leave it, included) and for the whole frame full."""
+    table = PRIOR.shear_table
+    assert table is not None
+    exact = [i for i, t in enumerate(table.shears) if t != 0.0 and table.warp_exact[i]]
+    assert exact  # (the nominal camera's table: every direction)
+    rng = np.random.default_rng(seed)
+    x_ref = 0.5 * (W - 1)
+    full = np.ones((H, W), np.uint8)
+    for i in exact:
+        assert np.array_equal(segment.shift_columns(full, table.shift[i]), segment.shear_image(full, table.shears[i], x_ref))
+    for _ in range(60):
+        h, w = (int(v) for v in rng.integers(1, 80, 2))
+        m = np.zeros((H, W), np.uint8)
+        y, x = int(rng.integers(0, H - h + 1)), int(rng.integers(0, W - w + 1))
+        m[y : y + h, x : x + w] = rng.random((h, w)) < rng.uniform(0.05, 0.8)
+        i = int(rng.choice(exact))
+        assert np.array_equal(segment.shift_columns(m, table.shift[i]), segment.shear_image(m, table.shears[i], x_ref))
+    empty = np.zeros((H, W), np.uint8)
+    assert not segment.shift_columns(empty, table.shift[exact[0]]).any()
+
+
 def test_slope_test_rejects_a_tail_that_is_not_a_plateau() -> None:
     """A bow-tie (row widths growing away from the body line) is no flat tail plateau: rejected by the slope
     test at a strict m_min; the default m_min is lenient (the mask of a real tail is ragged)."""
