@@ -328,7 +328,7 @@ def polar_to_cartesian(
             (0.0, 0.0, 1.0),
         )
     )
-    cart = _k_congruence3(jac, np.asarray(cov, dtype=float).reshape(3, 3))
+    cart = _k_congruence3(jac, np.asarray(cov, dtype=float))
     return mean, _k_symmetric(cart)
 
 
@@ -710,7 +710,8 @@ def _initial_filter(z: np.ndarray, R: np.ndarray, cfg: TrackerConfig) -> tuple[n
 # form); tests check the kernels against filterpy's functions to rounding.
 
 _UPDATED, _OVER_GATE, _SINGULAR, _OVERFLOW = 0, 1, 2, 3
-""":func:`_k_update`'s outcomes: applied; d² over the gate; S singular or d² not finite; the result not finite."""
+""":func:`_k_update`'s outcomes: applied; d² over the gate; S singular or d² not finite; the result not finite.
+(Module constants: the kernels take them as compile-time values.)"""
 
 
 @jit
@@ -810,7 +811,7 @@ def _k_update(
     S = _k_matmul(H, PHt) + R  # S = H P⁻ Hᵀ + R
     S_inv, ok = _k_inverse(S)
     if not ok:
-        return np.inf, none_x, none_P, 2  # _SINGULAR
+        return np.inf, none_x, none_P, _SINGULAR
     d2 = 0.0  # d² = yᵀ S⁻¹ y
     for i in range(y.shape[0]):
         acc = 0.0
@@ -818,17 +819,17 @@ def _k_update(
             acc += S_inv[i, j] * y[j]
         d2 += y[i] * acc
     if not np.isfinite(d2):
-        return d2, none_x, none_P, 2  # _SINGULAR
+        return d2, none_x, none_P, _SINGULAR
     if not d2 <= chi2:
-        return d2, none_x, none_P, 1  # _OVER_GATE
+        return d2, none_x, none_P, _OVER_GATE
     K = _k_matmul(PHt, S_inv)  # K = P⁻ Hᵀ S⁻¹
     x_upd = x + _k_matvec(K, y)  # x⁺ = x⁻ + K y
     I_KH = np.eye(x.shape[0]) - _k_matmul(K, H)  # I − K H
     # P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ   (the Joseph form), then ½(P⁺ + P⁺ᵀ)
     P_upd = _k_symmetric(_k_matmul(_k_matmul(I_KH, P), I_KH.T) + _k_matmul(_k_matmul(K, R), K.T))
     if not (_k_finite(x_upd) and _k_finite(P_upd)):
-        return d2, none_x, none_P, 3  # _OVERFLOW
-    return d2, x_upd, P_upd, 0  # _UPDATED
+        return d2, none_x, none_P, _OVERFLOW
+    return d2, x_upd, P_upd, _UPDATED
 
 
 @jit
