@@ -1011,6 +1011,12 @@ def test_the_update_gates_and_refuses_a_singular_innovation_covariance() -> None
     assert (d2, outcome, upd) == (math.inf, tr._SINGULAR, None)
     rank2 = np.diag([1.0, 1.0, 0.0])  # S = diag(1, 1, 0): singular however it is pivoted
     assert tr._position_update(x, np.zeros((6, 6)), z, rank2, 10.0)[1] == tr._SINGULAR
+    # a covariance near the largest float: the update passes the gate (d² = 0) but ½(P + Pᵀ) overflows,
+    # and so does the prediction's: neither is applied
+    huge = np.eye(6) * 1.7e308
+    d2, outcome, upd = tr._position_update(x, huge, np.zeros(3), R, 10.0)
+    assert (d2, outcome, upd) == (0.0, tr._OVERFLOW, None)
+    assert tr._predict(x, huge, tr._transition(0.05, 2.0), tr._process_noise(0.05, 0.5, 2.0)) is None
 
 
 @pytest.mark.parametrize("seed", range(10))
