@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from processing.config import ScalingConfig
+from processing.jit import add_reduce, jit
 
 __all__ = [
     "to_grey_u8",
@@ -54,15 +55,35 @@ def grey_histogram(grey: np.ndarray) -> np.ndarray:
 
 def stretch_bounds(hist: np.ndarray, cfg: ScalingConfig) -> tuple[int, int]:
     """The 8-bit levels ``(lo, hi)``, ``lo < hi``, at the stretch percentiles of a (256,) histogram."""
-    cum = hist.cumsum()
-    n = float(cum[-1])
-    if n <= 0:
+    lo, hi = _k_stretch_bounds(np.ascontiguousarray(hist, dtype=np.float64), cfg.stretch_low_pct, cfg.stretch_high_pct)
+    return int(lo), int(hi)
+
+
+@jit
+def _k_stretch_bounds(hist: np.ndarray, low_pct: float, high_pct: float) -> tuple[int, int]:
+    # cum = the cumulative histogram (numpy's cumsum: sequential); lo = searchsorted(cum, n·low/100,
+    # "right"), hi = searchsorted(cum, n·high/100, "left")
+    m = hist.shape[0]
+    cum = np.empty(m)
+    acc = 0.0
+    for i in range(m):
+        acc += hist[i]
+        cum[i] = acc
+    n = cum[m - 1] if m else 0.0
+    if not n > 0.0:
         return 0, 255
-    lo = int(cum.searchsorted(n * cfg.stretch_low_pct / 100.0, side="right"))
-    hi = int(cum.searchsorted(n * cfg.stretch_high_pct / 100.0, side="left"))
+    t_lo, t_hi = n * low_pct / 100.0, n * high_pct / 100.0
+    lo = hi = m
+    for i in range(m):
+        if cum[i] > t_lo:
+            lo = i
+            break
+    for i in range(m):
+        if cum[i] >= t_hi:
+            hi = i
+            break
     lo = min(lo, 254)
-    hi = min(max(hi, lo + 1), 255)
-    return lo, hi
+    return lo, min(max(hi, lo + 1), 255)
 
 
 def stretch_table(lo: int, hi: int) -> np.ndarray:
@@ -113,15 +134,68 @@ def equalize_table(hist: np.ndarray, clip_limit: float) -> np.ndarray:
 
 
 def scaling_lut(hist: np.ndarray, cfg: ScalingConfig, bounds: tuple[int, int] | None = None) -> np.ndarray:
-    """Steps 1–3 fused: float32 (256,) table from original 8-bit level to the scaled intensity in [0, 1].
+    """Steps 1–3 fused: float32 (256,) table from original 8-bit level to the scaled intensity in [0, 1]:
+    :func:`stretch_table`, the histogram of the stretched image, :func:`equalize_table` of it, in one
+    compiled pass (the same operations in the same order: the same floats; tests compare them).
 
     ``bounds``: ``stretch_bounds(hist, cfg)`` when the caller has it already."""
     lo, hi = stretch_bounds(hist, cfg) if bounds is None else bounds
-    q = stretch_table(lo, hi)
-    if not cfg.equalize:
-        return (q * (1.0 / 255.0)).astype(np.float32)
-    h_s = np.bincount(q, weights=hist, minlength=256)  # histogram of the stretched image
-    return equalize_table(h_s, cfg.clip_limit)[q].astype(np.float32)
+    if not 0 <= lo < hi <= 255:
+        raise ValueError(f"stretch bounds must satisfy 0 <= lo < hi <= 255, got ({lo}, {hi})")
+    h = np.ascontiguousarray(hist, dtype=np.float64)
+    return _k_scaling_lut(h, lo, hi, cfg.equalize, cfg.clip_limit)
+
+
+@jit
+def _k_scaling_lut(hist: np.ndarray, lo: int, hi: int, equalize: bool, clip_limit: float) -> np.ndarray:
+    # q = stretch_table(lo, hi): round((G − lo)·255/(hi − lo)) on lo … hi, 0 below, 255 above
+    q = np.empty(256, np.int64)
+    k = 255.0 / float(hi - lo)
+    for g in range(256):
+        q[g] = 0 if g < lo else 255 if g > hi else int(np.rint(float(g - lo) * k))
+    out = np.empty(256, np.float32)
+    if not equalize:
+        for g in range(256):
+            out[g] = q[g] * (1.0 / 255.0)
+        return out
+    h = np.zeros(256)  # np.bincount(q, weights=hist): the stretched image's histogram
+    for g in range(256):
+        h[q[g]] += hist[g]
+    # equalize_table(h, clip_limit)
+    cdf = np.empty(256)
+    n = add_reduce(h, 0, 256)  # h.sum()
+    if not n > 0.0:
+        for g in range(256):
+            cdf[g] = g / 255.0
+    else:
+        first = 0
+        while h[first] == 0.0:
+            first += 1
+        if clip_limit > 0:
+            lim = clip_limit * n / 256.0
+            for g in range(256):
+                h[g] = min(h[g], lim)  # the clipped bins
+            spread = (n - add_reduce(h, 0, 256)) / 256.0
+            for g in range(256):
+                h[g] += spread  # and the excess spread evenly
+        acc = 0.0
+        for g in range(256):
+            acc += h[g]
+            cdf[g] = acc
+        c0 = cdf[first]
+        span = cdf[255] - c0
+        if not span > 0.0:  # a single occupied level: nothing to equalise
+            for g in range(256):
+                cdf[g] = 0.5 if g >= first else 0.0
+        else:
+            # (cdf − c0)·(1/span), 0 below ``first``, at most 1 (the CDF is nondecreasing, and so is each
+            # step of this arithmetic: np.minimum where only the last entry exceeds 1 is the same)
+            inv = 1.0 / span
+            for g in range(256):
+                cdf[g] = 0.0 if g < first else min((cdf[g] - c0) * inv, 1.0)
+    for g in range(256):
+        out[g] = cdf[q[g]]
+    return out
 
 
 def apply_lut(grey: np.ndarray, lut: np.ndarray) -> np.ndarray:

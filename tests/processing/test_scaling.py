@@ -34,6 +34,48 @@ def test_fused_lut_equals_the_papers_steps(seed: int, lo: int, span: int, clip: 
     np.testing.assert_array_equal(fused, reference)
 
 
+def _numpy_bounds(hist: np.ndarray, cfg: ScalingConfig) -> tuple[int, int]:
+    # the percentile levels by numpy: the cumulative histogram, searched right and left
+    cum = hist.cumsum()
+    n = float(cum[-1])
+    if n <= 0:
+        return 0, 255
+    lo = min(int(cum.searchsorted(n * cfg.stretch_low_pct / 100.0, side="right")), 254)
+    hi = int(cum.searchsorted(n * cfg.stretch_high_pct / 100.0, side="left"))
+    return lo, min(max(hi, lo + 1), 255)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    counts=st.lists(st.integers(0, 10**6), min_size=256, max_size=256),
+    keep=st.integers(0, 256),
+    low=st.floats(0.0, 49.0),
+    high=st.floats(50.0, 100.0),
+    clip=st.sampled_from([0.0, 1.1, 2.0, 40.0]),
+    eq=st.booleans(),
+)
+def test_compiled_lut_and_bounds_are_numpys_bit_for_bit(
+    counts: list[int], keep: int, low: float, high: float, clip: float, eq: bool
+) -> None:
+    """The compiled stretch bounds and fused table are numpy's cumsum/searchsorted and the step tables
+    (stretch_table, the stretched histogram by bincount, equalize_table), bit for bit, on any histogram:
+    sparse ones (``keep`` levels occupied), a single level, none at all."""
+    hist = np.array(counts, dtype=np.float64)
+    hist[keep:] = 0.0
+    cfg = ScalingConfig(stretch_low_pct=low, stretch_high_pct=high, clip_limit=clip, equalize=eq)
+    lo, hi = scaling.stretch_bounds(hist, cfg)
+    assert (lo, hi) == _numpy_bounds(hist, cfg)
+    q = scaling.stretch_table(lo, hi)
+    if eq:
+        expect = scaling.equalize_table(np.bincount(q, weights=hist, minlength=256), clip)[q].astype(np.float32)
+    else:
+        expect = (q * (1.0 / 255.0)).astype(np.float32)
+    lut = scaling.scaling_lut(hist, cfg, (lo, hi))
+    assert lut.dtype == np.float32 and lut.tobytes() == expect.tobytes()
+    with pytest.raises(ValueError, match="stretch bounds"):
+        scaling.scaling_lut(hist, cfg, (hi, hi))
+
+
 def test_output_range_and_monotonic_table() -> None:
     g = _image(1, 60, 110)
     cfg = ScalingConfig()
