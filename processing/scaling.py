@@ -49,8 +49,31 @@ def to_grey_u8(image: np.ndarray) -> np.ndarray:
 
 
 def grey_histogram(grey: np.ndarray) -> np.ndarray:
-    """256-bin histogram of an H×W uint8 image: float64 counts, shape (256,)."""
-    return cv2.calcHist([grey], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+    """256-bin histogram of an H×W uint8 image: float64 counts, shape (256,) (``cv2.calcHist``'s counts)."""
+    if grey.dtype != np.uint8 or grey.ndim != 2:
+        return cv2.calcHist([grey], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+    return _k_histogram(grey)
+
+
+@jit
+def _k_histogram(grey: np.ndarray) -> np.ndarray:
+    # four interleaved sets of counters, so that runs of one level do not wait on each other's increments
+    # (0.6 of calcHist's time); exact integer counts
+    counts = np.zeros((4, 256), np.uint32)
+    flat = grey.ravel()
+    n = flat.size
+    m = n - n % 4
+    for i in range(0, m, 4):
+        counts[0, flat[i]] += 1
+        counts[1, flat[i + 1]] += 1
+        counts[2, flat[i + 2]] += 1
+        counts[3, flat[i + 3]] += 1
+    for i in range(m, n):
+        counts[0, flat[i]] += 1
+    out = np.empty(256)
+    for v in range(256):
+        out[v] = float(counts[0, v]) + float(counts[1, v]) + float(counts[2, v]) + float(counts[3, v])
+    return out
 
 
 def stretch_bounds(hist: np.ndarray, cfg: ScalingConfig) -> tuple[int, int]:

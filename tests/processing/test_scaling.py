@@ -34,6 +34,19 @@ def test_fused_lut_equals_the_papers_steps(seed: int, lo: int, span: int, clip: 
     np.testing.assert_array_equal(fused, reference)
 
 
+@pytest.mark.parametrize("shape", [(240, 320), (1, 1), (7, 13), (480, 640)])
+def test_the_histogram_is_opencvs(shape: tuple[int, int]) -> None:
+    rng = np.random.default_rng(shape[0])
+    for g in (
+        rng.integers(0, 256, shape, dtype=np.uint8),
+        np.full(shape, 200, np.uint8),  # one level: every count in one bin
+        rng.integers(0, 256, (shape[0], 2 * shape[1]), dtype=np.uint8)[:, ::2],  # a strided view
+    ):
+        expect = cv2.calcHist([np.ascontiguousarray(g)], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+        h = scaling.grey_histogram(g)
+        assert h.dtype == np.float64 and np.array_equal(h, expect) and h.sum() == g.size
+
+
 def _numpy_bounds(hist: np.ndarray, cfg: ScalingConfig) -> tuple[int, int]:
     # the percentile levels by numpy: the cumulative histogram, searched right and left
     cum = hist.cumsum()
