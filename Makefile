@@ -33,6 +33,7 @@ bench: install
 	$(PY) bench/estimator_accuracy.py
 	$(PY) bench/closed_loop.py
 	$(PY) bench/replay.py
+	$(PY) bench/replay_breakdown.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache

@@ -1,7 +1,8 @@
 """Compiled kernels: the one place the project meets numba.
 
 Stages 4–5 made hundreds of numpy calls per frame on arrays of a few dozen to a few thousand elements,
-and the tracker dozens on 6×6 matrices, where each call's fixed cost (1–20 µs) was most of the work. Their inner loops are compiled with numba
+stage 1 a dozen on 256-entry tables, and the tracker dozens on 6×6 matrices, where each call's fixed
+cost (1–20 µs) was most of the work. Their inner loops are compiled with numba
 instead, through :func:`jit`: compiled on first use (not on import), cached on disk
 beside the module (so a process pays the compilation once per machine and then only loads it), IEEE
 arithmetic as written (no fast-math: no reassociation, no contraction into fused multiply-adds), and
