@@ -121,7 +121,7 @@ def main() -> None:
                 _line(name, depth, acc[name], n, timed)
                 kids = [acc[k] for k, _, _, dk in _children(i)]
                 if kids and depth < 2:
-                    _line("its own work beyond the parts above", depth + 1, acc[name] - sum(kids), n, timed)
+                    _line("its own work beyond the parts below", depth + 1, acc[name] - sum(kids), n, timed)
             _line("reading, ordering, the loop (no timer)", 0, timed - covered, n, timed)
             print()
 
