@@ -119,8 +119,8 @@ def main() -> None:
             covered = sum(acc[name] for name, _, _, depth in PARTS if depth == 0)
             for i, (name, _, _, depth) in enumerate(PARTS):
                 _line(name, depth, acc[name], n, timed)
-                kids = [acc[k] for k, _, _, dk in _children(i)]
-                if kids and depth < 2:
+                kids = [acc[k] for k, _, _, _ in _children(i)]
+                if kids:
                     _line("its own work beyond the parts below", depth + 1, acc[name] - sum(kids), n, timed)
             _line("reading, ordering, the loop (no timer)", 0, timed - covered, n, timed)
             print()

@@ -239,14 +239,13 @@ class LineStrip:
         """The derivative across the line, pooled per group of consecutive columns and binned by the
         sub-pixel offset from ``fit``: ``(y, dI/dy, filled)`` with bin centres y (nb,) in [−reach, reach]
         px, dI/dy (n_groups, nb) in grey levels per px and ``filled`` (n_groups, nb) bool, the bins that
-        received samples; ``ranges[g] = (first, last + 1)`` are the groups' columns, in increasing order.
-        None if a group fills fewer than 3 bins.
+        received samples; ``ranges[g] = (first, last + 1)`` are the groups' columns. None if a group fills
+        fewer than 3 bins.
 
         Each column's central differences at offsets y = r − v_line(u) are averaged per ``bin_px`` bin;
         empty bins are filled by linear interpolation. Differencing removes each column's brightness;
         pooling many sub-pixel phases samples the blurred edge profile finely. Only the groups' columns
-        are read, and samples outside [−reach, reach] go to an overflow bin at each end of their group's
-        bins, which is dropped."""
+        are read, and samples outside [−reach, reach] are left out."""
         starts = np.array([a for a, _ in ranges], dtype=np.int64)
         ends = np.array([e for _, e in ranges], dtype=np.int64)
         yc, d, filled, ok = _k_pooled(
@@ -286,17 +285,10 @@ def dip_centre(y: np.ndarray, d: np.ndarray, inner: float) -> np.ndarray | None:
     return out if ok else None
 
 
-def _dark_run_centre(prof: np.ndarray | list[float]) -> float:
+def _dark_run_centre(prof: np.ndarray) -> float:
     """Centre of the darkest run of a 1-D profile: from its minimum, out to where it rises half-way to
     the brighter of its two sides' maxima (linear interpolation); robust for wide, flat-bottomed runs."""
     return _k_dark_run_centre(np.asarray(prof, dtype=np.float64).ravel())
-
-
-def _walk_end(c: np.ndarray, level: float, start: int, step: int, persist: int) -> float:
-    """From index ``start`` walking by ``step`` (±1), the fractional index where ``c`` drops below
-    ``level`` and stays below for ``persist`` samples (linear interpolation at the drop); gaps shorter
-    than that (a speck of marine snow on the line) are walked over. The last index if it never drops."""
-    return _k_walk_end(np.ascontiguousarray(c, dtype=np.float64), float(level), int(start), int(step), int(persist))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -554,7 +546,7 @@ def _k_vertex(x0: float, x1: float, x2: float, y0: float, y1: float, y2: float) 
 
 @jit
 def _k_log_vertex(yy: np.ndarray, lobe: np.ndarray, i: int) -> float:
-    # the parabola through log|lobe| at i − 1, i, i + 1 (floored at 1e-6 of the largest, as in edge_separation)
+    # the parabola through log|lobe| at i − 1, i, i + 1 (each floored at 1e-6 of the largest)
     lo = 1e-6 * max(max(lobe[0], max(lobe[1], lobe[2])), 1e-12)
     return _k_vertex(
         yy[i - 1], yy[i], yy[i + 1],
@@ -659,6 +651,9 @@ def _k_dark_run_centre(p: np.ndarray) -> float:
 
 @jit
 def _k_walk_end(c: np.ndarray, level: float, start: int, step: int, persist: int) -> float:
+    # from index ``start`` walking by ``step`` (±1), the fractional index where ``c`` drops below ``level``
+    # and stays below for ``persist`` samples (linear interpolation at the drop); gaps shorter than that (a
+    # speck of marine snow on the line) are walked over. The last index if it never drops
     n = c.size - start if step > 0 else start + 1
     if n <= 1:
         return float(start)
@@ -703,7 +698,7 @@ def _k_band_ends(
 ) -> tuple[int, float, float]:  # fmt: skip
     # the body line's ends: its darkness ½(I(v − r) + I(v + r)) − I(v) in each column (0 where v ± r leaves
     # the strip), smoothed by a k_s box (np.convolve "same"), walked out from the plateau's centre to where
-    # it falls below half its median there (_walk_end). (status, u_left, u_right); status: see
+    # it falls below half its median there (_k_walk_end). (status, u_left, u_right); status: see
     # _BAND_ENDS_REJECTIONS
     n = uu.size
     vq = np.empty((3, n))  # rows v − r, v + r, v of each column, as offsets from its first row
@@ -894,7 +889,7 @@ def extract_features(
         if c_hi - c_lo < 2 or r_hi < r_lo:
             return Rejection("features", "tail region too small")
         colsum = cv2.reduce(grey[r_lo : r_hi + 1, c_lo : c_hi + 1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
-        pts.append((c_lo + _dark_run_centre(colsum.ravel()), 0.5 * (r_lo + r_hi)))
+        pts.append((c_lo + _dark_run_centre(colsum), 0.5 * (r_lo + r_hi)))
     (u_up, v_up), (u_dn, v_dn) = pts
     band_slope = (u_dn - u_up) / (v_dn - v_up) if v_dn > v_up else 0.0
     # the band is vertical in the fish's plane, and so in the image of a camera without roll: a tilt is

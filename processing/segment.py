@@ -87,8 +87,7 @@ class SegmentPrior:
     """Nominal tail height over body line length."""
     flank_index: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     """Precomputed flank weights of :func:`spike_prominence` for the level's row count (read-only):
-    (1/n_left, 1/n_right), (H, n) each for the n projection directions (:func:`_flank_weights`, its column
-    repeated, so that the products are taken on contiguous (H, n) blocks)."""
+    (1/n_left, 1/n_right), (H,) each (:func:`_flank_weights`)."""
     shear_table: ShearTable | None = field(default=None, repr=False, compare=False)
     """Precomputed column shifts of the projection directions (:func:`shear_angles` of the configuration)
     for the level's image size."""
@@ -98,8 +97,8 @@ class SegmentPrior:
 
 @dataclass(frozen=True, slots=True)
 class ShearTable:
-    """The row shift ``round((x − x_ref)·tan φ)`` of every column x for each projection direction φ, and
-    each pixel's histogram bin, for an H×W image; read-only arrays."""
+    """The row shift ``round((x − x_ref)·tan φ)`` of every column x for each projection direction φ, for
+    an H×W image; read-only arrays."""
 
     shears: tuple[float, ...]
     """tan φ of the directions (:func:`shear_angles`)."""
@@ -108,9 +107,6 @@ class ShearTable:
     """Largest |shift|: the sheared row bins are padded by this many rows at each end."""
     shift: np.ndarray
     """int64 (len(shears), W): the shift of each column."""
-    pixel_bin: np.ndarray
-    """int32 (H·W, len(shears)): for the pixel at flat index y·W + x, its padded bin
-    ``(pad + y − shift[i, x])·len(shears) + i`` along each direction i."""
     flat_base: np.ndarray
     """int64 (len(shears), W): ``shift[i, x]·W + x``, the flat index in the unsheared frame of row 0 of
     column x in the sheared frame of direction i (row y adds y·W)."""
@@ -124,20 +120,15 @@ def shear_table(shears: tuple[float, ...], height: int, width: int, x_ref: float
     """The :class:`ShearTable` of ``shears`` for an H×W image (x_ref: the middle column by default)."""
     if x_ref is None:
         x_ref = 0.5 * (width - 1)
-    n = len(shears)
     xs = np.arange(width).astype(np.float64) - x_ref
     shift = np.rint(np.outer(np.asarray(shears, dtype=np.float64), xs)).astype(np.int64)
     pad = int(np.abs(shift).max()) if shift.size else 0
-    rows = (pad + np.arange(height, dtype=np.int64))[:, None, None] - shift.T[None, :, :]  # (H, W, n)
-    pixel_bin = (rows * n + np.arange(n, dtype=np.int64)).reshape(height * width, n).astype(np.int32)
     shift.setflags(write=False)
-    pixel_bin.setflags(write=False)
     flat_base = shift * width + np.arange(width, dtype=np.int64)
     flat_base.setflags(write=False)
     exact = tuple(_warp_is_shift(float(t), shift[i], height, width, x_ref) for i, t in enumerate(shears))
     return ShearTable(
-        shears=tuple(shears), height=height, pad=pad, shift=shift, pixel_bin=pixel_bin, flat_base=flat_base,
-        warp_exact=exact,
+        shears=tuple(shears), height=height, pad=pad, shift=shift, flat_base=flat_base, warp_exact=exact,
     )
 
 
@@ -165,8 +156,7 @@ def segment_prior(config: EstimatorConfig, camera: CameraModel, level: int) -> S
     rc = max(1, math.ceil(1.6 * px * fish.body_width_m / fish.range_min_m / 2.0)) + 1  # = _core_half
     n = camera.height >> level
     shears = shear_angles(config.segment)
-    inv_l, inv_r = _flank_weights(n, rc)
-    idx = (np.repeat(inv_l, len(shears), axis=1), np.repeat(inv_r, len(shears), axis=1))
+    idx = _flank_weights(n, rc)
     for a in idx:
         a.setflags(write=False)
     return SegmentPrior(
@@ -267,8 +257,8 @@ def horizontal_histogram(mask: np.ndarray, rows: tuple[int, int]) -> np.ndarray:
 def sheared_histograms(mask: np.ndarray, shears: tuple[float, ...], x_ref: float) -> np.ndarray:
     """H_v along each direction ``y − round((x − x_ref)·shear) = const``: float64 (len(shears), H).
 
-    Counts the mask's set pixels into sheared row bins with one ``bincount`` (:func:`_sheared_counts`);
-    shear 0 gives the plain row sums.
+    Counts the mask's set pixels into sheared row bins (:func:`_sheared_counts`); shear 0 gives the plain
+    row sums.
     """
     h, w = mask.shape
     return _sheared_counts(mask, shear_table(tuple(shears), h, w, x_ref)).T.astype(np.float64)
@@ -280,19 +270,22 @@ def _sheared_counts(mask: np.ndarray, table: ShearTable) -> np.ndarray:
     leave the frame) are dropped."""
     h, pad = table.height, table.pad
     n = len(table.shears)
-    counts = _k_bin_pixels(np.ascontiguousarray(mask).reshape(-1), table.pixel_bin, (h + 2 * pad) * n)
+    counts = _k_bin_pixels(mask, table.shift, pad)
     return counts.reshape(h + 2 * pad, n)[pad : pad + h]
 
 
 @jit
-def _k_bin_pixels(flat_mask: np.ndarray, pixel_bin: np.ndarray, size: int) -> np.ndarray:
-    # np.bincount of pixel_bin's rows of the set pixels (integer counts: exact in any order)
-    counts = np.zeros(size, np.int64)
-    n = pixel_bin.shape[1]
-    for p in range(flat_mask.size):
-        if flat_mask[p]:
-            for j in range(n):
-                counts[pixel_bin[p, j]] += 1
+def _k_bin_pixels(mask: np.ndarray, shift: np.ndarray, pad: int) -> np.ndarray:
+    # each set pixel (y, x) counted in its padded bin (pad + y − shift[j, x])·n + j along each direction j
+    # (integer counts: exact in any order)
+    h, w = mask.shape
+    n = shift.shape[0]
+    counts = np.zeros((h + 2 * pad) * n, np.int64)
+    for y in range(h):
+        for x in range(w):
+            if mask[y, x]:
+                for j in range(n):
+                    counts[(pad + y - shift[j, x]) * n + j] += 1
     return counts
 
 
@@ -302,11 +295,11 @@ def _core_half(prior: SegmentPrior) -> int:
 
 def _flank_weights(n: int, rc: int, wf: int = 6) -> tuple[np.ndarray, np.ndarray]:
     """1/(rows in the left flank), 1/(rows in the right flank) of each of n rows (flanks: rows rc+1 …
-    rc+wf away, clipped to the histogram): float64 (n, 1) each."""
+    rc+wf away, clipped to the histogram): float64 (n,) each."""
     y = np.arange(n)
     n_l = np.maximum(y - rc, 0) - np.maximum(y - rc - wf, 0)
     n_r = np.minimum(y + rc + 1 + wf, n) - np.minimum(y + rc + 1, n)
-    return (1.0 / np.maximum(n_l, 1))[:, None], (1.0 / np.maximum(n_r, 1))[:, None]
+    return 1.0 / np.maximum(n_l, 1), 1.0 / np.maximum(n_r, 1)
 
 
 def spike_prominence(h_v: np.ndarray, prior: SegmentPrior) -> np.ndarray:
@@ -319,14 +312,14 @@ def spike_prominence(h_v: np.ndarray, prior: SegmentPrior) -> np.ndarray:
 def _prominence(counts: np.ndarray, prior: SegmentPrior) -> np.ndarray:
     """:func:`spike_prominence` of each column of ``counts`` (H, k) (integer or float64 counts): (H, k).
 
-    All window sums are differences of one cumulative sum, padded so that every window is a slice of it
+    All window sums are differences of one cumulative sum, padded so that every window lies inside it
     (exact: the counts are integers)."""
     h = counts.shape[0]
     rc, wf = _core_half(prior), 6
     fi = prior.flank_index
     if fi is None or fi[0].shape[0] != h:
         fi = _flank_weights(h, rc, wf)
-    return _k_prominence(counts, rc, wf, fi[0][:, 0], fi[1][:, 0])
+    return _k_prominence(counts, rc, wf, fi[0], fi[1])
 
 
 @jit
@@ -519,21 +512,12 @@ def _k_best_spike(
     # tail interval exceeds the body line's own by ``need``
     height = mask.shape[0]
     lo, hi = max(0, lo), min(h_h.size - 1, hi)
-    gs = np.empty(max(0, hi - lo + 1), np.int64)
-    ge = np.empty(max(0, hi - lo + 1), np.int64)
-    ng, start, last = 0, -1, -1
+    on = np.empty(max(0, hi - lo + 1), np.bool_)
     for x in range(lo, hi + 1):
-        if (h_h[x] - h_body[x]) >= need:
-            if start < 0:
-                start = x
-            elif x - (last + 1) > max_gap:
-                gs[ng], ge[ng] = start, last
-                ng += 1
-                start = x
-            last = x
-    if start >= 0:
-        gs[ng], ge[ng] = start, last
-        ng += 1
+        on[x - lo] = (h_h[x] - h_body[x]) >= need
+    gs, ge, ng = _k_runs(on, max_gap)
+    gs += lo
+    ge += lo
     best = (-1, -1, 0, 0.0, 0)
     bk = (-1.0, 0.0, 0.0)  # (tier, centred, strength), or (strength, tier, centred): compared in order
     y_lo, y_hi = max(0, y_max - half_max), min(height - 1, y_max + half_max)
@@ -591,19 +575,34 @@ def _k_best_spike(
 
 
 @jit
-def _k_longest_run(counts: np.ndarray, max_gap: int) -> tuple[int, int]:
-    # the first longest run of columns with a count ≥ 1, gaps of up to max_gap bridged; (−1, −1) if none
-    best0, best1, start, last = -1, -1, -1, -1
-    for x in range(counts.size + 1):
-        on = x < counts.size and counts[x] >= 1
-        if start >= 0 and (x == counts.size or (on and x - (last + 1) > max_gap)):
-            if best0 < 0 or last - start > best1 - best0:
-                best0, best1 = start, last
-            start = -1
-        if on:
+def _k_runs(on: np.ndarray, max_gap: int) -> tuple[np.ndarray, np.ndarray, int]:
+    # the runs of True in ``on``, gaps of up to max_gap bridged: (first, last, count), first[:count] …
+    starts = np.empty(on.size, np.int64)
+    ends = np.empty(on.size, np.int64)
+    n, start, last = 0, -1, -1
+    for x in range(on.size):
+        if on[x]:
             if start < 0:
                 start = x
+            elif x - (last + 1) > max_gap:
+                starts[n], ends[n] = start, last
+                n += 1
+                start = x
             last = x
+    if start >= 0:
+        starts[n], ends[n] = start, last
+        n += 1
+    return starts, ends, n
+
+
+@jit
+def _k_longest_run(counts: np.ndarray, max_gap: int) -> tuple[int, int]:
+    # the first longest run of columns with a count ≥ 1, gaps of up to max_gap bridged; (−1, −1) if none
+    starts, ends, n = _k_runs(counts >= 1, max_gap)
+    best0, best1 = -1, -1
+    for r in range(n):
+        if best0 < 0 or ends[r] - starts[r] > best1 - best0:
+            best0, best1 = starts[r], ends[r]
     return best0, best1
 
 
@@ -666,9 +665,7 @@ def segment_columns(
     win = max(2, round(cfg.tail_window_frac * lp))
     gap = max(1, round(0.06 * lp))
     half_max = math.ceil(prior.tail_half_max_px)
-    if weight is None:
-        shift = None
-    elif shift is None:
+    if weight is not None and shift is None:  # (without a weight the tail kernel reads no shift)
         shift = _column_shifts(rows, width)
 
     expect_lp = prior.tail_per_body * lp
@@ -879,7 +876,7 @@ def segment(
         t = shears[i]
         # where the warp is exactly the table's column shifts (table.warp_exact), the sheared image's row
         # sums are h_all's column i and its core rows' column sums can be read from the unsheared mask:
-        # the warp (the same pixels, so the same results) is made only for a candidate with a plateau
+        # the sheared mask (shift_columns: the warp's pixels) is made only for a candidate with a plateau
         fast = t != 0.0 and table.warp_exact[i]
         if t == 0.0:
             sheared[i] = mask

@@ -139,12 +139,16 @@ def required_number(obj: Mapping[str, Any], key: str, where: str) -> float:
 
 
 def finite_number(v: object) -> bool:
-    """An int or float (not a bool) that converts to a finite float."""
+    """An int or float (not a bool) that is a finite float: an int of magnitude below 2¹⁰²³."""
     if type(v) is float:
         return v - v == 0.0  # False for ±inf and NaN
     if type(v) is int:
-        return -(2**1023) < v < 2**1023  # (a larger int overflows the conversion to float)
+        return -_INT_LIMIT < v < _INT_LIMIT
     return False
+
+
+_INT_LIMIT = 2**1023
+"""Ints from here up are refused as numbers (2¹⁰²⁴ and above overflow the conversion to float)."""
 
 
 def _shown(v: object, limit: int = 40) -> str:
@@ -653,6 +657,8 @@ def decode_calibration(data: bytes) -> CameraIntrinsics:
         raise LogFormatError(TOPIC_CALIBRATION, f"a {msg.width}×{msg.height} camera: each side must be 1…{MAX_IMAGE_SIDE}")
     if not all(map(finite_number, msg.K)):
         raise LogFormatError(f"{TOPIC_CALIBRATION}.K", f"not all finite: {list(msg.K)}")
+    if not (msg.K[0] > 0.0 and msg.K[4] > 0.0):
+        raise LogFormatError(f"{TOPIC_CALIBRATION}.K", f"focal lengths must be > 0, got fx={msg.K[0]}, fy={msg.K[4]}")
     return CameraIntrinsics(
         width=msg.width,
         height=msg.height,
@@ -837,7 +843,7 @@ RECORD_SIZE_LIMIT = 512 * 2**20
 def iter_attachments(path: str | Path) -> Iterator[tuple[str, str, bytes]]:
     """A log's attachments ``(name, media type, data)`` in file order, as far as the file can be read: what a
     truncated file (a killed recorder) still holds, whose index — what mcap's reader finds them by — is
-    gone. Everything else is skipped unread (a seek per record)."""
+    gone. Other records are skipped unread (a seek per record), the footer apart."""
     with open(path, "rb") as f:
         records = _records(f, os.fstat(f.fileno()).st_size, [0], parse=_ATTACHMENT_RECORDS, messages=False)
         while True:

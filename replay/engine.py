@@ -103,15 +103,15 @@ def log_config(paths: list[Path]) -> RovlogConfig | None:
     """The configuration a ``rovlog run`` log was made with (its ``config.json`` attachment, which the
     recorder writes at the start of every file: a truncated file has it too), if any. ``LogFormatError``
     when the attachment is there but is not a rovlog configuration."""
-    for p in paths[:1]:
-        data = next((d for name, _, d in lf.iter_attachments(p) if name == "config.json"), None)
-        if data is None:
-            return None
-        try:
-            return config_from_dict(json.loads(data))
-        except (ValueError, RecursionError) as exc:  # (a JSON error is a ValueError)
-            raise LogFormatError(f"{p}: attachment config.json", f"not a rovlog configuration: {exc}") from None
-    return None
+    if not paths:
+        return None
+    data = next((d for name, _, d in lf.iter_attachments(paths[0]) if name == "config.json"), None)
+    if data is None:
+        return None
+    try:
+        return config_from_dict(json.loads(data))
+    except (ValueError, RecursionError) as exc:  # (a JSON error is a ValueError)
+        raise LogFormatError(f"{paths[0]}: attachment config.json", f"not a rovlog configuration: {exc}") from None
 
 
 class _Reading:
@@ -152,8 +152,8 @@ def _frame_inputs(
 
 def _calibration(m: lf.LogMessage, cfg: RovlogConfig) -> CameraModel:
     """The camera of a ``/camera/calibration`` message, checked to be one the estimator can work with."""
+    camera = CameraModel.from_intrinsics(lf.decode_calibration(m.data))  # (sizes and focal lengths checked there)
     try:
-        camera = CameraModel.from_intrinsics(lf.decode_calibration(m.data))
         plan_for(cfg.estimator, camera)  # (a camera too small for the filter is refused here, not per frame)
     except ValueError as exc:
         raise LogFormatError(lf.TOPIC_CALIBRATION, str(exc)) from None

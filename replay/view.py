@@ -21,11 +21,10 @@ from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from processing.config import CameraModel
 from recorder import logformat as lf
 from recorder.errors import LogFormatError
 
@@ -59,7 +58,7 @@ def _drawable(v: Any) -> bool:
 def _nums(d: Any, keys: Sequence[str]) -> list[float] | None:
     """The fields ``keys`` of ``d`` as floats where ``d`` is an object and all are finite numbers; else None."""
     vals = [_num(d, k) for k in keys]
-    return [x for x in vals if x is not None] if None not in vals else None
+    return None if None in vals else cast(list[float], vals)
 
 
 def _vec(v: Any, n: int) -> list[float] | None:
@@ -170,11 +169,7 @@ class _Viewer:
 
     # -- per topic -----------------------------------------------------------------------------------
     def calibration(self, m: lf.LogMessage) -> None:
-        cam = lf.decode_calibration(m.data)
-        try:
-            CameraModel.from_intrinsics(cam)  # (checks the sizes and focal lengths)
-        except ValueError as exc:
-            raise LogFormatError(lf.TOPIC_CALIBRATION, str(exc)) from None
+        cam = lf.decode_calibration(m.data)  # (checks the sizes and focal lengths)
         self.cal = cam
         self.log("world/vehicle/camera", self.rr.Pinhole(
             image_from_camera=cam.matrix(), resolution=[cam.width, cam.height], image_plane_distance=0.5))  # fmt: skip

@@ -125,9 +125,9 @@ def test_tail_length_finds_the_band_ends_not_the_water_beyond() -> None:
 
 def test_walk_end_steps_over_short_gaps() -> None:
     c = np.array([0.0, 0.0, 1.0, 1.0, 0.2, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
-    end = feat._walk_end(c, 0.5, 6, +1, 3)
+    end = feat._k_walk_end(c, 0.5, 6, +1, 3)
     assert end == pytest.approx(8.5)
-    start = feat._walk_end(c, 0.5, 6, -1, 3)  # the one-sample dip at 4 is walked over
+    start = feat._k_walk_end(c, 0.5, 6, -1, 3)  # the one-sample dip at 4 is walked over
     assert start == pytest.approx(1.5)
 
 
