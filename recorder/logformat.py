@@ -874,7 +874,6 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
         size = os.fstat(f.fileno()).st_size
         pos = [0]
         records = _records(f, size, pos)
-        good_offset = 0
         first = True
         while True:
             try:
@@ -885,20 +884,23 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
                 if first and (isinstance(exc, InvalidMagic) or size < 8):
                     raise NotAnMcapFile(path, str(exc) or type(exc).__name__) from exc
                 report.truncated = True
-                report.add_problem(
-                    f"{path}: unreadable after byte {good_offset} of {size} "
-                    f"(last whole record ends there): {exc or type(exc).__name__}"
-                )
+                if pos[0] == size:  # every byte read is whole records: the file just stops
+                    report.add_problem(f"{path}: no footer after its last whole record (byte {size}) — the "
+                                       "recorder did not close this file (killed?)")  # fmt: skip
+                else:
+                    report.add_problem(
+                        f"{path}: unreadable after byte {pos[0]} of {size} "
+                        f"(last whole record ends there): {exc or type(exc).__name__}"
+                    )
                 break
             first = False
-            good_offset = pos[0]
             if isinstance(record, Chunk):
                 try:
                     inner = _chunk_records(record)
                 except Exception as exc:  # any decompression or CRC failure loses this one chunk only
                     report.skipped_chunks += 1
                     report.add_problem(
-                        f"{path}: skipped a damaged chunk ending at byte {good_offset} "
+                        f"{path}: skipped a damaged chunk ending at byte {pos[0]} "
                         f"({record.message_start_time}..{record.message_end_time} ns): {exc}"
                     )
                     continue

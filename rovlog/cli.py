@@ -39,6 +39,15 @@ def _err(message: str) -> None:
     print(f"rovlog: {message}", file=sys.stderr)
 
 
+def _no_log_file(path: str | Path) -> bool:
+    """True, and said, when ``path`` is not a file that could be a log."""
+    p = Path(path)
+    if p.is_file():
+        return False
+    _err(f"{p}: a directory, not a log file" if p.is_dir() else f"{p}: no such file")
+    return True
+
+
 # -- rovlog sim ----------------------------------------------------------------------------------------
 def cmd_sim(args: argparse.Namespace) -> int:
     from hwlink.clock import MonotonicClock
@@ -199,10 +208,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     from replay.view import view
 
     logs = [Path(p) for p in [args.log, *([args.other] if args.other else [])]]
-    for p in logs:
-        if not p.is_file():
-            _err(f"{p}: no such file")
-            return EXIT_BAD_INPUT
+    if any(_no_log_file(p) for p in logs):
+        return EXIT_BAD_INPUT
     if not (args.save or args.spawn or args.connect):
         _err("say where the recording goes: --save OUT.rrd, --spawn or --connect URL")
         return EXIT_BAD_INPUT
@@ -227,10 +234,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from recorder.errors import RecorderError
     from replay.jobs import ReplayJob, group_inputs, run_jobs
 
-    for p in args.logs:
-        if not Path(p).is_file():
-            _err(f"{p}: no such file")
-            return EXIT_BAD_INPUT
+    if any(_no_log_file(p) for p in args.logs):
+        return EXIT_BAD_INPUT
     try:
         config = load_config(Path(args.config)) if args.config else None
     except (OSError, ValueError) as exc:
@@ -316,10 +321,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             _err(f"--tolerance {item!r}: expected FIELD=ABS, e.g. range_m=0.01")
             return EXIT_BAD_INPUT
     a, b = Path(args.a), Path(args.b)
-    for p in (a, b):
-        if not p.is_file():
-            _err(f"{p}: no such file")
-            return EXIT_BAD_INPUT
+    if any(_no_log_file(p) for p in (a, b)):
+        return EXIT_BAD_INPUT
     truth_from = [a, b, *(Path(x) for x in args.truth_from or [])] if args.truth else None
     try:
         c = compare(a, b, tol, truth_from, ignore_fields=args.ignore)
@@ -328,6 +331,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     for problem in c.problems:
         print(f"rovlog compare: {problem}", file=sys.stderr)
+    for path, frames in ((a, c.frames_a), (b, c.frames_b)):
+        if not any(frames.values()):
+            _err(f"{path}: no outputs to compare ({', '.join(frames)}); a log made by `rovlog record` has "
+                 "none: replay it first (rovlog replay)")  # fmt: skip
+            return EXIT_BAD_INPUT
     if args.truth and c.truth is None:
         _err("--truth: neither log has /sim/truth (give the recorded log with --truth-from)")
         return EXIT_BAD_INPUT
@@ -344,12 +352,11 @@ def cmd_info(args: argparse.Namespace) -> int:
 
     status = EXIT_OK
     for path in args.files:
-        try:
-            info = log_info(path)
-        except FileNotFoundError:
-            _err(f"{path}: no such file")
+        if _no_log_file(path):
             status = EXIT_BAD_INPUT
             continue
+        try:
+            info = log_info(path)
         except RecorderError as exc:
             _err(str(exc))
             status = EXIT_BAD_INPUT

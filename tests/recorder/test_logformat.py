@@ -151,6 +151,36 @@ def test_iter_log_reads_truncated_files(reference: Path, tmp_path: Path) -> None
             assert report.truncated or report.complete
 
 
+def test_a_file_that_stops_after_a_whole_record_is_reported_as_not_closed(tmp_path: Path) -> None:
+    # a killed recorder whose last chunk was whole: the file just stops, before the footer
+    path = tmp_path / "d.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=200)
+        w.start()
+        sid = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
+        cid = w.register_channel(lf.TOPIC_COMPASS, "json", sid)
+        for i in range(20):
+            w.add_message(cid, i, lf.COMPASS.encode({"heading_deg": float(i)}), i, i)
+        w.finish()
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) - 8 - 29])  # the footer record (opcode, length, 20 bytes) and the magic
+    report = lf.ReadReport(str(cut))
+    assert [m.log_time for m in lf.iter_log(cut, report=report)] == list(range(20))
+    size = len(data) - 37
+    assert report.truncated and report.problems == [
+        f"{cut}: no footer after its last whole record (byte {size}) — the recorder did not close this file (killed?)"
+    ]
+    # cut inside a record: where the last whole one ends (here: the magic and the header record)
+    header_end = 8 + 9 + int.from_bytes(data[9:17], "little")
+    cut.write_bytes(data[: header_end + 5])
+    report = lf.ReadReport(str(cut))
+    assert list(lf.iter_log(cut, report=report)) == []
+    assert report.problems[0].startswith(
+        f"{cut}: unreadable after byte {header_end} of {header_end + 5} (last whole record ends there)"
+    )
+
+
 def test_iter_log_garbage_and_versions(tmp_path: Path) -> None:
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"this is not an mcap file at all")

@@ -224,6 +224,21 @@ def test_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
     assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
     r = rovlog("replay", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o.mcap"))
     assert r.returncode == 2 and "no such file" in r.stderr
+    for args in (("replay", str(tmp_path), "--out", str(tmp_path / "o.mcap")), ("info", str(tmp_path)),
+                 ("compare", str(bad), str(tmp_path)), ("view", str(tmp_path), "--save", str(tmp_path / "v.rrd"))):
+        r = rovlog(*args)
+        assert r.returncode == 2 and r.stderr == f"rovlog: {tmp_path}: a directory, not a log file\n", args
+
+
+def test_compare_of_a_log_without_outputs_is_bad_input(run_log: Path, tmp_path: Path) -> None:
+    # a log as `rovlog record` leaves it: the inputs, none of the outputs compare works on
+    recorded = tmp_path / "recorded.mcap"
+    _copy_without(run_log, recorded, lambda topic, seq: topic in lf.LIVE_OUTPUT_TOPICS)
+    for a, b in ((run_log, recorded), (recorded, run_log)):
+        r = rovlog("compare", str(a), str(b), "--truth")
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert f"rovlog: {recorded}: no outputs to compare (/track/observation, /track/state, " in r.stderr
+        assert "replay it first" in r.stderr
 
 
 def test_ray_engine_on_a_local_cluster_gives_the_same_outputs(run_log: Path, tmp_path: Path) -> None:
