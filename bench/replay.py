@@ -9,10 +9,12 @@
    fish (the fish in view: the estimator's full work on most frames).
 2. Telemetry-only replay: messages per second (target ≥ 200,000/s).
 3. ``--jobs 2`` speed-up over ``--jobs 1`` on four logs (target ≥ 1.8×; the machine has 2 cores).
-4. ``rovlog view`` conversion speed as a multiple of real time (target ≥ 5×).
-5. Memory: the peak of traced memory (tracemalloc: every Python and numpy allocation) while ``replay
+4. Memory: the peak of traced memory (tracemalloc: every Python and numpy allocation) while ``replay
    --check`` and ``compare --truth`` run over the first 15 s and over the whole 60 s of the following
    dive — bounded by chunks and windows, it should not grow with the length.
+5. ``--start`` near the end of the dive: through the file's index against the same file read through
+   (as one without a summary is): time and bytes read.
+6. ``rovlog view`` conversion speed as a multiple of real time (target ≥ 5×).
 """
 
 from __future__ import annotations
@@ -110,6 +112,14 @@ def _frame_steps(path: Path) -> list[tuple[lf.LogMessage, float | None, float | 
             heading, depth_m, _, _, _ = _frame_inputs(m, None, compass, depth)
             out.append((m, heading, depth_m))
     return out
+
+
+def _bytes_read() -> int:
+    """Bytes this process has read from files so far (the kernel's rchar: page cache or disk alike)."""
+    for line in Path("/proc/self/io").read_text().splitlines():
+        if line.startswith("rchar:"):
+            return int(line.split()[1])
+    return 0
 
 
 def main() -> None:
@@ -216,6 +226,26 @@ def main() -> None:
             tracemalloc.stop()
             print(f"{seconds:g} s of the dive ({res.frames} frames): replay --check {peak_check / 2**20:.1f} MiB, "
                   f"compare --truth {peak_cmp / 2**20:.1f} MiB")  # fmt: skip
+
+        print("\n== --start near the end of the dive: through the index against reading the file through ==")
+        follow = dd / "follow.mcap"
+        data = follow.read_bytes()
+        through = dd / "through.mcap"  # the same file without its summary (a killed recorder's): read through
+        through.write_bytes(data[: int.from_bytes(data[-28:-20], "little")])  # (the footer's summary_start)
+        start = max(0.0, args.seconds - 5.0)
+        took, read = {}, {}
+        for name, path in (("index", follow), ("read through", through)):
+            best = float("inf")
+            for _ in range(3):
+                r0, t0 = _bytes_read(), time.perf_counter()
+                res = replay([path], dd / "late.mcap", start_s=start)
+                best, read[name] = min(best, time.perf_counter() - t0), _bytes_read() - r0
+            took[name] = best
+            read[name] -= len(data)  # (the input's SHA-256, which the output's metadata names it by: all of it)
+            print(f"{name:>12}: the last {args.seconds - start:g} s ({res.frames} frames) in {best:.3f} s; "
+                  f"{read[name] / 2**20:.1f} MiB of the {len(data) / 2**20:.1f} MiB file read, besides its SHA-256")  # fmt: skip
+        print(f"through the index: {took['read through'] / took['index']:.2f}x faster, "
+              f"{read['read through'] / max(1, read['index']):.1f}x fewer bytes read besides the hash")  # fmt: skip
 
         t0 = time.perf_counter()
         stats = view([log], save=dd / "v.rrd")

@@ -34,7 +34,9 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import InvalidMagic
+from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.summary import Summary
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from hwlink.camera_model import CameraIntrinsics
@@ -794,7 +796,7 @@ def _records(
 
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time (MCAP Message)
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_ATTACHMENT, _OP_METADATA = 0x03, 0x04, 0x05, 0x06, 0x09, 0x0C
 
 
 def _chunk_records(chunk: Chunk) -> list[Any]:
@@ -840,11 +842,49 @@ RECORD_SIZE_LIMIT = 512 * 2**20
 """No record rovlog writes is near this; a larger length field is garbage, not a reason to allocate."""
 
 
+def read_summary(f: BinaryIO, path: str | Path = "") -> Summary | None:
+    """A log's summary section (channels, statistics, chunk and metadata indexes), found from its footer;
+    None when the file has none that can be read (a truncated file: a killed recorder)."""
+    try:
+        summary = make_reader(f).get_summary()
+    except Exception as exc:  # the mcap library raises many types on a missing or damaged summary
+        log.debug("%s: no summary (%s)", path, exc)
+        return None
+    finally:
+        f.seek(0)
+    return summary
+
+
+def _record_at(f: BinaryIO, size: int, offset: int, op: int, cls: Any) -> Any:
+    """The record of opcode ``op`` that an index says starts at byte ``offset``."""
+    if not 8 <= offset <= size - 9:
+        raise LogFormatError("index", f"offset {offset} outside the file ({size} bytes)")
+    f.seek(offset)
+    found, length = _RECORD_HEAD.unpack(f.read(9))
+    if found != op or offset + 9 + length > size or length > RECORD_SIZE_LIMIT:
+        raise LogFormatError("index", f"no opcode 0x{op:02x} record at byte {offset}")
+    return cls.read(ReadDataStream(io.BytesIO(f.read(length))))
+
+
 def iter_attachments(path: str | Path) -> Iterator[tuple[str, str, bytes]]:
-    """A log's attachments ``(name, media type, data)`` in file order, as far as the file can be read: what a
-    truncated file (a killed recorder) still holds, whose index — what mcap's reader finds them by — is
-    gone. Other records are skipped unread (a seek per record), the footer apart."""
+    """A log's attachments ``(name, media type, data)`` in file order, as far as the file can be read. A
+    closed file's are found through its summary (its statistics count them, its index says where they
+    are); a truncated file's (a killed recorder's), whose summary is gone, by walking its records: the
+    others are skipped unread (a seek per record), the footer apart."""
     with open(path, "rb") as f:
+        summary = read_summary(f, path)
+        st = summary.statistics if summary is not None else None
+        if summary is not None and st is not None and len(summary.attachment_indexes) == st.attachment_count:
+            size = os.fstat(f.fileno()).st_size
+            try:
+                found = [_record_at(f, size, ai.offset, _OP_ATTACHMENT, Attachment)
+                         for ai in sorted(summary.attachment_indexes, key=lambda ai: ai.offset)]  # fmt: skip
+            except Exception as exc:  # an index that does not lead to its records: walk the file instead
+                log.debug("%s: attachment index unusable (%s)", path, exc)
+            else:
+                yield from ((a.name, a.media_type, bytes(a.data)) for a in found)
+                return
+            f.seek(0)
         records = _records(f, os.fstat(f.fileno()).st_size, [0], parse=_ATTACHMENT_RECORDS, messages=False)
         while True:
             try:
@@ -858,8 +898,126 @@ def iter_attachments(path: str | Path) -> Iterator[tuple[str, str, bytes]]:
                 yield rec.name, rec.media_type, bytes(rec.data)
 
 
-def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadReport | None = None) -> Iterator[LogMessage]:
+class _Channels:
+    """The Schema and Channel records read so far, and each channel's (topic, schema name, encoding)."""
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.heads: dict[int, tuple[str, str, str]] = {}  # channel id → (topic, schema name, encoding)
+
+    def add(self, rec: Schema | Channel) -> None:
+        if isinstance(rec, Schema):
+            self.schemas[rec.id] = rec
+            self.heads.clear()
+        else:
+            self.channels[rec.id] = rec
+            self.heads.pop(rec.id, None)
+
+    def head(self, ch_id: int) -> tuple[str, str, str] | None:
+        ch = self.channels.get(ch_id)
+        if ch is None:
+            return None
+        sc = self.schemas.get(ch.schema_id)
+        head = self.heads[ch_id] = (ch.topic, sc.name if sc else "", ch.message_encoding)
+        return head
+
+
+def _indexed_records(
+    f: BinaryIO, path: str, summary: Summary, since_ns: int, keep: frozenset[str], report: ReadReport
+) -> Iterator[list[Any]] | None:
+    """:func:`iter_log`'s records from ``since_ns`` on, found through the summary's indexes, a list at a time:
+    the metadata records, the schemas and channels, then the records of each chunk (:func:`_chunk_records`)
+    that holds a message logged from ``since_ns`` on, or one of a ``keep`` topic (by its message indexes;
+    a chunk without any is read), in file order; no other chunk is read. None (nothing read) when an index
+    does not lead to the records it names: the file is then read through instead."""
+    size = os.fstat(f.fileno()).st_size
+    try:
+        metadata = [_record_at(f, size, mi.offset, _OP_METADATA, Metadata)
+                    for mi in sorted(summary.metadata_indexes, key=lambda mi: mi.offset)]  # fmt: skip
+    except Exception as exc:
+        log.debug("%s: metadata index unusable (%s): read through", path, exc)
+        return None
+    keep_ids = {ch.id for ch in summary.channels.values() if ch.topic in keep}
+    chunks = [ci for ci in sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
+              if ci.message_end_time >= since_ns or not ci.message_index_offsets
+              or not keep_ids.isdisjoint(ci.message_index_offsets)]  # fmt: skip
+
+    def records() -> Iterator[list[Any]]:
+        yield [*metadata, *summary.schemas.values(), *summary.channels.values()]
+        for ci in chunks:
+            try:
+                inner = _chunk_records(_record_at(f, size, ci.chunk_start_offset, _OP_CHUNK, Chunk))
+            except Exception as exc:  # any damage loses this one chunk only
+                report.skipped_chunks += 1
+                report.add_problem(f"{path}: skipped a damaged chunk at byte {ci.chunk_start_offset} "
+                                   f"({ci.message_start_time}..{ci.message_end_time} ns): {exc}")  # fmt: skip
+                continue
+            yield inner
+        report.complete = True
+
+    return records()
+
+
+def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[Any]]:
+    """:func:`iter_log`'s records of a file read through, a list at a time: a top-level record, or the
+    records of one chunk (:func:`_chunk_records`; an unchunked message in the same tuple form). Up to the
+    last whole record of a truncated file; a damaged chunk is skipped; both are said in ``report``."""
+    size = os.fstat(f.fileno()).st_size
+    pos = [0]
+    records = _records(f, size, pos)
+    first = True
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            return
+        except Exception as exc:  # the mcap library raises many types on damaged bytes; all are reported
+            if first and (isinstance(exc, InvalidMagic) or size < 8):
+                raise NotAnMcapFile(path, str(exc) or type(exc).__name__) from exc
+            report.truncated = True
+            if pos[0] == size:  # every byte read is whole records: the file just stops
+                report.add_problem(f"{path}: no footer after its last whole record (byte {size}) — the "
+                                   "recorder did not close this file (killed?)")  # fmt: skip
+            else:
+                report.add_problem(
+                    f"{path}: unreadable after byte {pos[0]} of {size} "
+                    f"(last whole record ends there): {exc or type(exc).__name__}"
+                )
+            return
+        first = False
+        if isinstance(record, Chunk):
+            try:
+                inner = _chunk_records(record)
+            except Exception as exc:  # any decompression or CRC failure loses this one chunk only
+                report.skipped_chunks += 1
+                report.add_problem(
+                    f"{path}: skipped a damaged chunk ending at byte {pos[0]} "
+                    f"({record.message_start_time}..{record.message_end_time} ns): {exc}"
+                )
+                continue
+            yield inner
+        elif isinstance(record, Message):  # an unchunked file's message
+            yield [(record.channel_id, record.sequence, record.log_time, record.publish_time, bytes(record.data))]
+        else:
+            yield [record]
+
+
+def iter_log(
+    path: str | Path,
+    topics: set[str] | None = None,
+    report: ReadReport | None = None,
+    *,
+    since_ns: int | None = None,
+    keep: frozenset[str] = frozenset(),
+    use_index: bool = True,
+) -> Iterator[LogMessage]:
     """Yield messages in file order, one chunk in memory at a time.
+
+    ``since_ns``: only the messages logged from then on, and every message of the ``keep`` topics (a
+    calibration, sent once). A closed file is then read through its index: the chunks before
+    ``since_ns`` are not read at all (unless they hold a ``keep`` topic), so a replay from minute 45 of a
+    dive starts at once. ``use_index=False`` reads the file through all the same (the same messages).
 
     Reads truncated files (a killed recorder) up to the last whole record, and skips damaged chunks;
     ``report`` says what happened. Raises :class:`NotAnMcapFile` for a file that is not MCAP at all and
@@ -867,86 +1025,58 @@ def iter_log(path: str | Path, topics: set[str] | None = None, report: ReadRepor
     """
     path = str(path)
     report = report if report is not None else ReadReport(path)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    heads: dict[int, tuple[str, str, str]] = {}  # channel id → (topic, schema name, encoding)
     with open(path, "rb") as f:
-        size = os.fstat(f.fileno()).st_size
-        pos = [0]
-        records = _records(f, size, pos)
-        first = True
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                break
-            except Exception as exc:  # the mcap library raises many types on damaged bytes; all are reported
-                if first and (isinstance(exc, InvalidMagic) or size < 8):
-                    raise NotAnMcapFile(path, str(exc) or type(exc).__name__) from exc
-                report.truncated = True
-                if pos[0] == size:  # every byte read is whole records: the file just stops
-                    report.add_problem(f"{path}: no footer after its last whole record (byte {size}) — the "
-                                       "recorder did not close this file (killed?)")  # fmt: skip
-                else:
-                    report.add_problem(
-                        f"{path}: unreadable after byte {pos[0]} of {size} "
-                        f"(last whole record ends there): {exc or type(exc).__name__}"
-                    )
-                break
-            first = False
-            if isinstance(record, Chunk):
-                try:
-                    inner = _chunk_records(record)
-                except Exception as exc:  # any decompression or CRC failure loses this one chunk only
-                    report.skipped_chunks += 1
-                    report.add_problem(
-                        f"{path}: skipped a damaged chunk ending at byte {pos[0]} "
-                        f"({record.message_start_time}..{record.message_end_time} ns): {exc}"
-                    )
-                    continue
-            else:
-                inner = [record]
+        source = None
+        if since_ns is not None and use_index:
+            summary = read_summary(f, path)
+            if summary is not None and summary.chunk_indexes:
+                source = _indexed_records(f, path, summary, since_ns, keep, report)
+        if source is None:
+            source = _file_records(f, path, report)
+        known = _Channels()
+        heads = known.heads  # (cleared, never replaced)
+        for inner in source:
             for rec in inner:
-                if type(rec) is tuple:  # a message inside a chunk, parsed by _chunk_records (the common case)
+                if type(rec) is tuple:  # a message (the common case)
                     ch_id, seq, log_time, publish_time, data = rec
                     head = heads.get(ch_id)
                     if head is None:
-                        ch = channels.get(ch_id)
-                        if ch is None:
+                        head = known.head(ch_id)
+                        if head is None:
                             report.unknown_channel_messages += 1
                             continue
-                        sc = schemas.get(ch.schema_id)
-                        head = heads[ch_id] = (ch.topic, sc.name if sc else "", ch.message_encoding)
-                    if topics is not None and head[0] not in topics:
+                    topic = head[0]
+                    if topics is not None and topic not in topics:
+                        continue
+                    if since_ns is not None and log_time < since_ns and topic not in keep:
                         continue
                     report.messages += 1
-                    yield LogMessage(head[0], head[1], head[2], log_time, publish_time, seq, data)
-                elif isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                    heads.clear()
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                    heads.pop(rec.id, None)
+                    yield LogMessage(topic, head[1], head[2], log_time, publish_time, seq, data)
+                elif isinstance(rec, (Schema, Channel)):
+                    known.add(rec)
                 elif isinstance(rec, Metadata):
                     report.metadata[rec.name] = dict(rec.metadata)
                     if rec.name == METADATA_NAME:
                         check_version(path, rec.metadata)
-                elif isinstance(rec, Message):  # an unchunked file's message
-                    ch = channels.get(rec.channel_id)
-                    if ch is None:
-                        report.unknown_channel_messages += 1
-                        continue
-                    if topics is not None and ch.topic not in topics:
-                        continue
-                    sc = schemas.get(ch.schema_id)
-                    report.messages += 1
-                    yield LogMessage(ch.topic, sc.name if sc else "", ch.message_encoding, rec.log_time,
-                                     rec.publish_time, rec.sequence, bytes(rec.data))  # fmt: skip
                 elif isinstance(rec, Footer):
                     report.complete = True
     if not report.complete and not report.truncated:
         report.truncated = True
         report.add_problem(f"{path}: no footer — the recorder did not close this file (killed?)")
+
+
+def log_start_ns(path: str | Path) -> int | None:
+    """The log time of a log's first message, of any topic (what ``--start`` counts from): from its
+    summary's statistics when it has them, else from its first messages read. None: it has none."""
+    with open(path, "rb") as f:
+        summary = read_summary(f, path)
+    if summary is not None and summary.chunk_indexes:
+        st = summary.statistics
+        if st is not None and st.message_count:
+            return int(st.message_start_time)
+        return min(int(ci.message_start_time) for ci in summary.chunk_indexes)
+    first = next(iter(in_log_order(iter_log(path))), None)
+    return None if first is None else first.log_time
 
 
 REORDER_WINDOW_NS = 2_000_000_000
@@ -993,13 +1123,8 @@ def in_log_order(
 
 def log_topics(path: str | Path) -> set[str]:
     """The topics of a log: from its summary when it has one, else by reading it through."""
-    from mcap.reader import make_reader
-
-    try:
-        with open(path, "rb") as f:
-            summary = make_reader(f).get_summary()
-        if summary is not None:
-            return {c.topic for c in summary.channels.values()}
-    except Exception as exc:  # no usable summary (a truncated file): fall back to reading it
-        log.debug("%s: no summary (%s)", path, exc)
+    with open(path, "rb") as f:
+        summary = read_summary(f, path)
+    if summary is not None:
+        return {c.topic for c in summary.channels.values()}
     return {m.topic for m in iter_log(path)}

@@ -47,6 +47,7 @@ from rovlog.version import software_version
 log = logging.getLogger(__name__)
 
 TELEMETRY_STALE_NS = 1_000_000_000
+_LATCHED_TOPICS = frozenset({lf.TOPIC_CALIBRATION})  # sent once: read from before --start too
 _END_OF_LOG = 1 << 64  # later than any log time
 INPUT_TOPICS = {
     lf.TOPIC_IMAGE, lf.TOPIC_CALIBRATION, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH,
@@ -193,6 +194,11 @@ def replay(
             problems.append(f"{exc}: replayed with the default configuration")
     cfg = config or RovlogConfig()
     res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg), problems=problems)
+    # --start and --end count from the log's first message; from --start on, the log is read from a second
+    # before it (the telemetry a frame may take is no older), and its calibration: through the index, a
+    # closed file's chunks before that are not read at all
+    t_first = lf.log_start_ns(paths[0]) if start_s is not None or end_s is not None else None
+    since_ns = None if start_s is None or t_first is None else t_first + int(start_s * 1e9) - TELEMETRY_STALE_NS - 1
     meta = {
         "log_format_version": str(lf.LOG_FORMAT_VERSION),
         "mode": "replay",
@@ -211,7 +217,8 @@ def replay(
     def all_messages() -> Iterator[lf.LogMessage]:
         try:
             for p, rep in zip(paths, reports, strict=True):
-                yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep)
+                yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep,
+                                       since_ns=since_ns, keep=_LATCHED_TOPICS)  # fmt: skip
         except RecorderError:  # an input that cannot be read at all: no output is left half-written
             writer.close()
             res.out.unlink(missing_ok=True)
@@ -225,7 +232,6 @@ def replay(
     live: dict[int, _LiveFrame] = {}  # by frame_seq, in log-time order (module docstring)
     checker = OutputCheck() if check else None
     short: int | None = None  # with check, in a cut log: where the check stopped short
-    t_first: int | None = None
     n_uncalibrated, first_uncalibrated = 0, (0, 0)  # frames skipped for want of a calibration; the first's seq, t
     total = 0
 

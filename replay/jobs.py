@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from processing.config import RovlogConfig
+from recorder import logformat as lf
 from recorder.errors import RecorderError
 from replay.engine import replay
 
@@ -52,7 +53,7 @@ def group_inputs(paths: list[Path]) -> list[list[Path]]:
 def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None, end_s: float | None,
              with_inputs: bool, check: bool, progress: bool = False, tap: Any = None) -> dict[str, Any]:  # fmt: skip
     t0 = time.perf_counter()
-    bar = _ProgressBar(job.inputs[0].name, frame_count(job.inputs)) if progress else None
+    bar = _ProgressBar(job.inputs[0].name, frame_count(job.inputs, start_s, end_s)) if progress else None
     try:
         res = replay(job.inputs, job.out, config=config, start_s=start_s, end_s=end_s, with_inputs=with_inputs,
                      check=check, progress=bar.update if bar else None, tap=tap)  # fmt: skip
@@ -147,22 +148,28 @@ def _run_ray(args: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
     return list(ray.get([remote.remote(a) for a in args]))
 
 
-def frame_count(paths: list[Path]) -> int | None:
-    """Camera frames in the logs, from their summaries (None when a file has none, e.g. truncated)."""
-    from mcap.reader import make_reader
-
-    total = 0
+def frame_count(paths: list[Path], start_s: float | None = None, end_s: float | None = None) -> int | None:
+    """Camera frames in the logs, from their summaries (None when a file has none, e.g. truncated); with
+    ``start_s`` or ``end_s`` (from the first message, as replay counts), those expected between them at each
+    file's mean frame rate."""
+    spans: list[tuple[int, int, int]] = []  # first and last log time, frames
     for p in paths:
-        try:
-            with open(p, "rb") as f:
-                summary = make_reader(f).get_summary()
-        except Exception:
-            return None
+        with open(p, "rb") as f:
+            summary = lf.read_summary(f, p)
         if summary is None or summary.statistics is None:
             return None
-        ids = [c.id for c in summary.channels.values() if c.topic == "/camera/image"]
-        total += sum(summary.statistics.channel_message_counts.get(i, 0) for i in ids)
-    return total
+        st = summary.statistics
+        ids = [c.id for c in summary.channels.values() if c.topic == lf.TOPIC_IMAGE]
+        spans.append((st.message_start_time, st.message_end_time, sum(st.channel_message_counts.get(i, 0) for i in ids)))
+    if not spans or (start_s is None and end_s is None):
+        return sum(n for _, _, n in spans)
+    t0 = spans[0][0]
+    lo = t0 + (start_s or 0.0) * 1e9
+    hi = t0 + end_s * 1e9 if end_s is not None else float("inf")
+    total = 0.0
+    for a, b, n in spans:
+        total += n * (max(0.0, min(b, hi) - max(a, lo)) / (b - a) if b > a else float(lo <= a <= hi))
+    return round(total)
 
 
 class _ProgressBar:

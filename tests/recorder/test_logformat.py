@@ -222,6 +222,128 @@ def test_iter_log_skips_a_damaged_chunk(tmp_path: Path) -> None:
     assert "damaged chunk" in report.problems[0]
 
 
+def _chunked_log(path: Path, n: int = 300) -> None:
+    """A calibration first, then compass and depth messages 1 ms apart, in chunks of a few messages; its
+    metadata at the end (where a replay's own goes)."""
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=400)
+        w.start()
+        ids = {}
+        for spec in (lf.CALIBRATION, lf.COMPASS, lf.DEPTH):
+            sid = w.register_schema(spec.schema_name, spec.schema_encoding, spec.schema_bytes())
+            ids[spec.topic] = w.register_channel(spec.topic, spec.message_encoding, sid)
+        w.add_message(ids[lf.TOPIC_CALIBRATION], 1_000_000, lf.encode_calibration(NOMINAL_PRO_CAMERA, 1_000_000),
+                      1_000_000, 0)  # fmt: skip
+        for i in range(n):
+            t = 2_000_000 + i * 1_000_000
+            w.add_message(ids[lf.TOPIC_COMPASS], t, lf.COMPASS.encode({"heading_deg": float(i)}), t, i)
+            w.add_message(ids[lf.TOPIC_DEPTH], t, lf.DEPTH.encode({"depth_m": i / 100}), t, i)
+        w.add_metadata(lf.METADATA_NAME, {"log_format_version": "1"})
+        w.finish()
+
+
+def _strip_summary(src: Path, dst: Path) -> None:
+    """``src`` without its summary and footer: a file left by a killed recorder, read through."""
+    data = src.read_bytes()
+    summary_start = int.from_bytes(data[-28:-20], "little")  # the footer's summary_start field
+    dst.write_bytes(data[:summary_start])
+
+
+def test_iter_log_from_a_time_reads_the_same_messages_through_the_index(tmp_path: Path) -> None:
+    path, through = tmp_path / "d.mcap", tmp_path / "through.mcap"
+    _chunked_log(path)
+    _strip_summary(path, through)
+    with open(path, "rb") as f:
+        summary = lf.read_summary(f)
+    assert summary is not None and len(summary.chunk_indexes) > 20
+    everything = list(lf.iter_log(path))
+    keep = frozenset({lf.TOPIC_CALIBRATION})
+    for since in (0, 1_000_001, 150_500_000, 300_000_000, 301_000_001, 10**12):
+        for topics in (None, {lf.TOPIC_COMPASS}):
+            want = [m for m in everything if (topics is None or m.topic in topics)
+                    and (m.log_time >= since or m.topic in keep)]  # fmt: skip
+            reports = [lf.ReadReport(str(path)) for _ in range(3)]
+            got = [list(lf.iter_log(path, topics, reports[0], since_ns=since, keep=keep)),
+                   list(lf.iter_log(path, topics, reports[1], since_ns=since, keep=keep, use_index=False)),
+                   list(lf.iter_log(through, topics, reports[2], since_ns=since, keep=keep))]  # fmt: skip
+            assert got == [want, want, want], since
+            assert reports[0].complete and reports[0].metadata == reports[1].metadata
+            assert reports[0].messages == len(want) and not reports[0].problems
+            assert reports[2].truncated
+    assert lf.log_start_ns(path) == lf.log_start_ns(through) == 1_000_000
+
+
+def test_iter_log_through_the_index_reads_no_chunk_before_the_time(tmp_path: Path) -> None:
+    # an early chunk damaged: read through, it is skipped and said; through the index it is never read
+    path = tmp_path / "d.mcap"
+    _chunked_log(path)
+    with open(path, "rb") as f:
+        summary = lf.read_summary(f)
+    assert summary is not None
+    chunks = sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
+    ci = chunks[3]
+    data = bytearray(path.read_bytes())
+    mid = ci.chunk_start_offset + ci.chunk_length - 20
+    data[mid : mid + 8] = b"\xff" * 8
+    path.write_bytes(bytes(data))
+    since = chunks[10].message_start_time
+    keep = frozenset({lf.TOPIC_CALIBRATION})
+    indexed, through = lf.ReadReport(str(path)), lf.ReadReport(str(path))
+    a = list(lf.iter_log(path, report=indexed, since_ns=since, keep=keep))
+    b = list(lf.iter_log(path, report=through, since_ns=since, keep=keep, use_index=False))
+    assert a == b and a[0].topic == lf.TOPIC_CALIBRATION and a[1].log_time == since
+    assert indexed.skipped_chunks == 0 and not indexed.problems
+    assert through.skipped_chunks == 1 and "damaged chunk" in through.problems[0]
+    # from before it, through the index too: the damaged chunk is skipped and said, the rest read
+    report = lf.ReadReport(str(path))
+    c = list(lf.iter_log(path, report=report, since_ns=0))
+    assert report.skipped_chunks == 1 and f"damaged chunk at byte {ci.chunk_start_offset}" in report.problems[0]
+    assert [m.log_time for m in c] == [m.log_time for m in lf.iter_log(path, use_index=False)]
+
+
+def test_attachments_are_found_through_the_summary_or_by_walking_the_file(tmp_path: Path) -> None:
+    path, through = tmp_path / "a.mcap", tmp_path / "through.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=400)
+        w.start()
+        w.add_attachment(create_time=0, log_time=0, name="config.json", media_type="application/json", data=b"{}")
+        sid = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
+        cid = w.register_channel(lf.TOPIC_COMPASS, "json", sid)
+        for i in range(100):
+            w.add_message(cid, i, lf.COMPASS.encode({"heading_deg": float(i)}), i, i)
+        w.add_attachment(create_time=1, log_time=1, name="notes.txt", media_type="text/plain", data=b"late")
+        w.finish()
+    _strip_summary(path, through)
+    want = [("config.json", "application/json", b"{}"), ("notes.txt", "text/plain", b"late")]
+    assert list(lf.iter_attachments(path)) == list(lf.iter_attachments(through)) == want
+    # an index that leads elsewhere: the file is walked instead
+    with open(path, "rb") as f:
+        summary = lf.read_summary(f)
+    assert summary is not None and summary.statistics is not None and summary.statistics.attachment_count == 2
+    data = bytearray(path.read_bytes())
+    first = min(ai.offset for ai in summary.attachment_indexes)
+    data[first] = 0x7F  # (its opcode)
+    path.write_bytes(bytes(data))
+    assert list(lf.iter_attachments(path)) == want[1:]  # (the walk skips a record it does not know)
+    none = tmp_path / "none.mcap"
+    _chunked_log(none)
+    assert list(lf.iter_attachments(none)) == []
+
+
+def test_iter_log_through_the_index_checks_the_version(tmp_path: Path) -> None:
+    newer = tmp_path / "newer.mcap"
+    with open(newer, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
+        cid = w.register_channel(lf.TOPIC_COMPASS, "json", sid)
+        w.add_message(cid, 5, lf.COMPASS.encode({"heading_deg": 1.0}), 5, 0)
+        w.add_metadata(lf.METADATA_NAME, {"log_format_version": "99"})
+        w.finish()
+    with pytest.raises(IncompatibleLogVersion, match=r"version 99"):
+        list(lf.iter_log(newer, since_ns=10))
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 3), st.integers(-990_000_000, 990_000_000)), max_size=12000))
 def test_in_log_order_is_a_total_stable_order_within_the_window(jitter: list[tuple[int, int]]) -> None:

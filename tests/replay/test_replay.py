@@ -14,7 +14,7 @@ import pytest
 from processing.config import RovlogConfig, dumps_toml
 from recorder import logformat as lf
 from replay.engine import replay
-from replay.jobs import ReplayJob, group_inputs, run_jobs
+from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
 from tests.conftest import SimProcess
 
 ROVLOG = [sys.executable, "-m", "rovlog.cli"]
@@ -320,6 +320,43 @@ def _copy_without(src: Path, dst: Path, drop: Callable[[str, int], bool]) -> Non
             if not drop(channel.topic, m.sequence):
                 w.add_message(channel_ids[channel.id], m.log_time, m.data, m.publish_time, m.sequence)
         w.finish()
+
+
+def _outputs(path: Path) -> list[tuple[str, int, int, bytes]]:
+    return [(m.topic, m.log_time, m.sequence, m.data) for m in lf.iter_log(path, topics=set(lf.LIVE_OUTPUT_TOPICS))]
+
+
+def test_a_replay_from_start_reads_the_log_through_its_index_with_the_same_outputs(
+    run_log: Path, tmp_path: Path
+) -> None:
+    # the same log without its summary (as a killed recorder leaves it) is read through from its first
+    # byte: the outputs from --start on are the same, and so is the check of them
+    data = run_log.read_bytes()
+    through = tmp_path / "through.mcap"
+    through.write_bytes(data[: int.from_bytes(data[-28:-20], "little")])  # up to the footer's summary_start
+    first = lf.log_start_ns(run_log)
+    assert first == lf.log_start_ns(through) == min(m.log_time for m in lf.iter_log(run_log))
+    n_all = sum(1 for _ in lf.iter_log(run_log, topics={lf.TOPIC_IMAGE}))
+    # (the progress bar's total: the frames from --start to --end, at the log's mean frame rate)
+    assert frame_count([run_log]) == n_all and frame_count([through]) is None
+    assert frame_count([run_log], 1.0, 3.0) == pytest.approx(n_all * 2 / 5, abs=3)
+    for start in (0.0, 1.5, 3.0):
+        a = replay([run_log], tmp_path / "a.mcap", start_s=start, end_s=4.0, check=True)
+        b = replay([through], tmp_path / "b.mcap", start_s=start, end_s=4.0, check=True)
+        assert (a.frames, a.divergence) == (b.frames, b.divergence) and 0 < a.frames < n_all
+        assert not a.problems and b.problems  # (b: the file has no footer)
+        out = _outputs(tmp_path / "a.mcap")
+        assert out == _outputs(tmp_path / "b.mcap")
+        assert out[0][1] - first >= start * 1e9 and out[-1][1] - first <= 4.0e9
+    # from --start on, the frames have their calibration, and their telemetry from just before it (a log as
+    # `rovlog record` leaves it: the frames take the latest compass and depth)
+    recorded = tmp_path / "recorded.mcap"
+    _copy_without(run_log, recorded, lambda topic, seq: topic in lf.LIVE_OUTPUT_TOPICS)
+    late = replay([recorded], tmp_path / "late.mcap", start_s=3.0)
+    obs = [json.loads(d) for t, _, _, d in _outputs(tmp_path / "late.mcap") if t == lf.TOPIC_OBSERVATION]
+    ctl = [json.loads(d) for t, _, _, d in _outputs(tmp_path / "late.mcap") if t == lf.TOPIC_CONTROL]
+    assert late.frames > 20 and any(o["found"] for o in obs[:5])
+    assert ctl[0]["inputs"]["heading_deg"] is not None and ctl[0]["inputs"]["depth_m"] is not None
 
 
 def test_check_covers_the_frames_replayed(run_log: Path, tmp_path: Path) -> None:

@@ -47,6 +47,18 @@ def test_view_of_a_recorded_log(tmp_path: Path) -> None:
     assert "Scalars" in ents["/plots/range/truth"]
 
 
+def test_a_view_from_start_reads_the_log_from_there_and_keeps_its_calibration(tmp_path: Path) -> None:
+    rrd = tmp_path / "late.rrd"
+    r = view(str(REPO / "logs" / "sample-pro4.mcap"), "--start", "2", "--save", str(rrd))
+    assert r.returncode == 0, r.stderr
+    ents = rrd_entities(rrd)
+    assert "Pinhole" in ents["/world/vehicle/camera"]  # (the calibration was sent once, at the start)
+    assert "EncodedImage" in ents["/world/vehicle/camera/image"]
+    everything = int(view(str(REPO / "logs" / "sample-pro4.mcap"), "--save", str(tmp_path / "all.rrd"))
+                     .stdout.split("viewed ")[1].split(" messages")[0])  # fmt: skip
+    assert 0 < int(r.stdout.split("viewed ")[1].split(" messages")[0]) < everything
+
+
 def test_view_bad_input(tmp_path: Path) -> None:
     r = view(str(tmp_path / "missing.mcap"), "--save", str(tmp_path / "x.rrd"))
     assert r.returncode == 2 and "no such file" in r.stderr
