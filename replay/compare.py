@@ -11,7 +11,8 @@ Both runs are read once, together, in log-time order: an output carries its came
 frame's outputs in A and in B meet within moments of each other. Only outputs still waiting for their
 counterpart (at most ``JOIN_WINDOW_NS`` of log time), the truth near the current time and the report's
 plot lines (at most ``REPORT_POINTS`` points each) are held — not the runs: a long dive compares in the
-memory of a short one.
+memory of a short one. A run is one file or a split series; :func:`pair_runs` pairs two directories' runs
+by name (``rovlog compare A/ B/``).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import bisect
 import heapq
 import math
 from array import array
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -300,25 +301,45 @@ def _tolerance(tol: Mapping[str, float], topic: str, key: str) -> float:
     return 0.0
 
 
-def _outputs(path: Path, side: int, report: lf.ReadReport) -> Iterator[tuple[int, str, int, int, lf.LogMessage]]:
-    for m in lf.in_log_order(lf.iter_log(path, topics=set(lf.LIVE_OUTPUT_TOPICS), report=report)):
+Run = Path | Sequence[Path]
+"""One run's log: a file, or the files of a split series in order."""
+
+
+def _parts(run: Run) -> list[Path]:
+    return [Path(run)] if isinstance(run, (str, Path)) else [Path(p) for p in run]
+
+
+def run_name(run: Run) -> str:
+    parts = _parts(run)
+    return str(parts[0]) if len(parts) == 1 else f"{parts[0]} (+{len(parts) - 1} split parts)"
+
+
+def _messages(parts: list[Path], topics: set[str], reports: list[lf.ReadReport]) -> Iterator[lf.LogMessage]:
+    """A run's messages of ``topics``, its parts read one after the other, each with a report in ``reports``."""
+    for p in parts:
+        reports.append(lf.ReadReport(str(p)))
+        yield from lf.iter_log(p, topics=topics, report=reports[-1])
+
+
+def _outputs(parts: list[Path], side: int, reports: list[lf.ReadReport]) -> Iterator[tuple[int, str, int, int, lf.LogMessage]]:
+    for m in lf.in_log_order(_messages(parts, set(lf.LIVE_OUTPUT_TOPICS), reports)):
         yield m.log_time, m.topic, m.sequence, side, m
 
 
-def _truth_source(paths: list[Path], reports: list[lf.ReadReport]) -> TruthCursor | None:
-    """The truth of the first of ``paths`` that has any; its reading's report joins ``reports``."""
-    for p in paths:
-        if lf.TOPIC_TRUTH in lf.log_topics(p):
-            reports.append(lf.ReadReport(str(p)))
-            return TruthCursor.of(p, reports[-1])
+def _truth_source(runs: list[Run], reports: list[lf.ReadReport]) -> TruthCursor | None:
+    """The truth of the first of ``runs`` that has any; the reports of its reading join ``reports``."""
+    for run in runs:
+        parts = _parts(run)
+        if any(lf.TOPIC_TRUTH in lf.log_topics(p) for p in parts):
+            return TruthCursor(_messages(parts, {lf.TOPIC_TRUTH}, reports), bad=lf.BadMessages(run_name(run)))
     return None
 
 
 def compare(
-    a: Path,
-    b: Path,
+    a: Run,
+    b: Run,
     tolerances: Mapping[str, float] | None = None,
-    truth_from: list[Path] | None = None,
+    truth_from: list[Run] | None = None,
     report_points: int = REPORT_POINTS,
     ignore_fields: Iterable[str] | None = None,
 ) -> Comparison:
@@ -326,19 +347,21 @@ def compare(
     numbers (nested ones by their dotted names, ``cov.4``) against ``tolerances`` (default exact), text and
     flags for equality. ``ignore_fields``: fields left out (``FIELD`` or ``TOPIC.FIELD``, and all under it).
     ``truth_from``: logs to take ``/sim/truth`` from (the first that has it); ``report_points``: the most
-    points kept per plot line."""
+    points kept per plot line. A run (``a``, ``b``, each of ``truth_from``) is one file or the files of a
+    split series, in order."""
     tol = dict(tolerances or {})
     ignore = frozenset(ignore_fields or ())
-    cmp = Comparison(str(a), str(b))
+    cmp = Comparison(run_name(a), run_name(b))
     for topic in lf.LIVE_OUTPUT_TOPICS:
         cmp.frames_a[topic] = cmp.frames_b[topic] = cmp.frames_common[topic] = 0
         cmp.fields[topic] = {}
         cmp.values[topic] = {}
     counts = (cmp.frames_a, cmp.frames_b)
     waiting: tuple[dict[tuple[str, int], tuple[int, dict[str, Any], bytes]], ...] = ({}, {})  # (t, body, data)
-    reports = [lf.ReadReport(str(a)), lf.ReadReport(str(b))]
-    bad = (lf.BadMessages(str(a)), lf.BadMessages(str(b)))
-    truth = _truth_source(truth_from or [], reports)
+    side_reports: tuple[list[lf.ReadReport], list[lf.ReadReport]] = ([], [])  # (filled as the parts are read)
+    bad = (lf.BadMessages(cmp.a), lf.BadMessages(cmp.b))
+    truth_reports: list[lf.ReadReport] = []
+    truth = _truth_source(truth_from or [], truth_reports)
     accuracy = (_Accuracy(), _Accuracy())
     panels: dict[str, list[tuple[str, str]]] = {}  # topic → (field, panel name)
     for name, topic, key, _ in PANELS:
@@ -381,7 +404,7 @@ def compare(
                     vs.first = {"frame_seq": seq, "t_ns": t_ns, "a": va, "b": vb}
 
     # by (log time, topic, sequence), A first on ties
-    merged = heapq.merge(_outputs(a, 0, reports[0]), _outputs(b, 1, reports[1]))
+    merged = heapq.merge(_outputs(_parts(a), 0, side_reports[0]), _outputs(_parts(b), 1, side_reports[1]))
     for t_ns, topic, seq, side, m in merged:
         try:
             body = lf.json_object(topic, m.data)
@@ -425,14 +448,72 @@ def compare(
     if truth is not None and truth.seen:
         cmp.truth = {"a": accuracy[0].result(), "b": accuracy[1].result()}
     # what could not be read (a truncated or damaged log): compared as far as it goes, and said so
-    cmp.problems = list(dict.fromkeys(p for r in reports for p in r.problems))
+    every = (*side_reports[0], *side_reports[1], *truth_reports)
+    cmp.problems = list(dict.fromkeys(p for r in every for p in r.problems))
     for bm in (*bad, *((truth.bad,) if truth is not None else ())):
         cmp.problems.extend(bm.problems())
     cmp.t0_ns = t0
-    for tag, rep in (("a", reports[0]), ("b", reports[1])):
-        mark = rep.metadata.get("rovlog.replay", {}).get("counterfactual_from_ns")
-        cmp.counterfactual_from_ns[tag] = int(mark) if mark is not None and str(mark).isdigit() else None
+    for tag, reps in (("a", side_reports[0]), ("b", side_reports[1])):
+        marks = [m for rep in reps if (m := rep.metadata.get("rovlog.replay", {}).get("counterfactual_from_ns"))]
+        cmp.counterfactual_from_ns[tag] = int(marks[0]) if marks and str(marks[0]).isdigit() else None
     return cmp
+
+
+@dataclass
+class RunPairs:
+    """Two directories' runs paired by name (:func:`pair_runs`)."""
+
+    pairs: list[tuple[str, list[Path], list[Path]]]  # name, A's run, B's run
+    only_a: list[str]
+    only_b: list[str]
+    clashes: list[str]  # names two runs of one directory both answer to: not compared
+
+
+def run_key(run: list[Path]) -> str:
+    """The name a run pairs by: its (first) file's, without ``.mcap`` and a ``.replay`` that replay adds."""
+    stem = run[0].name.removesuffix(".mcap")
+    return stem.removesuffix(".replay")
+
+
+def pair_runs(a_dir: Path, b_dir: Path) -> RunPairs:
+    """The runs (``*.mcap``; a split series ``stem_000.mcap`` … is one run) of two directories paired by
+    name (:func:`run_key`): ``dive.mcap`` with ``dive.mcap`` or ``dive.replay.mcap`` (what ``rovlog replay
+    dives/*.mcap --out replayed/`` writes), so a directory of logs compares with its replays, or the
+    replays of one version of the code with another's. ``ValueError`` for a split series with a gap."""
+    from replay.jobs import group_inputs  # (the split series' naming, which replay reads too)
+
+    keyed: list[dict[str, list[list[Path]]]] = [{}, {}]
+    for side, d in enumerate((a_dir, b_dir)):
+        for run in group_inputs(sorted(Path(d).glob("*.mcap"))):
+            keyed[side].setdefault(run_key(run), []).append(run)
+    ka, kb = keyed
+    clashes = sorted(k for k in ka.keys() | kb.keys() if len(ka.get(k, ())) > 1 or len(kb.get(k, ())) > 1)
+    pairs = [(k, ka[k][0], kb[k][0]) for k in sorted(ka.keys() & kb.keys()) if k not in clashes]
+    return RunPairs(pairs, sorted(ka.keys() - kb.keys() - set(clashes)), sorted(kb.keys() - ka.keys() - set(clashes)),
+                    clashes)  # fmt: skip
+
+
+def summary_line(c: Comparison) -> str:
+    """One line for a comparison: within tolerance, or what is not."""
+    if c.within_tolerance:
+        return f"within tolerance ({c.frames_common.get(lf.TOPIC_TRACK, 0)} frames)"
+    why = []
+    for topic in lf.LIVE_OUTPUT_TOPICS:
+        n_a, n_b, both = c.frames_a.get(topic, 0), c.frames_b.get(topic, 0), c.frames_common.get(topic, 0)
+        if not n_a == n_b == both:
+            why.append(f"{topic} frames A {n_a} B {n_b} both {both}")
+    differing = [(st.first_divergence["t_ns"] if st.first_divergence else 1 << 64, f"{topic}.{k}")
+                 for topic, fs in c.fields.items() for k, st in fs.items()
+                 if st.first_divergence is not None or st.only_in_one]  # fmt: skip
+    differing += [(vs.first["t_ns"] if vs.first else 1 << 64, f"{topic}.{k}")
+                  for topic, v in c.values.items() for k, vs in v.items()]  # fmt: skip
+    if differing:
+        why.append(f"{len(differing)} field(s) differ, the first {min(differing)[1]}")
+    if c.detection_mismatches:
+        why.append(f"{c.detection_mismatches} detection mismatch(es)")
+    if c.mode_mismatches:
+        why.append(f"{c.mode_mismatches} control mode mismatch(es)")
+    return "NOT within tolerance: " + "; ".join(why)
 
 
 def format_comparison(c: Comparison) -> str:

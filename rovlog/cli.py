@@ -321,6 +321,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
             _err(f"--tolerance {item!r}: expected FIELD=ABS, e.g. range_m=0.01")
             return EXIT_BAD_INPUT
     a, b = Path(args.a), Path(args.b)
+    if a.is_dir() and b.is_dir():
+        return _compare_dirs(a, b, args, tol)
+    if a.is_dir() != b.is_dir() and a.exists() and b.exists():
+        _err(f"{a if a.is_dir() else b}: a directory, and {b if a.is_dir() else a} a log: give two logs or two directories")
+        return EXIT_BAD_INPUT
     if any(_no_log_file(p) for p in (a, b)):
         return EXIT_BAD_INPUT
     truth_from = [a, b, *(Path(x) for x in args.truth_from or [])] if args.truth else None
@@ -343,6 +348,82 @@ def cmd_compare(args: argparse.Namespace) -> int:
         write_report(c, Path(args.report))
     print(json.dumps(c.to_json(), indent=2, sort_keys=True) if args.json else format_comparison(c))
     return EXIT_OK if c.within_tolerance else EXIT_FAILED
+
+
+def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, float]) -> int:
+    """``rovlog compare A/ B/``: every run of A with the run of B of the same name (replay.compare.pair_runs),
+    a line each and one to sum up; exit 2 if any could not be compared, else 1 if any differ or a run is
+    only in one directory, else 0."""
+    from recorder.errors import RecorderError
+    from replay.compare import compare, pair_runs, run_name, summary_line, write_report
+
+    if args.truth_from:
+        _err("--truth-from: comparing two directories, each pair's truth comes from its own runs")
+        return EXIT_BAD_INPUT
+    try:
+        runs = pair_runs(a, b)
+    except ValueError as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    rows: list[dict[str, Any]] = []
+    for name, ra, rb in runs.pairs:
+        row: dict[str, Any] = {"name": name, "a": [str(p) for p in ra], "b": [str(p) for p in rb], "error": None,
+                               "comparison": None}  # fmt: skip
+        rows.append(row)
+        try:
+            c = compare(ra, rb, tol, [ra, rb] if args.truth else None, ignore_fields=args.ignore)
+        except RecorderError as exc:
+            row["error"] = str(exc)
+            continue
+        for problem in c.problems:
+            print(f"rovlog compare: {problem}", file=sys.stderr)
+        empty = [run_name(r) for r, frames in ((ra, c.frames_a), (rb, c.frames_b)) if not any(frames.values())]
+        if empty:
+            row["error"] = f"{empty[0]}: no outputs to compare (a log made by `rovlog record` has none: replay it first)"
+            continue
+        row["comparison"] = c
+        if args.report:
+            write_report(c, Path(args.report) / name)
+    failed = [r for r in rows if r["error"]]
+    differ = [r for r in rows if r["comparison"] is not None and not r["comparison"].within_tolerance]
+    within = not failed and not differ and not runs.only_a and not runs.only_b and not runs.clashes
+    lines = [f"A: {a}", f"B: {b}", ""]
+    for r in rows:
+        c = r["comparison"]
+        text = f"could not be compared: {r['error']}" if c is None else summary_line(c)
+        if c is not None and c.truth:
+            ta, tb = c.truth["a"], c.truth["b"]
+            text += (f"; track RMS against truth, A / B: range {ta['track_range_m_rms']:.4g} / "
+                     f"{tb['track_range_m_rms']:.4g} m, bearing {ta['track_bearing_deg_rms']:.4g} / "
+                     f"{tb['track_bearing_deg_rms']:.4g} deg, Z {ta['track_z_m_rms']:.4g} / {tb['track_z_m_rms']:.4g} m")  # fmt: skip
+        lines.append(f"{r['name']}: {text}")
+    for label, names in (("only in A", runs.only_a), ("only in B", runs.only_b),
+                         ("two runs of one directory by the same name, not compared", runs.clashes)):  # fmt: skip
+        if names:
+            lines.append(f"{label}: {', '.join(names)}")
+    lines += ["", f"{len(rows)} pair(s) compared: {len(rows) - len(failed) - len(differ)} within tolerance, "
+              f"{len(differ)} not, {len(failed)} could not be compared; {len(runs.only_a)} only in A, "
+              f"{len(runs.only_b)} only in B", "within tolerance" if within else "NOT within tolerance"]  # fmt: skip
+    text = "\n".join(lines)
+    if args.report:
+        report = Path(args.report)
+        report.mkdir(parents=True, exist_ok=True)
+        links = [f"- [{r['name']}]({r['name']}/report.md)" for r in rows if r["comparison"] is not None]
+        (report / "index.md").write_text("# rovlog compare\n\n```\n" + text + "\n```\n\n" + "\n".join(links) + "\n")
+    if args.json:
+        print(json.dumps({
+            "a": str(a), "b": str(b), "within_tolerance": within,
+            "pairs": [{**r, "comparison": r["comparison"].to_json() if r["comparison"] is not None else None}
+                      for r in rows],
+            "only_in_a": runs.only_a, "only_in_b": runs.only_b, "clashes": runs.clashes,
+        }, indent=2, sort_keys=True))  # fmt: skip
+    else:
+        print(text)
+    for r in failed:
+        _err(f"{r['name']}: {r['error']}")
+    if failed or runs.clashes:
+        return EXIT_BAD_INPUT
+    return EXIT_OK if within else EXIT_FAILED
 
 
 # -- rovlog info -------------------------------------------------------------------------------------------
@@ -429,14 +510,15 @@ def build_parser() -> argparse.ArgumentParser:
     p_r.set_defaults(func=cmd_replay)
 
     p_c = sub.add_parser("compare", help="compare two runs' outputs frame by frame")
-    p_c.add_argument("a", metavar="A.mcap")
-    p_c.add_argument("b", metavar="B.mcap")
+    p_c.add_argument("a", metavar="A.mcap", help="a run's log, or a directory of them (paired with B's by name)")
+    p_c.add_argument("b", metavar="B.mcap", help="a run's log, or a directory of them")
     p_c.add_argument("--truth", action="store_true", help="accuracy of each run against /sim/truth")
     p_c.add_argument("--truth-from", action="append", metavar="LOG", help="a log holding /sim/truth")
     p_c.add_argument("--tolerance", action="append", metavar="FIELD=ABS", help="allowed |difference| (default exact)")
     p_c.add_argument("--ignore", action="append", metavar="FIELD",
                      help="leave a field out (FIELD or TOPIC.FIELD, and all under it), e.g. reason")  # fmt: skip
-    p_c.add_argument("--report", metavar="DIR", help="write report.md and PNG plots here")
+    p_c.add_argument("--report", metavar="DIR", help="write report.md and PNG plots here (directories: one "
+                     "folder per pair, and index.md)")
     p_c.add_argument("--json", action="store_true", help="print JSON")
     p_c.set_defaults(func=cmd_compare)
 

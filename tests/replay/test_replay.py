@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from processing.config import RovlogConfig, dumps_toml
+from processing.config import RovlogConfig, dumps_toml, load_config
 from recorder import logformat as lf
 from replay.engine import replay
 from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
@@ -135,6 +135,52 @@ def test_compare_exit_codes(run_log: Path, tmp_path: Path) -> None:
     assert r.returncode == 2
 
 
+def test_compare_of_two_directories_pairs_their_runs_by_name(run_log: Path, tmp_path: Path) -> None:
+    # A: two dives (one of them split in two parts, as the recorder splits) and one more; B: their replays,
+    # as `rovlog replay A/*.mcap --out B/` names them
+    a, b, rep = tmp_path / "A", tmp_path / "B", tmp_path / "rep"
+    a.mkdir()
+    shutil.copy(run_log, a / "dive.mcap")
+    times = sorted(m.log_time for m in lf.iter_log(run_log))
+    mid = times[len(times) // 2]
+    _copy_without(run_log, a / "split_000.mcap", lambda topic, seq: False, when=lambda t: t < mid)
+    _copy_without(run_log, a / "split_001.mcap", lambda topic, seq: False, when=lambda t: t >= mid)
+    r = rovlog("replay", *(str(a / n) for n in ("dive.mcap", "split_000.mcap", "split_001.mcap")), "--out", str(b),
+               "--quiet")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in b.iterdir()) == ["dive.replay.mcap", "split_000.replay.mcap"]
+    shutil.copy(run_log, a / "only.mcap")
+    r = rovlog("compare", str(a), str(b), "--json", "--truth", "--report", str(rep))
+    assert r.returncode == 1, r.stdout + r.stderr  # (a run only in A)
+    j = json.loads(r.stdout)
+    assert not j["within_tolerance"] and j["only_in_a"] == ["only"] and j["only_in_b"] == [] == j["clashes"]
+    pairs = {p["name"]: p for p in j["pairs"]}
+    assert sorted(pairs) == ["dive", "split_000"] and all(p["error"] is None for p in pairs.values())
+    assert pairs["split_000"]["a"] == [str(a / "split_000.mcap"), str(a / "split_001.mcap")]
+    assert all(p["comparison"]["within_tolerance"] and p["comparison"]["truth"] for p in pairs.values())
+    # (the split series is one run, named after its first part as replay names it: the whole dive's frames)
+    assert pairs["split_000"]["comparison"]["frames"] == pairs["dive"]["comparison"]["frames"]
+    assert (rep / "index.md").exists() and (rep / "dive" / "report.md").exists() and (rep / "split_000" / "z.png").exists()
+    (a / "only.mcap").unlink()
+    r = rovlog("compare", str(a), str(b))
+    assert r.returncode == 0 and r.stdout.splitlines()[-1] == "within tolerance", r.stdout + r.stderr
+    assert "dive: within tolerance (" in r.stdout and "2 pair(s) compared: 2 within tolerance" in r.stdout
+    # a replay with another gain: that pair differs, and its line says where first
+    cfg = tmp_path / "cfg.toml"
+    base = RovlogConfig()
+    from dataclasses import replace
+
+    cfg.write_text(dumps_toml(replace(base, controller=replace(base.controller, desired_range_m=1.3))))
+    replay([run_log], b / "dive.replay.mcap", config=load_config(cfg))
+    r = rovlog("compare", str(a), str(b))
+    assert r.returncode == 1 and "dive: NOT within tolerance: " in r.stdout and "field(s) differ, the first " in r.stdout
+    assert "split_000: within tolerance" in r.stdout
+    # two runs of B answer to one name: not compared, and said
+    shutil.copy(run_log, b / "dive.mcap")
+    r = rovlog("compare", str(a), str(b), "--json")
+    assert r.returncode == 2 and json.loads(r.stdout)["clashes"] == ["dive"]
+
+
 def test_compare_of_a_truncated_run_compares_what_is_readable_and_says_so(run_log: Path, tmp_path: Path) -> None:
     a = run_log  # its live outputs (the recorder closes a chunk at least once a second)
     data = a.read_bytes()
@@ -225,9 +271,12 @@ def test_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
     r = rovlog("replay", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o.mcap"))
     assert r.returncode == 2 and "no such file" in r.stderr
     for args in (("replay", str(tmp_path), "--out", str(tmp_path / "o.mcap")), ("info", str(tmp_path)),
-                 ("compare", str(bad), str(tmp_path)), ("view", str(tmp_path), "--save", str(tmp_path / "v.rrd"))):
+                 ("view", str(tmp_path), "--save", str(tmp_path / "v.rrd"))):  # fmt: skip
         r = rovlog(*args)
         assert r.returncode == 2 and r.stderr == f"rovlog: {tmp_path}: a directory, not a log file\n", args
+    r = rovlog("compare", str(bad), str(tmp_path))
+    assert r.returncode == 2 and r.stderr == (f"rovlog: {tmp_path}: a directory, and {bad} a log: give two logs "
+                                              "or two directories\n")  # fmt: skip
 
 
 def test_compare_of_a_log_without_outputs_is_bad_input(run_log: Path, tmp_path: Path) -> None:
@@ -298,8 +347,10 @@ def test_replay_streams_the_views(run_log: Path, tmp_path: Path) -> None:
     assert "/world/vehicle/camera/image/features" in ents
 
 
-def _copy_without(src: Path, dst: Path, drop: Callable[[str, int], bool]) -> None:
-    """``src`` rewritten with the mcap library, leaving out the messages ``drop(topic, sequence)`` names."""
+def _copy_without(src: Path, dst: Path, drop: Callable[[str, int], bool],
+                  when: Callable[[int], bool] = lambda t: True) -> None:  # fmt: skip
+    """``src`` rewritten with the mcap library, leaving out the messages ``drop(topic, sequence)`` names and
+    those logged at times ``when(log_time)`` does not hold for."""
     from mcap.reader import make_reader
     from mcap.writer import Writer
 
@@ -317,7 +368,7 @@ def _copy_without(src: Path, dst: Path, drop: Callable[[str, int], bool]) -> Non
             if channel.id not in channel_ids:
                 sid = schema_ids[schema.id] if schema is not None else 0
                 channel_ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sid, channel.metadata)
-            if not drop(channel.topic, m.sequence):
+            if not drop(channel.topic, m.sequence) and when(m.log_time):
                 w.add_message(channel_ids[channel.id], m.log_time, m.data, m.publish_time, m.sequence)
         w.finish()
 
