@@ -942,6 +942,12 @@ def _indexed_records(
     chunks = [ci for ci in sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
               if ci.message_end_time >= since_ns or not ci.message_index_offsets
               or not keep_ids.isdisjoint(ci.message_index_offsets)]  # fmt: skip
+    for ci in chunks:  # each where its index says, of the length it says (a 9-byte read each)
+        f.seek(ci.chunk_start_offset)
+        head = f.read(9)
+        if len(head) < 9 or _RECORD_HEAD.unpack(head) != (_OP_CHUNK, ci.chunk_length - 9):
+            log.debug("%s: chunk index does not match the chunk at byte %d: read through", path, ci.chunk_start_offset)
+            return None
 
     def records() -> Iterator[list[Any]]:
         yield [*metadata, *summary.schemas.values(), *summary.channels.values()]
@@ -1032,6 +1038,7 @@ def iter_log(
             if summary is not None and summary.chunk_indexes:
                 source = _indexed_records(f, path, summary, since_ns, keep, report)
         if source is None:
+            f.seek(0)
             source = _file_records(f, path, report)
         known = _Channels()
         heads = known.heads  # (cleared, never replaced)

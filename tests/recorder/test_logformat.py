@@ -242,6 +242,13 @@ def _chunked_log(path: Path, n: int = 300) -> None:
         w.finish()
 
 
+@pytest.fixture(scope="module")
+def chunked(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("chunked") / "d.mcap"
+    _chunked_log(path)
+    return path
+
+
 def _strip_summary(src: Path, dst: Path) -> None:
     """``src`` without its summary and footer: a file left by a killed recorder, read through."""
     data = src.read_bytes()
@@ -273,6 +280,16 @@ def test_iter_log_from_a_time_reads_the_same_messages_through_the_index(tmp_path
     assert lf.log_start_ns(path) == lf.log_start_ns(through) == 1_000_000
 
 
+@settings(max_examples=40, deadline=None)
+@given(since=st.integers(-5, 305_000_000), topics=st.sampled_from([None, {lf.TOPIC_DEPTH}, {lf.TOPIC_CALIBRATION}]),
+       keep=st.sampled_from([frozenset(), frozenset({lf.TOPIC_CALIBRATION}), frozenset({lf.TOPIC_DEPTH})]))  # fmt: skip
+def test_iter_log_from_any_time_is_the_messages_from_then_on(
+    chunked: Path, since: int, topics: set[str] | None, keep: frozenset[str]
+) -> None:
+    want = [m for m in lf.iter_log(chunked, topics) if m.log_time >= since or m.topic in keep]
+    assert list(lf.iter_log(chunked, topics, since_ns=since, keep=keep)) == want
+
+
 def test_iter_log_through_the_index_reads_no_chunk_before_the_time(tmp_path: Path) -> None:
     # an early chunk damaged: read through, it is skipped and said; through the index it is never read
     path = tmp_path / "d.mcap"
@@ -299,6 +316,17 @@ def test_iter_log_through_the_index_reads_no_chunk_before_the_time(tmp_path: Pat
     c = list(lf.iter_log(path, report=report, since_ns=0))
     assert report.skipped_chunks == 1 and f"damaged chunk at byte {ci.chunk_start_offset}" in report.problems[0]
     assert [m.log_time for m in c] == [m.log_time for m in lf.iter_log(path, use_index=False)]
+    # an index that does not lead to its chunk (here: one moved by a byte): the file is read through instead
+    good = tmp_path / "good.mcap"
+    _chunked_log(good)
+    data = bytearray(good.read_bytes())
+    moved = chunks[12].chunk_start_offset  # (a chunk after `since`: one the index would lead to)
+    off = data.index(moved.to_bytes(8, "little"), int.from_bytes(data[-28:-20], "little"))
+    data[off : off + 8] = (moved + 1).to_bytes(8, "little")  # (that chunk index's chunk_start_offset)
+    good.write_bytes(bytes(data))
+    report = lf.ReadReport(str(good))
+    assert list(lf.iter_log(good, report=report, since_ns=since, keep=keep)) == a
+    assert report.complete and not report.problems
 
 
 def test_attachments_are_found_through_the_summary_or_by_walking_the_file(tmp_path: Path) -> None:
