@@ -6,6 +6,7 @@ whichever engine runs it and however many workers there are.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import sys
 import time
@@ -75,6 +76,7 @@ def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None,
         "counterfactual_from_ns": res.counterfactual_from_ns,
         "had_live_outputs": res.had_live_outputs,
         "divergence": None if div is None else div.describe(),
+        "first_divergence": None if div is None else dataclasses.asdict(div),
         "problems": res.problems,
         "error": None,
         "seconds": time.perf_counter() - t0,

@@ -274,6 +274,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
             continue
         for problem in s["problems"]:
             print(f"rovlog replay: {problem}", file=sys.stderr)
+        if args.check and s["had_live_outputs"] and s["divergence"] is not None:
+            status = max(status, EXIT_FAILED)
+        if args.json:
+            continue
         line = (f"replayed {', '.join(s['inputs'])}: {s['frames']} frames ({s['skipped_frames']} skipped live) "
                 f"-> {s['out']}")  # fmt: skip
         if s.get("counterfactual_from_ns") is not None:
@@ -286,8 +290,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 print(f"check: identical to the logged live outputs ({s['outputs']} messages)")
             else:
                 print(f"check FAILED: {s['divergence']}")
-                status = max(status, EXIT_FAILED)
-    if len(summaries) > 1:
+    if args.json:
+        print(json.dumps({"logs": summaries, "summary": _batch_summary(summaries, args.check), "exit": status},
+                         indent=2, sort_keys=True))  # fmt: skip
+    elif len(summaries) > 1:
         print(_batch_summary(summaries, args.check))
     return status
 
@@ -506,6 +512,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_r.add_argument("--engine", choices=("local", "ray"), default="local")
     p_r.add_argument("--with-inputs", action="store_true", help="copy the inputs into the output too")
     p_r.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_r.add_argument("--json", action="store_true", help="print each log's outcome as JSON (for machines)")
     _add_rerun_flags(p_r)
     p_r.set_defaults(func=cmd_replay)
 

@@ -449,6 +449,21 @@ def test_a_batch_replays_past_an_unreadable_log_and_sums_up(run_log: Path, tmp_p
     assert r.stdout.splitlines()[-1].startswith("3 logs: 2 replayed (")
     assert "1 unreadable; check: 2 identical, 0 failed, 0 without live outputs" in r.stdout
     assert sorted(p.name for p in out.iterdir()) == ["a.replay.mcap", "b.replay.mcap"]  # none half-written
+    # the same for machines: each log's outcome, the first divergence field by field
+    cfg = tmp_path / "cfg.toml"
+    base = RovlogConfig()
+    from dataclasses import replace
+
+    cfg.write_text(dumps_toml(replace(base, controller=replace(base.controller, desired_range_m=1.3))))
+    r = rovlog("replay", *map(str, logs), "--out", str(out), "--check", "--quiet", "--json", "--config", str(cfg))
+    assert r.returncode == 2, r.stdout + r.stderr
+    j = json.loads(r.stdout)
+    assert j["exit"] == 2 and j["summary"].startswith("3 logs: 2 replayed (") and "2 failed" in j["summary"]
+    a, bad, b = j["logs"]
+    assert bad["error"] and "not an MCAP file" in bad["error"] and bad["out"] is None
+    div = a["first_divergence"]
+    assert a["had_live_outputs"] and div["topic"] == lf.TOPIC_CONTROL and div["logged"] != div["replayed"]
+    assert div["t_ns"] == a["counterfactual_from_ns"] and b["first_divergence"] == div
 
 
 def test_several_workers_say_each_log_as_it_finishes(run_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
