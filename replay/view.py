@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
+import cv2
 import numpy as np
 
 from recorder import logformat as lf
@@ -39,6 +40,7 @@ VEHICLE_PATH_POINTS = 1200  # the vehicle's (60 s of truth)
 class ViewStats:
     messages: int = 0
     frames: int = 0
+    frames_left_out: int = 0  # by image_hz
     entities: set[str] = field(default_factory=set)
     problems: list[str] = field(default_factory=list)  # what could not be read or shown (one line each)
 
@@ -136,6 +138,12 @@ class _Viewer:
         self.est_xyz: dict[str, deque[list[float]]] = {}
         self.held: dict[str, bool] = {}  # per run: the tracker held a confirmed track at its last message
         self.bad = lf.BadMessages("the log")  # messages not shown: garbage in a readable log
+        # the frames drawn (view's image_hz, jpeg_quality): every one, or the first of each slot of so much
+        # log time; as they are, or raw ones as JPEG
+        self.image_every_ns: int | None = None
+        self.jpeg_quality: int | None = None
+        self._first_image_ns: int | None = None
+        self._image_slot: int | None = None
 
     def log(self, path: str, item: Any, static: bool = False) -> None:
         self.rr.log(path, item, recording=self.rec, static=static)
@@ -181,6 +189,15 @@ class _Viewer:
     def image(self, m: lf.LogMessage, primary: bool) -> None:
         if not primary:
             return
+        every = self.image_every_ns
+        if every is not None:  # the first frame of each slot of that much log time from the first frame
+            if self._first_image_ns is None:
+                self._first_image_ns = m.log_time
+            slot = (m.log_time - self._first_image_ns) // every
+            if self._image_slot is not None and slot <= self._image_slot:
+                self.stats.frames_left_out += 1
+                return
+            self._image_slot = slot
         self.rr.set_time("frame", sequence=m.sequence, recording=self.rec)
         if m.schema_name == lf.COMPRESSED_IMAGE.schema_name:
             msg = lf.COMPRESSED_IMAGE.decode(m.data)
@@ -188,7 +205,14 @@ class _Viewer:
             self.log("world/vehicle/camera/image", self.rr.EncodedImage(contents=msg.data, media_type=media))
         else:
             img = lf.decode_image(m.schema_name, m.data)
-            self.log("world/vehicle/camera/image", self.rr.Image(img, color_model="BGR"))
+            if self.jpeg_quality is None:
+                self.log("world/vehicle/camera/image", self.rr.Image(img, color_model="BGR"))
+            else:  # (a tenth of the size in the recording, or less)
+                ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+                if not ok:
+                    raise LogFormatError(lf.TOPIC_IMAGE, f"a {img.shape} frame OpenCV cannot encode as JPEG")
+                self.log("world/vehicle/camera/image", self.rr.EncodedImage(contents=jpeg.tobytes(),
+                                                                            media_type="image/jpeg"))  # fmt: skip
         self.stats.frames += 1
 
     def truth(self, m: lf.LogMessage) -> None:
@@ -401,9 +425,20 @@ def view(
     connect: str | None = None,
     start_s: float | None = None,
     end_s: float | None = None,
+    image_hz: float | None = None,
+    jpeg_quality: int | None = None,
 ) -> ViewStats:
+    """One log, or two runs side by side, as a Rerun recording. ``image_hz``: the camera frames drawn, at
+    most so many a second of log time (a long dive's recording stays small; every other message is drawn);
+    ``jpeg_quality``: raw frames drawn as JPEG of this quality (compressed ones are drawn as they are)."""
+    if image_hz is not None and not (math.isfinite(image_hz) and image_hz > 0):
+        raise ValueError(f"--image-hz {image_hz}: expected a positive number of frames a second")
+    if jpeg_quality is not None and not 1 <= jpeg_quality <= 100:
+        raise ValueError(f"--jpeg-quality {jpeg_quality}: expected 1..100")
     labels = ["A", "B"][: len(logs)] if len(logs) > 1 else ["run"]
     rec, v = open_recording(logs[0].stem, labels, save=save, spawn=spawn, connect=connect)
+    v.image_every_ns = None if image_hz is None else round(1e9 / image_hz)
+    v.jpeg_quality = jpeg_quality
     for i, (path, label) in enumerate(zip(logs, labels, strict=True)):
         topics = lf.log_topics(path)
         has_truth, has_live = lf.TOPIC_TRUTH in topics, lf.TOPIC_CONTROL in topics

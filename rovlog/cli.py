@@ -215,14 +215,16 @@ def cmd_view(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:
         stats = view(logs, save=Path(args.save) if args.save else None, spawn=args.spawn, connect=args.connect,
-                     start_s=args.start, end_s=args.end)  # fmt: skip
-    except RecorderError as exc:
+                     start_s=args.start, end_s=args.end, image_hz=args.image_hz,
+                     jpeg_quality=args.jpeg_quality)  # fmt: skip
+    except (RecorderError, ValueError) as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
     for problem in stats.problems:
         print(f"rovlog view: {problem}", file=sys.stderr)
     where = args.save or args.connect or "a spawned viewer"
-    print(f"viewed {stats.messages} messages, {stats.frames} frames -> {where}")
+    left_out = f" ({stats.frames_left_out} more left out by --image-hz)" if stats.frames_left_out else ""
+    print(f"viewed {stats.messages} messages, {stats.frames} frames{left_out} -> {where}")
     if args.save:
         print(f"open it with: rerun {args.save}")
     return EXIT_OK
@@ -537,6 +539,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--connect", metavar="URL", help="send to a running viewer (gRPC URL)")
     v.add_argument("--start", type=float, metavar="S")
     v.add_argument("--end", type=float, metavar="S")
+    v.add_argument("--image-hz", type=float, metavar="HZ",
+                   help="draw at most this many camera frames a second of log time (a long dive's .rrd stays small)")
+    v.add_argument("--jpeg-quality", type=int, metavar="Q", help="draw raw frames as JPEG of this quality (1..100)")
     v.set_defaults(func=cmd_view)
 
     i = sub.add_parser("info", help="summarise a log")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -57,6 +58,45 @@ def test_a_view_from_start_reads_the_log_from_there_and_keeps_its_calibration(tm
     everything = int(view(str(REPO / "logs" / "sample-pro4.mcap"), "--save", str(tmp_path / "all.rrd"))
                      .stdout.split("viewed ")[1].split(" messages")[0])  # fmt: skip
     assert 0 < int(r.stdout.split("viewed ")[1].split(" messages")[0]) < everything
+
+
+def _raw_copy(src: Path, dst: Path) -> None:
+    """``src`` with its camera frames as raw (uncompressed) images, the rest as it is."""
+    from recorder import logformat as lf
+    from recorder.writer import LogWriter, WriterConfig
+
+    raw = lf.get_image_codec("raw")
+    topics = {**lf.JSON_TOPICS, lf.TOPIC_IMAGE: raw.spec, lf.TOPIC_CALIBRATION: lf.CALIBRATION}
+    w = LogWriter(dst, topics, metadata={"log_format_version": "1"}, monotonic_ns=lambda: 0,
+                  config=WriterConfig(flush_interval_s=float("inf")))  # fmt: skip
+    for m in lf.iter_log(src):
+        data = raw.encode(lf.decode_image(m.schema_name, m.data), m.log_time) if m.topic == lf.TOPIC_IMAGE else m.data
+        if m.topic in topics:
+            w.write(m.topic, m.log_time, m.publish_time, m.sequence, data)
+    w.close()
+
+
+def test_a_long_dive_is_drawn_small_at_a_lower_frame_rate_and_raw_frames_as_jpeg(tmp_path: Path) -> None:
+    sample = REPO / "logs" / "sample-pro4.mcap"  # 82 frames in 4.07 s
+    r = view(str(sample), "--image-hz", "5", "--save", str(tmp_path / "5hz.rrd"))
+    assert r.returncode == 0, r.stderr
+    counts = re.search(r", (\d+) frames \((\d+) more left out by --image-hz\)", r.stdout)
+    assert counts is not None, r.stdout
+    shown, left_out = int(counts[1]), int(counts[2])
+    assert shown == 21 and shown + left_out == 82  # the first frame of each 0.2 s of log time
+    ents = rrd_entities(tmp_path / "5hz.rrd")
+    assert "EncodedImage" in ents["/world/vehicle/camera/image"] and "Scalars" in ents["/plots/vehicle/heading"]
+    raw = tmp_path / "raw.mcap"
+    _raw_copy(sample, raw)
+    for args, drawn in ((("--save", str(tmp_path / "raw.rrd")), "Image:buffer"),
+                        (("--jpeg-quality", "80", "--save", str(tmp_path / "jpeg.rrd")), "EncodedImage")):  # fmt: skip
+        r = view(str(raw), *args)
+        assert r.returncode == 0 and "82 frames" in r.stdout, r.stderr
+        assert drawn in rrd_entities(Path(args[-1]))["/world/vehicle/camera/image"]
+    assert (tmp_path / "jpeg.rrd").stat().st_size * 5 < (tmp_path / "raw.rrd").stat().st_size
+    for bad in (("--image-hz", "0"), ("--jpeg-quality", "101")):
+        r = view(str(raw), *bad, "--save", str(tmp_path / "x.rrd"))
+        assert r.returncode == 2 and r.stderr.startswith(f"rovlog: {bad[0]} ") and "Traceback" not in r.stderr
 
 
 def test_view_bad_input(tmp_path: Path) -> None:
