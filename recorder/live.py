@@ -21,14 +21,18 @@ import math
 import threading
 from collections import Counter, OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
+import cv2
 import numpy as np
 
+from hwlink.camera_model import CameraIntrinsics
 from hwlink.clock import Clock
 from hwlink.link import CommandSample, LinkMessage, TelemetrySample
-from hwlink.messages import ThrusterCommand
+from hwlink.messages import STOP, ThrusterCommand
+from hwlink.sim.render import Renderer
+from hwlink.sim.world import World, WorldConfig, sensors
 from processing import pipeline
 from processing.config import CameraModel, RovlogConfig, canonical_json, config_hash
 from processing.controller import ManualCommand
@@ -162,6 +166,55 @@ class LatencyStats:
         raise AssertionError("unreachable: the counts add up to n")
 
 
+@dataclass(frozen=True)
+class WarmUp:
+    """What :func:`warm_up`'s synthetic dive went through."""
+
+    frames: int
+    found: int  # frames the estimator found the fish in
+    tracked: int  # frames with a track
+    blob_updates: int  # frames the track took the end-on blob as its measurement
+
+
+WARM_UP_SEED = 0
+
+
+def warm_up(cfg: RovlogConfig, intrinsics: CameraIntrinsics) -> WarmUp:
+    """Step a throwaway pipeline through a short synthetic dive at the camera's size, so that what a dive
+    runs — the kernels compiled with numba (loaded from their cache, or compiled), every argument type
+    they meet, the estimator's plans — is built now, before the loop starts, not on its first frames
+    (without it they were 170, 85, 46 and 13 ms late): the simulator's fish found and its track confirmed
+    (frames 0–9), the same frames turned by 8° as a rolled camera sees them (a sheared body line,
+    10–19), and the fish swimming straight at the camera (the end-on fallback and, where ``cfg`` has
+    them, its updates of the track; 20–29). Deterministic (a seeded simulator); nothing of it is kept."""
+    world = World(WorldConfig(seed=WARM_UP_SEED))
+    renderer = Renderer(intrinsics, seed=WARM_UP_SEED)
+    camera = CameraModel.from_intrinsics(intrinsics)
+    state = pipeline.initial_state(cfg)
+    found = tracked = blob_updates = 0
+    frames = 30
+    for k in range(frames):
+        fish = world.fish
+        if k >= 20:  # end-on: swimming straight at the camera
+            fish = replace(fish, heading_rad=world.vehicle.yaw_rad + math.pi)
+        bgr = renderer.render_scene(world.vehicle, fish, world.time_s, world.config.bottom_depth_m,
+                                    camera_offset_m=world.config.camera_forward_offset_m)  # fmt: skip
+        image = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        if 10 <= k < 20:
+            turn = cv2.getRotationMatrix2D(((image.shape[1] - 1) / 2, (image.shape[0] - 1) / 2), 8.0, 1.0)
+            image = cv2.warpAffine(image, turn, (image.shape[1], image.shape[0]), borderMode=cv2.BORDER_REPLICATE)
+        tel = sensors(world)
+        step_in = pipeline.FrameInput(k * 50_000_000, k, image, tel.heading_deg, tel.depth_m)
+        state, out = pipeline.step(state, step_in, cfg, camera)
+        found += out.observation is not None and out.observation.found
+        tracked += out.track.status in ("tracking", "coasting")
+        blob_updates += out.track.blob_update
+        world.step(0.05, STOP)
+    log.debug("warm-up: %d frames, fish found in %d, tracked in %d, %d blob updates", frames, found, tracked,
+              blob_updates)  # fmt: skip
+    return WarmUp(frames, found, tracked, blob_updates)
+
+
 class LiveRunner(Recorder):
     """A :class:`Recorder` whose frames also go through the pipeline, whose commands drive the link."""
 
@@ -185,9 +238,7 @@ class LiveRunner(Recorder):
         self._config_json = cfg_json
         self._camera = CameraModel.from_intrinsics(self.calibration)
         self._state = pipeline.initial_state(rovlog_config)
-        # build the estimator's kernels and caches now, not on the first frame of the dive
-        warm = np.zeros((self._camera.height, self._camera.width), np.uint8)
-        pipeline.step(self._state, pipeline.FrameInput(0, -1, warm), rovlog_config, self._camera)
+        warm_up(rovlog_config, self.calibration)  # the kernels and caches built now, not on the dive's first frames
         self._pending: list[tuple[Frame, bytes | None]] = []
         self._mail_cond = threading.Condition()
         self._frame_times: OrderedDict[int, int] = OrderedDict()

@@ -159,3 +159,40 @@ def test_latency_quantiles_in_bounded_memory_match_the_sorted_list(lat: list[flo
     exact = sorted(lat)[min(len(lat) - 1, int(q * len(lat)))]
     assert abs(stats.quantile(q) - exact) <= LatencyStats.RESOLUTION_MS / 2 + 1e-9
     assert len(stats._counts) <= 500 / LatencyStats.RESOLUTION_MS + 1  # bounded by the range, not by n
+
+
+_SIGNATURES_AFTER_WARM_UP = """
+import json, sys
+from pathlib import Path
+from numba.core.registry import CPUDispatcher
+from hwlink.camera_model import NOMINAL_PRO_CAMERA
+from processing import blob, controller, estimator, features, gabor, jit, pipeline, position, scaling, segment, tracker
+from processing.config import RovlogConfig
+from recorder.live import warm_up
+from replay.engine import replay
+
+def signatures():
+    mods = (blob, controller, estimator, features, gabor, jit, pipeline, position, scaling, segment, tracker)
+    return {f"{m.__name__}.{k}": len(v.signatures) for m in mods for k, v in vars(m).items()
+            if isinstance(v, CPUDispatcher)}
+
+w = warm_up(RovlogConfig(), NOMINAL_PRO_CAMERA)
+before = signatures()
+replay([Path(sys.argv[1])], Path(sys.argv[2]))
+after = signatures()
+print(json.dumps({"warm_up": w.__dict__, "built": sum(before.values()),
+                  "built_during_the_dive": sorted(k for k in after if after[k] != before[k])}))
+"""
+
+
+def test_warm_up_builds_what_a_dive_runs_before_it_starts(tmp_path: Path) -> None:
+    # in a fresh process: after the warm-up's synthetic dive (found, tracked, sheared, end-on), a real
+    # following dive replays without one kernel compiled or loaded on its frames
+    golden = Path(__file__).resolve().parents[1] / "golden" / "dive-seed21.mcap"
+    r = subprocess.run([sys.executable, "-c", _SIGNATURES_AFTER_WARM_UP, str(golden), str(tmp_path / "o.mcap")],
+                       capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    j = json.loads(r.stdout)
+    w = j["warm_up"]
+    assert w["frames"] == 30 and w["found"] >= 15 and w["tracked"] >= 25 and w["blob_updates"] >= 5
+    assert j["built"] > 20 and j["built_during_the_dive"] == []
