@@ -15,6 +15,15 @@ class UnwritableOutput(RecorderError):
         super().__init__(f"cannot write {self.path}: {reason}")
 
 
+class WriteFailed(RecorderError, OSError):
+    """Writing a log failed part way (a full disk, a vanished drive): what was written before stays
+    readable up to the last whole chunk. An ``OSError`` too."""
+
+    def __init__(self, path: Path | str, reason: str) -> None:
+        self.path = str(path)
+        RecorderError.__init__(self, f"writing {self.path} failed: {reason}")
+
+
 class BadCalibration(RecorderError, ValueError):
     def __init__(self, path: Path | str, reason: str) -> None:
         self.path = str(path)

@@ -22,7 +22,7 @@ from hwlink.link import CommandSample, LinkConfig, LinkEvent, LinkMessage, RovLi
 from hwlink.protocols import get_protocol
 from recorder import logformat as lf
 from recorder.calibration import load_calibration
-from recorder.errors import LogFormatError
+from recorder.errors import LogFormatError, WriteFailed
 from recorder.sources import CameraSource, Frame, SourceEvent, TruthLine, TruthSource
 from recorder.writer import LogWriter, WriterConfig, check_writable
 
@@ -284,14 +284,19 @@ class Recorder:
                 m = lf.LogMessage(topic, spec.schema_name, spec.message_encoding, log_time, publish_time, seq, data)
                 for tap in self.taps:
                     tap(m)
-        except OSError as exc:
-            self.write_errors += 1
-            msg = f"write to {self.writer.paths[-1] if self.writer.paths else self.config.out} failed: {exc}"
-            log.error("%s", msg)
-            if self.write_errors == 1:
-                self.problems.append(msg)
-                # goes into the file too, should the disk recover (a full disk that was cleaned up)
-                self._put_status(log_time, {"kind": "event", "component": "writer", "state": "error", "message": msg})
+        except OSError as exc:  # (the writer's WriteFailed: a full disk, a vanished drive)
+            self._write_failed(exc, log_time)
+
+    def _write_failed(self, exc: OSError, t_ns: int) -> None:
+        """A write that failed: counted, said once; what was written before stays readable."""
+        self.write_errors += 1
+        msg = str(exc) if isinstance(exc, WriteFailed) else \
+            f"writing {self.writer.paths[-1] if self.writer.paths else self.config.out} failed: {exc}"  # fmt: skip
+        log.log(logging.ERROR if self.write_errors == 1 else logging.DEBUG, "%s", msg)  # (said once: each write fails)
+        if self.write_errors == 1:
+            self.problems.append(f"{msg}; the log is readable up to the last chunk written before it")
+            # goes into the file too, should the disk recover (a full disk that was cleaned up)
+            self._put_status(t_ns, {"kind": "event", "component": "writer", "state": "error", "message": msg})
 
     def run(self) -> RecordResult:
         clock = self._clock
@@ -320,7 +325,10 @@ class Recorder:
                     self._write(item)
                 except queue.Empty:
                     pass
-                self.writer.tick()
+                try:
+                    self.writer.tick()  # (a chunk closed on the timer: a write too)
+                except OSError as exc:
+                    self._write_failed(exc, clock.now_ns())
                 if now >= next_status:
                     next_status = now + round(STATUS_PERIOD_S * 1e9)
                     self._put_counters()
@@ -328,6 +336,8 @@ class Recorder:
                         self._status(self.status_line((now - t0) / 1e9))
         finally:
             self._shutdown()
+        if self.write_errors > 1:
+            self.problems.append(f"{self.write_errors} writes failed in all")
         if self.truth is not None and (self.truth.bad_lines or self.truth_bad):
             first = f"; the first: {self.truth_first_bad}" if self.truth_bad else ""
             self.problems.append(f"truth: {self.truth.bad_lines} line(s) from {self.truth.url} not JSON objects and "
@@ -381,4 +391,9 @@ class Recorder:
             except queue.Empty:
                 break
         self._put_counters()
-        self.writer.close()
+        try:
+            self.writer.close()
+        except OSError as exc:  # its summary and footer could not be written: it reads as a killed recorder's
+            self.write_errors += 1
+            self.problems.append(f"{exc}: not closed; it is readable up to its last whole chunk, as a killed "
+                                 "recorder's file is")  # fmt: skip

@@ -23,7 +23,7 @@ from mcap.opcode import Opcode
 from mcap.records import Chunk, ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
-from recorder.errors import UnwritableOutput
+from recorder.errors import UnwritableOutput, WriteFailed
 from recorder.logformat import METADATA_NAME, PROFILE, TopicSpec
 
 log = logging.getLogger(__name__)
@@ -265,13 +265,21 @@ class LogWriter:
             raise RuntimeError("attachments must be declared before the first message")
         self._attachments.append((name, media_type, data))
 
+    def _failed(self, exc: OSError) -> WriteFailed:
+        if isinstance(exc, WriteFailed):
+            return exc
+        return WriteFailed(self.paths[-1] if self.paths else self.path, exc.strerror or str(exc))
+
     def metadata_at_end(self, name: str, data: Mapping[str, str]) -> None:
         """A metadata record written now, into the current file (facts known only at the end)."""
         if self._writer is None:
             self._open()
         assert self._writer is not None
         self.flush()
-        self._writer.add_metadata(name, dict(data))
+        try:
+            self._writer.add_metadata(name, dict(data))
+        except OSError as exc:
+            raise self._failed(exc) from exc
 
     def set_topic(self, topic: str, spec: TopicSpec) -> None:
         """Declare (or, before its first message, redeclare) a topic's spec."""
@@ -284,12 +292,15 @@ class LogWriter:
             raise RuntimeError("LogWriter is closed")
         if topic not in self.topics:
             raise KeyError(f"topic {topic} is not registered")
-        if self._writer is None:
-            self._open()
-        elif self._should_split(log_time):
-            self._finish_file()
-            self._open()
-        self._write(topic, log_time, publish_time, sequence, data)
+        try:
+            if self._writer is None:
+                self._open()
+            elif self._should_split(log_time):
+                self._finish_file()
+                self._open()
+            self._write(topic, log_time, publish_time, sequence, data)
+        except OSError as exc:  # (WriteFailed: what was written before stays readable)
+            raise self._failed(exc) from exc
         if topic in self._sticky:
             self._last_sticky[topic] = (log_time, publish_time, sequence, data)
         self.messages += 1
@@ -331,7 +342,10 @@ class LogWriter:
 
     def flush(self) -> None:
         if self._writer is not None:
-            self._writer.flush()
+            try:
+                self._writer.flush()
+            except OSError as exc:
+                raise self._failed(exc) from exc
             self._chunk_opened_ns = None
             self._pending = 0
 
@@ -346,10 +360,23 @@ class LogWriter:
         self._file = None
 
     def close(self) -> None:
-        """Finish the file (summary, indexes, footer). Safe to call twice."""
+        """Finish the file (summary, indexes, footer). Safe to call twice. ``WriteFailed`` when that cannot
+        be written (the file is then as a killed recorder leaves one: readable up to its last whole chunk);
+        the file is closed all the same."""
         if self.closed:
             return
-        if self._writer is None:
-            self._open()  # an empty but valid file, so the output always exists
-        self._finish_file()
         self.closed = True
+        try:
+            if self._writer is None:
+                self._open()  # an empty but valid file, so the output always exists
+            self._finish_file()
+        except OSError as exc:
+            raise self._failed(exc) from exc
+        finally:
+            if self._file is not None:  # (finishing failed part way)
+                self.bytes_closed += self._file.tell()
+                try:
+                    self._file.close()
+                except OSError:  # its buffer could not be written either: nothing more to lose
+                    pass
+                self._file, self._writer = None, None

@@ -38,7 +38,7 @@ from processing.config import CameraModel, RovlogConfig, canonical_json, config_
 from processing.controller import ManualCommand
 from processing.estimator import plan_for
 from recorder import logformat as lf
-from recorder.errors import LogFormatError, RecorderError
+from recorder.errors import LogFormatError, RecorderError, WriteFailed
 from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
 from replay.check import Divergence, OutputCheck
@@ -220,8 +220,7 @@ def replay(
                 yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep,
                                        since_ns=since_ns, keep=_LATCHED_TOPICS)  # fmt: skip
         except RecorderError:  # an input that cannot be read at all: no output is left half-written
-            writer.close()
-            res.out.unlink(missing_ok=True)
+            _abandon(writer, res.out)
             raise
 
     state = pipeline.initial_state(cfg)
@@ -282,73 +281,88 @@ def replay(
                 and rec.command != (c.port, c.starboard, c.vertical):  # fmt: skip
             res.counterfactual_from_ns = frame.log_time
 
-    live_topics = set(lf.LIVE_OUTPUT_TOPICS)
-    for m in lf.in_log_order(all_messages()):
-        total += 1
-        topic = m.topic
-        if tap is not None and topic not in live_topics:
-            tap(m)
-        if t_first is None:
-            t_first = m.log_time
-        if pending is not None and m.log_time > pending.log_time:
+    try:
+        live_topics = set(lf.LIVE_OUTPUT_TOPICS)
+        for m in lf.in_log_order(all_messages()):
+            total += 1
+            topic = m.topic
+            if tap is not None and topic not in live_topics:
+                tap(m)
+            if t_first is None:
+                t_first = m.log_time
+            if pending is not None and m.log_time > pending.log_time:
+                process(pending)
+                pending = None
+            if end_s is not None and m.log_time - t_first > end_s * 1e9:
+                break
+            if topic == lf.TOPIC_COMPASS:
+                compass.latest = m
+            elif topic == lf.TOPIC_DEPTH:
+                depth.latest = m
+            elif topic in live_topics:
+                res.had_live_outputs = True
+                rec = live.get(m.sequence)
+                if rec is None:
+                    rec = live[m.sequence] = _LiveFrame(m.log_time)
+                if checker is not None and (start_s is None or m.log_time - t_first >= start_s * 1e9):
+                    rec.outputs[topic] = m.data  # (--check covers the frames replayed: from start_s on)
+                    checker.logged(m.log_time)
+                try:
+                    if topic == lf.TOPIC_CONTROL:  # (unusable: the frame takes the latest telemetry instead)
+                        rec.inputs, rec.command = lf.decode_control(m.data)
+                    elif topic == lf.TOPIC_OBSERVATION and lf.decode_skipped(m.data):
+                        rec.skipped = True
+                except LogFormatError as exc:
+                    bad.add(m, str(exc))
+            elif topic == lf.TOPIC_CALIBRATION:
+                try:
+                    camera = _calibration(m, cfg)
+                except LogFormatError as exc:  # the frames keep the calibration before it (if any)
+                    bad.add(m, str(exc))
+            elif topic == lf.TOPIC_IMAGE and (start_s is None or m.log_time - t_first >= start_s * 1e9):
+                if camera is None:  # (said once, at the end: a log without any calibration would say it per frame)
+                    if not n_uncalibrated:
+                        first_uncalibrated = (m.sequence, m.log_time)
+                    n_uncalibrated += 1
+                    continue
+                pending = m
+            if with_inputs and topic not in live_topics:
+                _copy_input(writer, m)
+            if progress is not None and total % 200 == 0:
+                progress(res.frames, total)
+        if pending is not None:
             process(pending)
-            pending = None
-        if end_s is not None and m.log_time - t_first > end_s * 1e9:
-            break
-        if topic == lf.TOPIC_COMPASS:
-            compass.latest = m
-        elif topic == lf.TOPIC_DEPTH:
-            depth.latest = m
-        elif topic in live_topics:
-            res.had_live_outputs = True
-            rec = live.get(m.sequence)
-            if rec is None:
-                rec = live[m.sequence] = _LiveFrame(m.log_time)
-            if checker is not None and (start_s is None or m.log_time - t_first >= start_s * 1e9):
-                rec.outputs[topic] = m.data  # (--check covers the frames replayed: from start_s on)
-                checker.logged(m.log_time)
-            try:
-                if topic == lf.TOPIC_CONTROL:  # (unusable: the frame takes the latest telemetry instead)
-                    rec.inputs, rec.command = lf.decode_control(m.data)
-                elif topic == lf.TOPIC_OBSERVATION and lf.decode_skipped(m.data):
-                    rec.skipped = True
-            except LogFormatError as exc:
-                bad.add(m, str(exc))
-        elif topic == lf.TOPIC_CALIBRATION:
-            try:
-                camera = _calibration(m, cfg)
-            except LogFormatError as exc:  # the frames keep the calibration before it (if any)
-                bad.add(m, str(exc))
-        elif topic == lf.TOPIC_IMAGE and (start_s is None or m.log_time - t_first >= start_s * 1e9):
-            if camera is None:  # (said once, at the end: a log without any calibration would say it per frame)
-                if not n_uncalibrated:
-                    first_uncalibrated = (m.sequence, m.log_time)
-                n_uncalibrated += 1
-                continue
-            pending = m
-        if with_inputs and topic not in live_topics:
-            _copy_input(writer, m)
-        if progress is not None and total % 200 == 0:
-            progress(res.frames, total)
-    if pending is not None:
-        process(pending)
-    if checker is not None:
-        forget_before(_END_OF_LOG)  # (at end_s: none was read of a frame after it)
-        res.divergence, short = checker.finish(cut=any(r.truncated for r in reports))
-    for rep in reports:
-        res.problems.extend(rep.problems)
-    if short is not None:
-        res.problems.append(f"--check: the log is cut; its live outputs from log time {short} ns on are "
-                            "incomplete, and the replayed ones there were not checked")  # fmt: skip
-    res.problems.extend(bad.problems(_BAD_MESSAGE_CONSEQUENCES))
-    res.bad_messages = bad.total
-    if n_uncalibrated:
-        seq, t = first_uncalibrated
-        res.problems.append(f"{n_uncalibrated} frame(s) before any /camera/calibration, from frame {seq} at {t}: skipped")
-    if res.counterfactual_from_ns is not None:
-        writer.metadata_at_end("rovlog.replay", {"counterfactual_from_ns": str(res.counterfactual_from_ns)})
-    writer.close()
+        if checker is not None:
+            forget_before(_END_OF_LOG)  # (at end_s: none was read of a frame after it)
+            res.divergence, short = checker.finish(cut=any(r.truncated for r in reports))
+        for rep in reports:
+            res.problems.extend(rep.problems)
+        if short is not None:
+            res.problems.append(f"--check: the log is cut; its live outputs from log time {short} ns on are "
+                                "incomplete, and the replayed ones there were not checked")  # fmt: skip
+        res.problems.extend(bad.problems(_BAD_MESSAGE_CONSEQUENCES))
+        res.bad_messages = bad.total
+        if start_s is not None and not res.frames and total:
+            res.problems.append(f"--start {start_s:g} s: no camera frame from there on (rovlog info: the log's duration)")
+        if n_uncalibrated:
+            seq, t = first_uncalibrated
+            res.problems.append(f"{n_uncalibrated} frame(s) before any /camera/calibration, from frame {seq} at {t}: skipped")
+        if res.counterfactual_from_ns is not None:
+            writer.metadata_at_end("rovlog.replay", {"counterfactual_from_ns": str(res.counterfactual_from_ns)})
+        writer.close()
+    except WriteFailed:  # the output cannot be written (a full disk): none is left half-written
+        _abandon(writer, res.out)
+        raise
     return res
+
+
+def _abandon(writer: LogWriter, out: Path) -> None:
+    """The output given up: closed as far as it can be, and removed."""
+    try:
+        writer.close()
+    except WriteFailed:
+        pass  # (closed all the same; removed next)
+    out.unlink(missing_ok=True)
 
 
 def _copy_input(writer: LogWriter, m: lf.LogMessage) -> None:

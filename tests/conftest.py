@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+import resource
+import signal
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -103,3 +105,15 @@ def sim_factory() -> Iterator[type[SimProcess]]:
 @pytest.fixture
 def sim(sim_factory: type[SimProcess]) -> SimProcess:
     return sim_factory("--seed", "3")
+
+
+def limited_to(n_bytes: int) -> Callable[[], None]:
+    """For a child process (``preexec_fn``): the files it writes end at ``n_bytes`` (RLIMIT_FSIZE: a write
+    past it fails with EFBIG, as one to a full disk fails with ENOSPC), with SIGXFSZ ignored so that the
+    failed write is what it meets."""
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (n_bytes, n_bytes))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    return limit

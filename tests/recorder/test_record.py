@@ -16,7 +16,7 @@ import pytest
 from mcap.reader import NonSeekingReader, SeekingReader
 
 from recorder import logformat as lf
-from tests.conftest import SimProcess
+from tests.conftest import SimProcess, limited_to
 
 ROVLOG = [sys.executable, "-m", "rovlog.cli"]
 
@@ -339,3 +339,21 @@ def test_garbage_truth_lines_are_counted_and_said_not_recorded(sim: SimProcess, 
     counters = [json.loads(m.data)["counters"] for m in lf.iter_log(out, topics={lf.TOPIC_LINK_STATUS})
                 if json.loads(m.data)["kind"] == "counters"]  # fmt: skip
     assert counters[-1]["truth_lines"] == 9 - 2 and counters[-1]["truth_bad"] == 5
+
+
+def test_a_full_disk_is_said_in_one_line_and_what_was_written_stays(sim: SimProcess, tmp_path: Path) -> None:
+    out = tmp_path / "full.mcap"
+    r = subprocess.run(
+        [*ROVLOG, "record", "--link", sim.link, "--camera", sim.camera, "--out", str(out), "--duration", "4"],
+        capture_output=True, text=True, timeout=60, preexec_fn=limited_to(1_500_000),
+    )  # fmt: skip
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    said = [ln for ln in r.stderr.splitlines() if ln.startswith("rovlog record: ")]
+    assert said[0] == (f"rovlog record: writing {out} failed: File too large; the log is readable up to the last "
+                       "chunk written before it")  # fmt: skip
+    assert said[-1].endswith(" writes failed in all") and r.stderr.count("ERROR") == 1
+    report = lf.ReadReport(str(out))
+    images = sum(1 for m in lf.iter_log(out, report=report) if m.topic == lf.TOPIC_IMAGE)
+    assert report.truncated and images >= 2  # (raw frames, 300 kB each)
+    info = subprocess.run([*ROVLOG, "info", str(out)], capture_output=True, text=True, timeout=60)
+    assert info.returncode == 0 and "TRUNCATED" in info.stdout

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +16,7 @@ from hwlink.clock import ManualClock
 from recorder import logformat as lf
 from recorder.errors import UnwritableOutput
 from recorder.writer import LogWriter, WriterConfig, check_writable
+from tests.conftest import limited_to
 
 TOPICS = {**lf.JSON_TOPICS, lf.TOPIC_CALIBRATION: lf.CALIBRATION}
 
@@ -143,3 +146,45 @@ def test_chunks_use_the_configured_zstd_level(tmp_path: Path, level: int) -> Non
         assert c.data == zstandard.ZstdCompressor(level=level).compress(raw)
     with open(path, "rb") as f:
         assert sum(1 for _ in make_reader(f).iter_messages()) == 3000  # indexes written by our chunk path
+
+
+_FULL_DISK_WRITER = """
+import sys
+from pathlib import Path
+from hwlink.clock import ManualClock
+from recorder import logformat as lf
+from recorder.errors import WriteFailed
+from recorder.writer import LogWriter, WriterConfig
+
+clock = ManualClock()
+w = LogWriter(Path(sys.argv[1]), dict(lf.JSON_TOPICS), metadata={"log_format_version": "1"},
+              monotonic_ns=clock.monotonic_ns, config=WriterConfig(chunk_size=4096, compression="none"))
+written, failed = 0, None
+for i in range(20000):
+    try:
+        w.write(lf.TOPIC_COMPASS, i * 10_000_000, i * 10_000_000, i, lf.COMPASS.encode({"heading_deg": i / 100}))
+        written += 1
+    except WriteFailed as exc:
+        failed = str(exc)
+        break
+try:
+    w.close()
+    closed = "closed"
+except WriteFailed as exc:
+    closed = str(exc)
+print(written, failed, closed, sep="\\n")
+"""
+
+
+def test_a_write_past_what_the_disk_takes_fails_and_keeps_what_was_written(tmp_path: Path) -> None:
+    path = tmp_path / "full.mcap"
+    r = subprocess.run([sys.executable, "-c", _FULL_DISK_WRITER, str(path)], capture_output=True, text=True,
+                       timeout=120, preexec_fn=limited_to(60_000))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    written, failed, closed = r.stdout.strip().split("\n")
+    assert int(written) > 500 and failed == f"writing {path} failed: File too large"
+    assert closed == failed  # (its summary could not be written either; the file was closed all the same)
+    assert path.stat().st_size <= 60_000
+    report = lf.ReadReport(str(path))
+    got = [m.sequence for m in lf.iter_log(path, report=report)]
+    assert report.truncated and got == list(range(len(got))) and 0 < len(got) <= int(written)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
 import subprocess
 import sys
@@ -15,7 +16,7 @@ from processing.config import RovlogConfig, dumps_toml, load_config
 from recorder import logformat as lf
 from replay.engine import replay
 from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
-from tests.conftest import SimProcess
+from tests.conftest import SimProcess, limited_to
 
 ROVLOG = [sys.executable, "-m", "rovlog.cli"]
 
@@ -133,6 +134,10 @@ def test_compare_exit_codes(run_log: Path, tmp_path: Path) -> None:
     assert r.returncode == 2
     r = rovlog("compare", str(a), str(c), "--tolerance", "nonsense")
     assert r.returncode == 2
+    # a reader that has gone before the output comes (`| head`, here `| true`): no traceback
+    piped = subprocess.run(f"{shlex.join([*ROVLOG, 'compare', str(a), str(c), '--json'])} | true", shell=True,
+                           capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert piped.stderr == ""
 
 
 def test_compare_of_two_directories_pairs_their_runs_by_name(run_log: Path, tmp_path: Path) -> None:
@@ -399,6 +404,9 @@ def test_a_replay_from_start_reads_the_log_through_its_index_with_the_same_outpu
         out = _outputs(tmp_path / "a.mcap")
         assert out == _outputs(tmp_path / "b.mcap")
         assert out[0][1] - first >= start * 1e9 and out[-1][1] - first <= 4.0e9
+    far = replay([run_log], tmp_path / "far.mcap", start_s=1000.0)  # (past the end: nothing, and said)
+    assert far.frames == 0 and far.problems == ["--start 1000 s: no camera frame from there on (rovlog info: the "
+                                                "log's duration)"]  # fmt: skip
     # from --start on, the frames have their calibration, and their telemetry from just before it (a log as
     # `rovlog record` leaves it: the frames take the latest compass and depth)
     recorded = tmp_path / "recorded.mcap"
@@ -510,3 +518,11 @@ def test_a_log_without_calibration_says_so_once(run_log: Path, tmp_path: Path) -
     assert lines == [f"rovlog replay: {n} frame(s) before any /camera/calibration, from frame 0 at "
                      f"{next(lf.iter_log(nocal, topics={lf.TOPIC_IMAGE})).log_time}: skipped"]  # fmt: skip
     assert "0 frames" in r.stdout
+
+
+def test_a_replay_whose_output_cannot_be_written_leaves_none(run_log: Path, tmp_path: Path) -> None:
+    out = tmp_path / "o.mcap"
+    r = subprocess.run([*ROVLOG, "replay", str(run_log), "--out", str(out), "--with-inputs", "--quiet"],
+                       capture_output=True, text=True, timeout=120, preexec_fn=limited_to(500_000))  # fmt: skip
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.splitlines()[-1] == f"rovlog: writing {out} failed: File too large" and not out.exists()
