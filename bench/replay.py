@@ -243,7 +243,7 @@ def main() -> None:
             took[name] = best
             read[name] -= len(data)  # (the input's SHA-256, which the output's metadata names it by: all of it)
             print(f"{name:>12}: the last {args.seconds - start:g} s ({res.frames} frames) in {best:.3f} s; "
-                  f"{read[name] / 2**20:.1f} MiB of the {len(data) / 2**20:.1f} MiB file read, besides its SHA-256")  # fmt: skip
+                  f"{read[name] / 2**20:.1f} MiB read besides its SHA-256 (the file: {len(data) / 2**20:.1f} MiB)")  # fmt: skip
         print(f"through the index: {took['read through'] / took['index']:.2f}x faster, "
               f"{read['read through'] / max(1, read['index']):.1f}x fewer bytes read besides the hash")  # fmt: skip
 
