@@ -377,6 +377,6 @@ class LogWriter:
                 self.bytes_closed += self._file.tell()
                 try:
                     self._file.close()
-                except OSError:  # its buffer could not be written either: nothing more to lose
-                    pass
+                except OSError as exc:  # its buffer could not be written either (WriteFailed says so)
+                    log.debug("%s: closed with its buffer unwritten: %s", self.paths[-1], exc)
                 self._file, self._writer = None, None

@@ -360,8 +360,8 @@ def _abandon(writer: LogWriter, out: Path) -> None:
     """The output given up: closed as far as it can be, and removed."""
     try:
         writer.close()
-    except WriteFailed:
-        pass  # (closed all the same; removed next)
+    except WriteFailed as exc:  # (closed all the same; removed next)
+        log.debug("%s", exc)
     out.unlink(missing_ok=True)
 
 
