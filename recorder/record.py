@@ -8,6 +8,7 @@ counted (their sequence numbers leave a visible gap); telemetry waits for room.
 
 from __future__ import annotations
 
+import glob
 import logging
 import queue
 import threading
@@ -22,7 +23,7 @@ from hwlink.link import CommandSample, LinkConfig, LinkEvent, LinkMessage, RovLi
 from hwlink.protocols import get_protocol
 from recorder import logformat as lf
 from recorder.calibration import load_calibration
-from recorder.errors import LogFormatError, WriteFailed
+from recorder.errors import LogFormatError, UnwritableOutput, WriteFailed
 from recorder.sources import CameraSource, Frame, SourceEvent, TruthLine, TruthSource
 from recorder.writer import LogWriter, WriterConfig, check_writable
 
@@ -50,6 +51,7 @@ class RecordConfig:
     site: str = ""
     notes: str = ""
     extra_metadata: Mapping[str, str] = field(default_factory=dict)
+    overwrite: bool = False  # replace an existing log at ``out`` (never by default: it is a recorded dive)
 
 
 @dataclass
@@ -66,6 +68,14 @@ class RecordResult:
 
 
 Item = tuple[str, int, int, int, bytes]
+
+
+def existing_logs(out: Path, split: bool) -> list[Path]:
+    """The files a recording to ``out`` would write over: ``out`` itself, or with ``split`` the parts of a
+    series by its name (``stem_000.mcap`` …, :class:`~recorder.writer.LogWriter`'s names)."""
+    if not split:
+        return [out] if out.exists() else []
+    return sorted(out.parent.glob(f"{glob.escape(out.stem)}_[0-9][0-9][0-9]{glob.escape(out.suffix or '.mcap')}"))
 
 
 class Recorder:
@@ -85,6 +95,12 @@ class Recorder:
         self.protocol = get_protocol(config.protocol)
         self.codec = lf.get_image_codec(config.image_codec)
         check_writable(Path(config.out))
+        if not config.overwrite:
+            split = config.split_size_mb is not None or config.split_duration_s is not None
+            existing = existing_logs(Path(config.out), split)
+            if existing:
+                raise UnwritableOutput(existing[0], "exists: a recorded dive is not overwritten (--overwrite "
+                                       "replaces it)")  # fmt: skip
         if config.calibration is not None:
             self.calibration: CameraIntrinsics = load_calibration(config.calibration)
             self.calibration_source = str(config.calibration)

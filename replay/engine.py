@@ -38,7 +38,7 @@ from processing.config import CameraModel, RovlogConfig, canonical_json, config_
 from processing.controller import ManualCommand
 from processing.estimator import plan_for
 from recorder import logformat as lf
-from recorder.errors import LogFormatError, RecorderError, WriteFailed
+from recorder.errors import LogFormatError, RecorderError, UnwritableOutput, WriteFailed
 from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
 from replay.check import Divergence, OutputCheck
@@ -186,6 +186,9 @@ def replay(
     output with the live one as the replay goes (``result.divergence``, :class:`~replay.check.OutputCheck`).
     ``tap`` sees every input message and every replayed output (``--rerun`` streams them to a viewer)."""
     paths = [Path(p) for p in paths]
+    same = next((p for p in paths if Path(out).exists() and Path(out).samefile(p)), None)
+    if same is not None:  # (writing it would destroy the log being read)
+        raise UnwritableOutput(out, f"is the input {same}: give the replay's output another name")
     problems: list[str] = []
     if config is None:
         try:

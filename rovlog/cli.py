@@ -92,6 +92,7 @@ def _record_config(args: argparse.Namespace, split: bool, config_source: str | N
         split_size_mb=args.split_size if split else None, split_duration_s=args.split_duration if split else None,
         calibration=Path(args.calibration) if args.calibration else None, link_rate_hz=args.link_rate,
         operator=args.operator or "", site=args.site or "", notes=args.notes or "", extra_metadata=extra,
+        overwrite=args.overwrite,
     )  # fmt: skip
 
 
@@ -463,6 +464,7 @@ def _add_capture_flags(p: argparse.ArgumentParser, image_codec: str) -> None:
     p.add_argument("--link", required=True, help="serial device or pyserial URL (/dev/ttyUSB0, socket://h:p, a pty)")
     p.add_argument("--camera", required=True, help="what cv2.VideoCapture opens: device index, file or URL")
     p.add_argument("--out", required=True, help="output FILE.mcap")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing FILE.mcap (never by default)")
     p.add_argument("--truth", help="URL of the simulator's ground-truth stream")
     p.add_argument("--protocol", choices=("pro4", "pro3"), default="pro4")
     p.add_argument("--duration", type=float, help="seconds (default: until SIGINT/SIGTERM, or q in run)")

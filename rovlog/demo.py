@@ -78,7 +78,7 @@ def main() -> int:
         print(f"following the fish for {args.duration:g} s (rovlog run) into {log_path} ...", flush=True)
         run = subprocess.run(
             [*rovlog, "run", "--link", ends["link"], "--camera", ends["camera"], "--truth", ends["truth"],
-             "--protocol", ends["protocol"], "--out", str(log_path), "--duration", str(args.duration),
+             "--protocol", ends["protocol"], "--out", str(log_path), "--overwrite", "--duration", str(args.duration),
              "--site", "simulated lake", "--notes", "make demo", "--no-keys"],
             check=False,
         )  # fmt: skip

@@ -357,3 +357,19 @@ def test_a_full_disk_is_said_in_one_line_and_what_was_written_stays(sim: SimProc
     assert report.truncated and images >= 2  # (raw frames, 300 kB each)
     info = subprocess.run([*ROVLOG, "info", str(out)], capture_output=True, text=True, timeout=60)
     assert info.returncode == 0 and "TRUNCATED" in info.stdout
+
+
+def test_a_recorded_dive_is_not_overwritten_unless_asked(sim: SimProcess, tmp_path: Path) -> None:
+    out = tmp_path / "dive.mcap"
+    assert record(sim, out, duration=1.0).returncode == 0
+    before = out.read_bytes()
+    r = record(sim, out, duration=1.0)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr == f"rovlog: cannot write {out}: exists: a recorded dive is not overwritten (--overwrite replaces it)\n"
+    assert out.read_bytes() == before
+    r = record(sim, out, "--overwrite", duration=1.0)
+    assert r.returncode == 0 and out.read_bytes() != before
+    # a split series: by the names of its parts
+    (tmp_path / "series_000.mcap").write_bytes(before)
+    r = record(sim, tmp_path / "series.mcap", "--split-duration", "5", duration=1.0)
+    assert r.returncode == 2 and f"cannot write {tmp_path / 'series_000.mcap'}: exists" in r.stderr

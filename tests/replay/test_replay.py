@@ -275,6 +275,10 @@ def test_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
     assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
     r = rovlog("replay", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o.mcap"))
     assert r.returncode == 2 and "no such file" in r.stderr
+    # an output that is the input: refused, and the log is left as it is
+    r = rovlog("replay", str(bad), "--out", str(tmp_path / "." / "bad.mcap"))
+    assert r.returncode == 2 and r.stderr == (f"rovlog: cannot write {bad}: is the input {bad}: give the replay's "
+                                              "output another name\n") and bad.read_bytes() == b"no mcap here"  # fmt: skip
     for args in (("replay", str(tmp_path), "--out", str(tmp_path / "o.mcap")), ("info", str(tmp_path)),
                  ("view", str(tmp_path), "--save", str(tmp_path / "v.rrd"))):  # fmt: skip
         r = rovlog(*args)
