@@ -980,7 +980,9 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
             return
         except Exception as exc:  # the mcap library raises many types on damaged bytes; all are reported
             if first and (isinstance(exc, InvalidMagic) or size < 8):
-                raise NotAnMcapFile(path, str(exc) or type(exc).__name__) from exc
+                reason = ("empty" if size == 0 else f"{size} bytes, shorter than MCAP's magic" if size < 8
+                          else "it does not begin with MCAP's magic bytes")  # fmt: skip
+                raise NotAnMcapFile(path, reason) from exc
             report.truncated = True
             if pos[0] == size:  # every byte read is whole records: the file just stops
                 report.add_problem(f"{path}: no footer after its last whole record (byte {size}) — the "

@@ -28,6 +28,7 @@ import numpy as np
 
 from recorder import logformat as lf
 from recorder.errors import LogFormatError
+from recorder.writer import check_writable
 
 log = logging.getLogger(__name__)
 
@@ -385,6 +386,8 @@ def open_recording(name: str, labels: list[str], *, save: Path | None = None, sp
     """A Rerun recording with the default blueprint, to a file, a spawned viewer or a running one."""
     import rerun as rr
 
+    if save is not None:
+        check_writable(save)  # (UnwritableOutput, before anything is read or recorded)
     rec = rr.RecordingStream("rovlog", recording_id=f"rovlog-{name}")
     bp = blueprint(labels)
     if save is not None:

@@ -40,6 +40,13 @@ def _err(message: str) -> None:
     print(f"rovlog: {message}", file=sys.stderr)
 
 
+def _positive_int(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n}: expected 1 or more")
+    return n
+
+
 def _no_log_file(path: str | Path) -> bool:
     """True, and said, when ``path`` is not a file that could be a log."""
     p = Path(path)
@@ -154,7 +161,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     except (RecorderError, ValueError, KeyError) as exc:
         _err(str(exc).strip("'\""))
         return EXIT_BAD_INPUT
-    live_view = _live_view(args, f"run-{Path(args.out).stem}", has_truth=bool(args.truth))
+    try:
+        live_view = _live_view(args, f"run-{Path(args.out).stem}", has_truth=bool(args.truth))
+    except RecorderError as exc:  # (--rerun-save somewhere it cannot be written)
+        _err(str(exc))
+        return EXIT_BAD_INPUT
     if live_view is not None:
         runner.taps.append(live_view.feed)
     stop = threading.Event()
@@ -245,7 +256,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as exc:
         _err(f"{args.config}: {exc}")
         return EXIT_BAD_INPUT
-    groups = group_inputs([Path(p) for p in args.logs])
+    try:
+        groups = group_inputs([Path(p) for p in args.logs])
+    except ValueError as exc:  # (a split series with a part missing)
+        _err(str(exc))
+        return EXIT_BAD_INPUT
     out = Path(args.out)
     if len(groups) > 1:
         out.mkdir(parents=True, exist_ok=True)
@@ -256,8 +271,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from recorder.logformat import TOPIC_TRUTH, log_topics
 
     streaming = args.rerun or args.rerun_save
-    has_truth = bool(streaming) and TOPIC_TRUTH in log_topics(groups[0][0])
-    live_view = _live_view(args, f"replay-{groups[0][0].stem}", has_truth=has_truth)
+    try:
+        has_truth = bool(streaming) and TOPIC_TRUTH in log_topics(groups[0][0])
+        live_view = _live_view(args, f"replay-{groups[0][0].stem}", has_truth=has_truth)
+    except RecorderError as exc:  # (a log that is not one; --rerun-save somewhere it cannot be written)
+        _err(str(exc))
+        return EXIT_BAD_INPUT
     try:
         summaries = run_jobs(
             jobs, config=config, start_s=args.start, end_s=args.end, with_inputs=args.with_inputs,
@@ -330,6 +349,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
         except ValueError:
             _err(f"--tolerance {item!r}: expected FIELD=ABS, e.g. range_m=0.01")
             return EXIT_BAD_INPUT
+    if args.report:  # (made now: a report that cannot be written is said before the comparison, not after)
+        try:
+            Path(args.report).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            _err(f"--report {args.report}: {exc.strerror or exc}")
+            return EXIT_BAD_INPUT
     a, b = Path(args.a), Path(args.b)
     if a.is_dir() and b.is_dir():
         return _compare_dirs(a, b, args, tol)
@@ -355,7 +380,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
         _err("--truth: neither log has /sim/truth (give the recorded log with --truth-from)")
         return EXIT_BAD_INPUT
     if args.report:
-        write_report(c, Path(args.report))
+        try:
+            write_report(c, Path(args.report))
+        except OSError as exc:
+            _err(f"--report {args.report}: {exc.strerror or exc}")
+            return EXIT_BAD_INPUT
     print(json.dumps(c.to_json(), indent=2, sort_keys=True) if args.json else format_comparison(c))
     return EXIT_OK if c.within_tolerance else EXIT_FAILED
 
@@ -393,7 +422,11 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
             continue
         row["comparison"] = c
         if args.report:
-            write_report(c, Path(args.report) / name)
+            try:
+                write_report(c, Path(args.report) / name)
+            except OSError as exc:
+                _err(f"--report {args.report}: {exc.strerror or exc}")
+                return EXIT_BAD_INPUT
     failed = [r for r in rows if r["error"]]
     differ = [r for r in rows if r["comparison"] is not None and not r["comparison"].within_tolerance]
     within = not failed and not differ and not runs.only_a and not runs.only_b and not runs.clashes
@@ -416,10 +449,13 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
               f"{len(runs.only_b)} only in B", "within tolerance" if within else "NOT within tolerance"]  # fmt: skip
     text = "\n".join(lines)
     if args.report:
-        report = Path(args.report)
-        report.mkdir(parents=True, exist_ok=True)
         links = [f"- [{r['name']}]({r['name']}/report.md)" for r in rows if r["comparison"] is not None]
-        (report / "index.md").write_text("# rovlog compare\n\n```\n" + text + "\n```\n\n" + "\n".join(links) + "\n")
+        try:
+            (Path(args.report) / "index.md").write_text(
+                "# rovlog compare\n\n```\n" + text + "\n```\n\n" + "\n".join(links) + "\n")
+        except OSError as exc:
+            _err(f"--report {args.report}: {exc.strerror or exc}")
+            return EXIT_BAD_INPUT
     if args.json:
         print(json.dumps({
             "a": str(a), "b": str(b), "within_tolerance": within,
@@ -513,7 +549,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_r.add_argument("--check", action="store_true", help="fail unless the live outputs are reproduced exactly")
     p_r.add_argument("--start", type=float, metavar="S", help="start this many seconds into the log")
     p_r.add_argument("--end", type=float, metavar="S", help="stop this many seconds into the log")
-    p_r.add_argument("--jobs", type=int, default=1, metavar="N", help="worker processes for several logs")
+    p_r.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="worker processes for several logs")
     p_r.add_argument("--engine", choices=("local", "ray"), default="local")
     p_r.add_argument("--with-inputs", action="store_true", help="copy the inputs into the output too")
     p_r.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -186,6 +186,12 @@ def test_iter_log_garbage_and_versions(tmp_path: Path) -> None:
     bad.write_bytes(b"this is not an mcap file at all")
     with pytest.raises(NotAnMcapFile, match="bad.mcap"):
         list(lf.iter_log(bad))
+    for data, reason in ((b"", "empty"), (lf.MCAP_MAGIC[:5], "5 bytes, shorter than MCAP's magic"),
+                         (b"this is not an mcap file at all", "it does not begin with MCAP's magic bytes")):  # fmt: skip
+        bad.write_bytes(data)
+        with pytest.raises(NotAnMcapFile) as caught:
+            list(lf.iter_log(bad))
+        assert str(caught.value) == f"{bad}: not an MCAP file ({reason})"
 
     newer = tmp_path / "newer.mcap"
     with open(newer, "wb") as f:

@@ -19,6 +19,7 @@ from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
 from tests.conftest import SimProcess, limited_to
 
 ROVLOG = [sys.executable, "-m", "rovlog.cli"]
+GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "dive-seed21.mcap"
 
 
 @pytest.fixture(scope="module")
@@ -275,6 +276,22 @@ def test_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
     assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
     r = rovlog("replay", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o.mcap"))
     assert r.returncode == 2 and "no such file" in r.stderr
+    # outputs that cannot be written: said in one line before anything is read
+    for n in ("d_000.mcap", "d_002.mcap"):
+        (tmp_path / n).write_bytes(b"")
+    nowhere = "/proc/rovlog-nowhere"
+    for args, said in ((("compare", str(bad), str(bad), "--report", nowhere), f"rovlog: --report {nowhere}: "),
+                       (("view", str(bad), "--save", f"{nowhere}/v.rrd"), f"rovlog: cannot write {nowhere}/v.rrd: "),
+                       (("replay", str(GOLDEN), "--out", str(tmp_path / "r.mcap"), "--rerun-save", f"{nowhere}/v.rrd"),
+                        f"rovlog: cannot write {nowhere}/v.rrd: "),
+                       (("replay", str(bad), "--out", str(tmp_path / "r.mcap"), "--rerun-save", str(tmp_path / "v.rrd")),
+                        f"rovlog: {bad}: not an MCAP file"),
+                       (("replay", str(tmp_path / "d_000.mcap"), str(tmp_path / "d_002.mcap"), "--out", str(tmp_path)),
+                        "rovlog: split series ")):  # fmt: skip
+        r = rovlog(*args)
+        assert r.returncode == 2 and r.stderr.startswith(said) and r.stderr.count("\n") == 1, (args, r.stderr)
+    r = rovlog("replay", str(bad), "--out", str(tmp_path / "r.mcap"), "--jobs", "0")
+    assert r.returncode == 2 and "argument --jobs: 0: expected 1 or more" in r.stderr
     # an output that is the input: refused, and the log is left as it is
     r = rovlog("replay", str(bad), "--out", str(tmp_path / "." / "bad.mcap"))
     assert r.returncode == 2 and r.stderr == (f"rovlog: cannot write {bad}: is the input {bad}: give the replay's "
