@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import shlex
 import signal
@@ -189,10 +190,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     for p in result.problems:
         print(f"rovlog run: {p}", file=sys.stderr)
     p50, p99 = runner.latency.quantile(0.5), runner.latency.quantile(0.99)
-    modes = ", ".join(f"{k} {v}" for k, v in sorted(runner.modes.items()))
+    modes = f" ({', '.join(f'{k} {v}' for k, v in sorted(runner.modes.items()))})" if runner.modes else ""
+    latency = f"p50 {p50:.1f} ms, p99 {p99:.1f} ms" if math.isfinite(p50) else "none (no command was sent)"
     print(
-        f"ran {result.duration_s:.1f} s: {runner.processed} frames processed, {runner.skipped} skipped ({modes}); "
-        f"frame-to-command latency p50 {p50:.1f} ms, p99 {p99:.1f} ms; "
+        f"ran {result.duration_s:.1f} s: {runner.processed} frames processed, {runner.skipped} skipped{modes}; "
+        f"frame-to-command latency {latency}; "
         f"{result.bytes_written / 1e6:.1f} MB -> {', '.join(str(p) for p in result.paths)}"
     )
     return EXIT_FAILED if result.write_errors else EXIT_OK
