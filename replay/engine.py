@@ -353,7 +353,7 @@ def replay(
         if res.counterfactual_from_ns is not None:
             writer.metadata_at_end("rovlog.replay", {"counterfactual_from_ns": str(res.counterfactual_from_ns)})
         writer.close()
-    except WriteFailed:  # the output cannot be written (a full disk): none is left half-written
+    except (WriteFailed, KeyboardInterrupt):  # cannot be written (a full disk), or stopped: none left half-written
         _abandon(writer, res.out)
         raise
     return res

@@ -111,11 +111,15 @@ def run_jobs(
         return [_run_one(*a, progress=progress, tap=tap) for a in args]
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(_run_tuple, a) for a in args]
-        if progress:  # one line per log as it finishes, with the whole run's ETA (on a terminal)
-            done = _JobsProgress(len(futures))
-            for fut in as_completed(futures):
-                done.finished(fut.result())
-        return [f.result() for f in futures]
+        try:
+            if progress:  # one line per log as it finishes, with the whole run's ETA (on a terminal)
+                done = _JobsProgress(len(futures))
+                for fut in as_completed(futures):
+                    done.finished(fut.result())
+            return [f.result() for f in futures]
+        except KeyboardInterrupt:  # stopped: the logs not yet begun are not begun
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
 
 
 class _JobsProgress:

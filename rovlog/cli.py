@@ -41,6 +41,10 @@ def _err(message: str) -> None:
     print(f"rovlog: {message}", file=sys.stderr)
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def _positive_int(text: str) -> int:
     n = int(text)
     if n < 1:
@@ -253,6 +257,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     if any(_no_log_file(p) for p in args.logs):
         return EXIT_BAD_INPUT
+    signal.signal(signal.SIGTERM, _interrupt)  # (a CI job's timeout: as Ctrl-C, no output left half-written)
     try:
         config = load_config(Path(args.config)) if args.config else None
     except (OSError, ValueError) as exc:
@@ -601,6 +606,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     try:
         return int(args.func(args))
+    except KeyboardInterrupt:  # Ctrl-C (and, for replay, SIGTERM): what was half-done has been cleared away
+        _err("interrupted")
+        return 130
     except BrokenPipeError:  # (`rovlog info dive.mcap | head`): the reader has gone; nothing more to say
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # (the exit's flush goes nowhere)
         return EXIT_FAILED

@@ -547,3 +547,16 @@ def test_a_replay_whose_output_cannot_be_written_leaves_none(run_log: Path, tmp_
                        capture_output=True, text=True, timeout=120, preexec_fn=limited_to(500_000))  # fmt: skip
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.splitlines()[-1] == f"rovlog: writing {out} failed: File too large" and not out.exists()
+
+
+def test_a_replay_stopped_part_way_leaves_no_output(run_log: Path, tmp_path: Path) -> None:
+    # Ctrl-C (and, for rovlog replay, SIGTERM: a CI job's timeout) arrives as KeyboardInterrupt: here from
+    # the progress callback, after the first 200 messages
+    out = tmp_path / "o.mcap"
+
+    def stop(frames: int, messages: int) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        replay([run_log], out, progress=stop)
+    assert not out.exists()
