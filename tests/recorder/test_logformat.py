@@ -151,17 +151,22 @@ def test_iter_log_reads_truncated_files(reference: Path, tmp_path: Path) -> None
             assert report.truncated or report.complete
 
 
-def test_a_file_that_stops_after_a_whole_record_is_reported_as_not_closed(tmp_path: Path) -> None:
-    # a killed recorder whose last chunk was whole: the file just stops, before the footer
-    path = tmp_path / "d.mcap"
+def _compass_log(path: Path, n: int) -> None:
+    """``n`` compass messages (log time, sequence = 0 … n − 1) in chunks of a few."""
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=200)
         w.start()
         sid = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
         cid = w.register_channel(lf.TOPIC_COMPASS, "json", sid)
-        for i in range(20):
+        for i in range(n):
             w.add_message(cid, i, lf.COMPASS.encode({"heading_deg": float(i)}), i, i)
         w.finish()
+
+
+def test_a_file_that_stops_after_a_whole_record_is_reported_as_not_closed(tmp_path: Path) -> None:
+    # a killed recorder whose last chunk was whole: the file just stops, before the footer
+    path = tmp_path / "d.mcap"
+    _compass_log(path, 20)
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) - 8 - 29])  # the footer record (opcode, length, 20 bytes) and the magic
@@ -205,14 +210,7 @@ def test_iter_log_garbage_and_versions(tmp_path: Path) -> None:
 
 def test_iter_log_skips_a_damaged_chunk(tmp_path: Path) -> None:
     path = tmp_path / "d.mcap"
-    with open(path, "wb") as f:
-        w = Writer(f, chunk_size=200)
-        w.start()
-        sid = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
-        cid = w.register_channel(lf.TOPIC_COMPASS, "json", sid)
-        for i in range(100):
-            w.add_message(cid, i, lf.COMPASS.encode({"heading_deg": float(i)}), i, i)
-        w.finish()
+    _compass_log(path, 100)
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
