@@ -360,8 +360,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         try:
             Path(args.report).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            _err(f"--report {args.report}: {exc.strerror or exc}")
-            return EXIT_BAD_INPUT
+            return _report_failed(args, exc)
     a, b = Path(args.a), Path(args.b)
     if a.is_dir() and b.is_dir():
         return _compare_dirs(a, b, args, tol)
@@ -380,8 +379,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print(f"rovlog compare: {problem}", file=sys.stderr)
     for path, frames in ((a, c.frames_a), (b, c.frames_b)):
         if not any(frames.values()):
-            _err(f"{path}: no outputs to compare ({', '.join(frames)}); a log made by `rovlog record` has "
-                 "none: replay it first (rovlog replay)")  # fmt: skip
+            _err(_no_outputs(path, frames))
             return EXIT_BAD_INPUT
     if args.truth and c.truth is None:
         _err("--truth: neither log has /sim/truth (give the recorded log with --truth-from)")
@@ -390,10 +388,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
         try:
             write_report(c, Path(args.report))
         except OSError as exc:
-            _err(f"--report {args.report}: {exc.strerror or exc}")
-            return EXIT_BAD_INPUT
+            return _report_failed(args, exc)
     print(json.dumps(c.to_json(), indent=2, sort_keys=True) if args.json else format_comparison(c))
     return EXIT_OK if c.within_tolerance else EXIT_FAILED
+
+
+def _report_failed(args: argparse.Namespace, exc: OSError) -> int:
+    _err(f"--report {args.report}: {exc.strerror or exc}")
+    return EXIT_BAD_INPUT
+
+
+def _no_outputs(run: str | Path, frames: dict[str, int]) -> str:
+    return (f"{run}: no outputs to compare ({', '.join(frames)}); a log made by `rovlog record` has none: replay "
+            "it first (rovlog replay)")
 
 
 def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, float]) -> int:
@@ -423,17 +430,16 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
             continue
         for problem in c.problems:
             print(f"rovlog compare: {problem}", file=sys.stderr)
-        empty = [run_name(r) for r, frames in ((ra, c.frames_a), (rb, c.frames_b)) if not any(frames.values())]
+        empty = [(r, frames) for r, frames in ((ra, c.frames_a), (rb, c.frames_b)) if not any(frames.values())]
         if empty:
-            row["error"] = f"{empty[0]}: no outputs to compare (a log made by `rovlog record` has none: replay it first)"
+            row["error"] = _no_outputs(run_name(empty[0][0]), empty[0][1])
             continue
         row["comparison"] = c
         if args.report:
             try:
                 write_report(c, Path(args.report) / name)
             except OSError as exc:
-                _err(f"--report {args.report}: {exc.strerror or exc}")
-                return EXIT_BAD_INPUT
+                return _report_failed(args, exc)
     failed = [r for r in rows if r["error"]]
     differ = [r for r in rows if r["comparison"] is not None and not r["comparison"].within_tolerance]
     within = not failed and not differ and not runs.only_a and not runs.only_b and not runs.clashes
@@ -461,8 +467,7 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
             (Path(args.report) / "index.md").write_text(
                 "# rovlog compare\n\n```\n" + text + "\n```\n\n" + "\n".join(links) + "\n")
         except OSError as exc:
-            _err(f"--report {args.report}: {exc.strerror or exc}")
-            return EXIT_BAD_INPUT
+            return _report_failed(args, exc)
     if args.json:
         print(json.dumps({
             "a": str(a), "b": str(b), "within_tolerance": within,
