@@ -135,6 +135,27 @@ def test_iter_log_matches_conformance_suite(reference: Path) -> None:
         assert report.complete and not report.truncated, path.name
 
 
+def test_reading_from_a_time_and_the_attachments_match_the_conformance_suite(reference: Path) -> None:
+    """Every file of the suite (every writer option: chunked or not, indexed or not, with or without
+    statistics): the messages from a time on are those of the file read through (through the index where
+    it has one), and the attachments are the expected ones (through the summary where it counts them)."""
+    through_index = 0
+    for path in _conformance_files(reference):
+        records = json.loads(path.with_suffix(".json").read_text())["records"]
+        want = [(f["name"], f["media_type"], bytes(int(x) for x in f["data"]))
+                for f in (dict(r["fields"]) for r in records if r["type"] == "Attachment")]  # fmt: skip
+        assert list(lf.iter_attachments(path)) == want, path.name
+        everything = list(lf.iter_log(path))
+        for since in (0, 2, 3, 10**18):
+            report = lf.ReadReport(str(path))
+            got = list(lf.iter_log(path, report=report, since_ns=since))
+            assert got == [m for m in everything if m.log_time >= since] and not report.problems, (path.name, since)
+        with open(path, "rb") as f:
+            summary = lf.read_summary(f)
+        through_index += summary is not None and bool(summary.chunk_indexes)
+    assert through_index > 100
+
+
 def test_iter_log_reads_truncated_files(reference: Path, tmp_path: Path) -> None:
     """Every prefix of a conformance file reads without raising, yielding a prefix of its messages."""
     for path in _conformance_files(reference):
