@@ -62,6 +62,9 @@ TOPIC_OBSERVATION = "/track/observation"
 TOPIC_TRACK = "/track/state"
 TOPIC_CONTROL = "/control/command"
 LIVE_OUTPUT_TOPICS = (TOPIC_OBSERVATION, TOPIC_TRACK, TOPIC_CONTROL)
+STICKY_TOPICS = frozenset({TOPIC_CALIBRATION})
+"""Sent once and in force until the next: the writer repeats the latest at the start of each file of a split
+series, and a reader from a time on (``iter_log(since_ns=…, keep=STICKY_TOPICS)``) keeps it from before."""
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -707,6 +710,11 @@ class ReadReport:
         log.info("%s", text)
         self.problems.append(text)
 
+    def skip_chunk(self, where: str, start_ns: int, end_ns: int, exc: Exception) -> None:
+        """A damaged chunk (``where`` in the file) skipped: it alone is lost."""
+        self.skipped_chunks += 1
+        self.add_problem(f"{self.path}: skipped a damaged chunk {where} ({start_ns}..{end_ns} ns): {exc}")
+
 
 class BadMessages:
     """Messages a reader skipped because their contents are not usable (garbage in a readable file): a
@@ -955,9 +963,7 @@ def _indexed_records(
             try:
                 inner = _chunk_records(_record_at(f, size, ci.chunk_start_offset, _OP_CHUNK, Chunk))
             except Exception as exc:  # any damage loses this one chunk only
-                report.skipped_chunks += 1
-                report.add_problem(f"{path}: skipped a damaged chunk at byte {ci.chunk_start_offset} "
-                                   f"({ci.message_start_time}..{ci.message_end_time} ns): {exc}")  # fmt: skip
+                report.skip_chunk(f"at byte {ci.chunk_start_offset}", ci.message_start_time, ci.message_end_time, exc)
                 continue
             yield inner
         report.complete = True
@@ -998,11 +1004,7 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
             try:
                 inner = _chunk_records(record)
             except Exception as exc:  # any decompression or CRC failure loses this one chunk only
-                report.skipped_chunks += 1
-                report.add_problem(
-                    f"{path}: skipped a damaged chunk ending at byte {pos[0]} "
-                    f"({record.message_start_time}..{record.message_end_time} ns): {exc}"
-                )
+                report.skip_chunk(f"ending at byte {pos[0]}", record.message_start_time, record.message_end_time, exc)
                 continue
             yield inner
         elif isinstance(record, Message):  # an unchunked file's message

@@ -25,7 +25,7 @@ from recorder import logformat as lf
 from recorder.calibration import load_calibration
 from recorder.errors import LogFormatError, UnwritableOutput, WriteFailed
 from recorder.sources import CameraSource, Frame, SourceEvent, TruthLine, TruthSource
-from recorder.writer import LogWriter, WriterConfig, check_writable
+from recorder.writer import SPLIT_PART, LogWriter, WriterConfig, check_writable, split_part
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +75,8 @@ def existing_logs(out: Path, split: bool) -> list[Path]:
     series by its name (``stem_000.mcap`` …, :class:`~recorder.writer.LogWriter`'s names)."""
     if not split:
         return [out] if out.exists() else []
-    return sorted(out.parent.glob(f"{glob.escape(out.stem)}_[0-9][0-9][0-9]{glob.escape(out.suffix or '.mcap')}"))
+    return sorted(p for p in out.parent.glob(f"{glob.escape(out.stem)}_*")
+                  if (m := SPLIT_PART.match(p.name)) and p == split_part(out, int(m["index"])))  # fmt: skip
 
 
 class Recorder:
@@ -142,7 +143,7 @@ class Recorder:
             config=WriterConfig(
                 compression=config.compression, split_size_bytes=split_bytes, split_duration_s=config.split_duration_s
             ),
-            sticky=(lf.TOPIC_CALIBRATION,),
+            sticky=lf.STICKY_TOPICS,
         )
 
     def _metadata(self) -> dict[str, str]:

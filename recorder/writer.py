@@ -11,9 +11,10 @@
 from __future__ import annotations
 
 import logging
+import re
 import struct
 import zlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -156,6 +157,15 @@ class WriterConfig:
     split_duration_s: float | None = None
 
 
+SPLIT_PART = re.compile(r"^(?P<stem>.+)_(?P<index>\d{3})\.mcap$")
+"""The name of a file of a split series (:func:`split_part`): ``stem_000.mcap``, ``stem_001.mcap`` …"""
+
+
+def split_part(path: Path, index: int) -> Path:
+    """File ``index`` of the split series written to ``path``."""
+    return path.with_name(f"{path.stem}_{index:03d}{path.suffix or '.mcap'}")
+
+
 def check_writable(path: Path) -> None:
     """Fail before anything starts if ``path`` cannot be created."""
     parent = path.parent if str(path.parent) else Path(".")
@@ -186,7 +196,7 @@ class LogWriter:
         metadata: Mapping[str, str],
         monotonic_ns: Callable[[], int],
         config: WriterConfig | None = None,
-        sticky: tuple[str, ...] = (),
+        sticky: Collection[str] = (),
     ) -> None:
         self.config = config or WriterConfig()
         if self.config.compression not in COMPRESSIONS:
@@ -217,7 +227,7 @@ class LogWriter:
     def _next_path(self) -> Path:
         if not self.splitting:
             return self.path
-        return self.path.with_name(f"{self.path.stem}_{len(self.paths):03d}{self.path.suffix or '.mcap'}")
+        return split_part(self.path, len(self.paths))
 
     def _open(self) -> None:
         path = self._next_path()

@@ -169,6 +169,28 @@ class Comparison:
             "counterfactual_from_ns": self.counterfactual_from_ns,
         }
 
+    def out_of_tolerance(self) -> list[str]:
+        """What is not within tolerance, a phrase each (none: it is): frames one run has and the other not,
+        the fields that differ beyond tolerance (how many, and the first by log time), a text or flag
+        that differs, detection and control-mode mismatches."""
+        why = []
+        for topic in lf.LIVE_OUTPUT_TOPICS:
+            n_a, n_b, both = self.frames_a.get(topic, 0), self.frames_b.get(topic, 0), self.frames_common.get(topic, 0)
+            if not n_a == n_b == both:
+                why.append(f"{topic} frames A {n_a} B {n_b} both {both}")
+        differing = [(st.first_divergence["t_ns"] if st.first_divergence else 1 << 64, f"{topic}.{k}")
+                     for topic, fs in self.fields.items() for k, st in fs.items()
+                     if st.first_divergence is not None or st.only_in_one]  # fmt: skip
+        differing += [(vs.first["t_ns"] if vs.first else 1 << 64, f"{topic}.{k}")
+                      for topic, v in self.values.items() for k, vs in v.items()]  # fmt: skip
+        if differing:
+            why.append(f"{len(differing)} field(s) differ, the first {min(differing)[1]}")
+        if self.detection_mismatches:
+            why.append(f"{self.detection_mismatches} detection mismatch(es)")
+        if self.mode_mismatches:
+            why.append(f"{self.mode_mismatches} control mode mismatch(es)")
+        return why
+
     def open_loop_lines(self) -> list[str]:
         """What the open-loop marks mean, one line per run that has one."""
         out = []
@@ -433,18 +455,7 @@ def compare(
                 if w[k][0] >= t_ns - JOIN_WINDOW_NS:
                     break
                 del w[k]
-    for topic in lf.LIVE_OUTPUT_TOPICS:
-        n_a, n_b, both = cmp.frames_a[topic], cmp.frames_b[topic], cmp.frames_common[topic]
-        if n_a != n_b or both != n_a:
-            cmp.within_tolerance = False
-    if cmp.detection_mismatches or cmp.mode_mismatches:
-        cmp.within_tolerance = False
-    for fs in cmp.fields.values():
-        for st in fs.values():
-            if st.first_divergence is not None or st.only_in_one:
-                cmp.within_tolerance = False
-    if any(cmp.values.values()):
-        cmp.within_tolerance = False
+    cmp.within_tolerance = not cmp.out_of_tolerance()
     if truth is not None and truth.seen:
         cmp.truth = {"a": accuracy[0].result(), "b": accuracy[1].result()}
     # what could not be read (a truncated or damaged log): compared as far as it goes, and said so
@@ -497,23 +508,7 @@ def summary_line(c: Comparison) -> str:
     """One line for a comparison: within tolerance, or what is not."""
     if c.within_tolerance:
         return f"within tolerance ({c.frames_common.get(lf.TOPIC_TRACK, 0)} frames)"
-    why = []
-    for topic in lf.LIVE_OUTPUT_TOPICS:
-        n_a, n_b, both = c.frames_a.get(topic, 0), c.frames_b.get(topic, 0), c.frames_common.get(topic, 0)
-        if not n_a == n_b == both:
-            why.append(f"{topic} frames A {n_a} B {n_b} both {both}")
-    differing = [(st.first_divergence["t_ns"] if st.first_divergence else 1 << 64, f"{topic}.{k}")
-                 for topic, fs in c.fields.items() for k, st in fs.items()
-                 if st.first_divergence is not None or st.only_in_one]  # fmt: skip
-    differing += [(vs.first["t_ns"] if vs.first else 1 << 64, f"{topic}.{k}")
-                  for topic, v in c.values.items() for k, vs in v.items()]  # fmt: skip
-    if differing:
-        why.append(f"{len(differing)} field(s) differ, the first {min(differing)[1]}")
-    if c.detection_mismatches:
-        why.append(f"{c.detection_mismatches} detection mismatch(es)")
-    if c.mode_mismatches:
-        why.append(f"{c.mode_mismatches} control mode mismatch(es)")
-    return "NOT within tolerance: " + "; ".join(why)
+    return "NOT within tolerance: " + "; ".join(c.out_of_tolerance())
 
 
 def format_comparison(c: Comparison) -> str:

@@ -47,7 +47,6 @@ from rovlog.version import software_version
 log = logging.getLogger(__name__)
 
 TELEMETRY_STALE_NS = 1_000_000_000
-_LATCHED_TOPICS = frozenset({lf.TOPIC_CALIBRATION})  # sent once: read from before --start too
 _END_OF_LOG = 1 << 64  # later than any log time
 INPUT_TOPICS = {
     lf.TOPIC_IMAGE, lf.TOPIC_CALIBRATION, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH,
@@ -221,7 +220,7 @@ def replay(
         try:
             for p, rep in zip(paths, reports, strict=True):
                 yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep,
-                                       since_ns=since_ns, keep=_LATCHED_TOPICS)  # fmt: skip
+                                       since_ns=since_ns, keep=lf.STICKY_TOPICS)  # fmt: skip
         except RecorderError:  # an input that cannot be read at all: no output is left half-written
             _abandon(writer, res.out)
             raise

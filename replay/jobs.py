@@ -7,7 +7,6 @@ whichever engine runs it and however many workers there are.
 from __future__ import annotations
 
 import dataclasses
-import re
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -18,9 +17,8 @@ from typing import Any
 from processing.config import RovlogConfig
 from recorder import logformat as lf
 from recorder.errors import RecorderError
+from recorder.writer import SPLIT_PART
 from replay.engine import replay
-
-_SPLIT = re.compile(r"^(?P<stem>.+)_(?P<index>\d{3})\.mcap$")
 
 
 @dataclass(frozen=True)
@@ -35,7 +33,7 @@ def group_inputs(paths: list[Path]) -> list[list[Path]]:
     groups: dict[str, list[tuple[int, Path]]] = {}
     order: list[str] = []
     for p in paths:
-        m = _SPLIT.match(p.name)
+        m = SPLIT_PART.match(p.name)
         key = str(p.parent / m["stem"]) if m else str(p)
         if key not in groups:
             groups[key] = []

@@ -107,11 +107,10 @@ def _messages(path: Path, start_s: float | None, end_s: float | None,
     # at all, but for its calibration, which the frames after it are drawn with)
     t0 = lf.log_start_ns(path) if start_s is not None or end_s is not None else None
     since = None if start_s is None or t0 is None else t0 + int(start_s * 1e9) - 1
-    latched = frozenset({lf.TOPIC_CALIBRATION})
-    for m in lf.in_log_order(lf.iter_log(path, report=report, since_ns=since, keep=latched)):
+    for m in lf.in_log_order(lf.iter_log(path, report=report, since_ns=since, keep=lf.STICKY_TOPICS)):
         t0 = m.log_time if t0 is None else t0
         rel = (m.log_time - t0) / 1e9
-        if start_s is not None and rel < start_s and m.topic not in latched:
+        if start_s is not None and rel < start_s and m.topic not in lf.STICKY_TOPICS:
             continue
         if end_s is not None and rel > end_s:
             break
