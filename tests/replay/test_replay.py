@@ -492,7 +492,8 @@ def test_a_batch_replays_past_an_unreadable_log_and_sums_up(run_log: Path, tmp_p
     assert bad["error"] and "not an MCAP file" in bad["error"] and bad["out"] is None
     div = a["first_divergence"]
     assert a["had_live_outputs"] and div["topic"] == lf.TOPIC_CONTROL and div["logged"] != div["replayed"]
-    assert div["t_ns"] == a["counterfactual_from_ns"] and b["first_divergence"] == div
+    # (an output differs at the latest where the commands do: a command field before the mixed thrusts may)
+    assert div["t_ns"] <= a["counterfactual_from_ns"] and b["first_divergence"] == div
 
 
 def test_several_workers_say_each_log_as_it_finishes(run_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
