@@ -14,7 +14,8 @@
    dive — bounded by chunks and windows, it should not grow with the length.
 5. ``--start`` near the end of the dive: through the file's index against the same file read through
    (as one without a summary is): time and bytes read.
-6. ``rovlog view`` conversion speed as a multiple of real time (target ≥ 5×).
+6. ``rovlog info`` of the dive from its summary against ``--verify``: time and bytes read.
+7. ``rovlog view`` conversion speed as a multiple of real time (target ≥ 5×).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from processing import pipeline  # noqa: E402
 from processing.config import CameraModel, RovlogConfig  # noqa: E402
 from processing.estimator import estimate  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
+from recorder.info import log_info  # noqa: E402
 from recorder.writer import LogWriter, WriterConfig  # noqa: E402
 from replay.compare import compare  # noqa: E402
 from replay.engine import _frame_inputs, _Reading, replay  # noqa: E402
@@ -241,11 +243,25 @@ def main() -> None:
                 res = replay([path], dd / "late.mcap", start_s=start)
                 best, read[name] = min(best, time.perf_counter() - t0), _bytes_read() - r0
             took[name] = best
-            read[name] -= len(data)  # (the input's SHA-256, which the output's metadata names it by: all of it)
             print(f"{name:>12}: the last {args.seconds - start:g} s ({res.frames} frames) in {best:.3f} s; "
-                  f"{read[name] / 2**20:.1f} MiB read besides its SHA-256 (the file: {len(data) / 2**20:.1f} MiB)")  # fmt: skip
-        print(f"through the index: {took['read through'] / took['index']:.2f}x faster, "
-              f"{read['read through'] / max(1, read['index']):.1f}x fewer bytes read besides the hash")  # fmt: skip
+                  f"{read[name] / 2**20:.1f} MiB read in all (the file: {len(data) / 2**20:.1f} MiB)")  # fmt: skip
+        print(f"through the index: {took['read through'] / took['index']:.2f}x faster (either way the whole file "
+              "is read once, for the SHA-256 the output names it by; through the index, the chunks before "
+              "--start are hashed, not decompressed or parsed)")  # fmt: skip
+
+        print("\n== rovlog info of the dive: from its summary and its writer's counts, against --verify ==")
+        took = {}
+        for verify in (False, True):
+            best = float("inf")
+            for _ in range(3):
+                r0, t0 = _bytes_read(), time.perf_counter()
+                info = log_info(follow, verify=verify)
+                best, nread = min(best, time.perf_counter() - t0), _bytes_read() - r0
+            took[verify] = best
+            how = "--verify (every chunk)" if verify else "from its summary"
+            print(f"{how:>22}: {best * 1e3:.1f} ms, {nread / 2**20:.2f} MiB read; {info.report.messages} messages "
+                  f"(read from the summary: {info.from_summary})")  # fmt: skip
+        print(f"from the summary: {took[True] / took[False]:.0f}x faster")
 
         t0 = time.perf_counter()
         stats = view([log], save=dd / "v.rrd")

@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 from processing import controller, estimator, gabor, pipeline, scaling, segment, tracker  # noqa: E402
 from processing import features as feat  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
+from recorder.digest import FileDigest  # noqa: E402
 from recorder.writer import LogWriter  # noqa: E402
 from replay import engine  # noqa: E402
 
@@ -64,7 +65,8 @@ PARTS: tuple[tuple[str, Any, str, int], ...] = (
     ("of which canonical JSON text", lf, "canonical_json", 1),
     ("writer", LogWriter, "write", 0),
     ("the frame's compass and depth", engine, "_frame_inputs", 0),
-    ("the input's SHA-256", engine, "file_sha256", 0),
+    ("the input's SHA-256, as it is read", FileDigest, "_saw", 0),
+    ("the input's SHA-256, its rest at the end", FileDigest, "finish", 0),
 )
 
 

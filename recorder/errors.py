@@ -24,6 +24,14 @@ class WriteFailed(RecorderError, OSError):
         RecorderError.__init__(self, f"writing {self.path} failed: {reason}")
 
 
+class UnreadableLog(RecorderError):
+    """A log that could not be read at all, or no longer (it went away part way)."""
+
+    def __init__(self, path: Path | str, reason: str) -> None:
+        self.path = str(path)
+        super().__init__(f"cannot read {self.path}: {reason}")
+
+
 class BadCalibration(RecorderError, ValueError):
     def __init__(self, path: Path | str, reason: str) -> None:
         self.path = str(path)

@@ -1,44 +1,42 @@
 """``rovlog info``: what is in a log — channels, schemas, counts, rates, duration, sequence gaps, metadata.
 
-Streams the file once (one chunk in memory at a time), so it works on any size of log, and on a
-truncated file left by a killed recorder, which it reports as truncated.
+A file a rovlog writer closed is described from its summary and the per-topic counts the writer ended it
+with (``rovlog.topics``): none of its chunks is read, so a dive of hours is described at once, as ``mcap
+info`` describes one. Any other file (another writer's, a killed recorder's, one whose counts disagree
+with its summary) — or any file with ``verify`` — is read through, one chunk in memory at a time: every
+chunk decompressed and its CRC checked, every message counted. A truncated file is reported as truncated,
+and a damaged chunk as skipped.
 """
 
 from __future__ import annotations
 
+import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
-from recorder.logformat import ReadReport, iter_log
+from mcap.summary import Summary
+
+from recorder.errors import RecorderError
+from recorder.logformat import (
+    TOPIC_STATS_METADATA,
+    ReadReport,
+    TopicStats,
+    indexed_metadata,
+    iter_log,
+    open_log,
+    read_summary,
+)
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
 class _TopicStats:
     schema: str
     encoding: str
-    count: int = 0
-    first_ns: int | None = None
-    last_ns: int | None = None
-    last_seq: int | None = None
-    gaps: int = 0  # missing sequence numbers
-    out_of_order: int = 0
-    bytes: int = 0
-
-    def add(self, log_time: int, seq: int, size: int) -> None:
-        self.count += 1
-        self.bytes += size
-        if self.first_ns is None or log_time < self.first_ns:
-            self.first_ns = log_time
-        if self.last_ns is None or log_time > self.last_ns:
-            self.last_ns = log_time
-        if self.last_seq is not None:
-            if seq > self.last_seq + 1:
-                self.gaps += seq - self.last_seq - 1
-            elif seq <= self.last_seq:
-                self.out_of_order += 1
-        if self.last_seq is None or seq > self.last_seq:
-            self.last_seq = seq
+    stats: TopicStats = field(default_factory=TopicStats)
 
 
 @dataclass
@@ -49,6 +47,8 @@ class LogInfo:
     start_ns: int | None = None
     end_ns: int | None = None
     size_bytes: int = 0
+    from_summary: bool = False
+    """Described from the summary and the writer's counts (no chunk read), not by reading the file through."""
 
     @property
     def duration_s(self) -> float:
@@ -59,18 +59,19 @@ class LogInfo:
     def to_json(self) -> dict[str, Any]:
         topics = {}
         for name, t in sorted(self.topics.items()):
-            span = ((t.last_ns or 0) - (t.first_ns or 0)) / 1e9
-            rate = (t.count - 1) / span if t.count > 1 and span > 0 else 0.0
+            st = t.stats
+            span = ((st.last_ns or 0) - (st.first_ns or 0)) / 1e9
+            rate = (st.count - 1) / span if st.count > 1 and span > 0 else 0.0
             topics[name] = {
-                "count": t.count,
+                "count": st.count,
                 "rate_hz": round(rate, 3),
                 "schema": t.schema,
                 "encoding": t.encoding,
-                "gaps": t.gaps,
-                "out_of_order": t.out_of_order,
-                "bytes": t.bytes,
-                "first_ns": t.first_ns,
-                "last_ns": t.last_ns,
+                "gaps": st.gaps,
+                "out_of_order": st.out_of_order,
+                "bytes": st.bytes,
+                "first_ns": st.first_ns,
+                "last_ns": st.last_ns,
             }
         return {
             "path": self.path,
@@ -84,25 +85,86 @@ class LogInfo:
             "skipped_chunks": self.report.skipped_chunks,
             "problems": list(self.report.problems),
             "topics": topics,
-            "metadata": dict(self.report.metadata),
+            "metadata": {k: v for k, v in self.report.metadata.items() if k != TOPIC_STATS_METADATA},
+            "from_summary": self.from_summary,
         }
 
 
-def log_info(path: str | Path) -> LogInfo:
-    """Summarise a log. Raises :class:`recorder.errors.NotAnMcapFile` if it is not MCAP at all."""
+def log_info(path: str | Path, *, verify: bool = False) -> LogInfo:
+    """Summarise a log: from its summary when a rovlog writer closed it (unless ``verify``), else by reading
+    it through. Raises :class:`recorder.errors.NotAnMcapFile` if it is not MCAP at all."""
     path = str(path)
+    if not verify:
+        with open_log(path) as f:
+            info = _from_summary(f, path)
+        if info is not None:
+            return info
     report = ReadReport(path)
     info = LogInfo(path=path, report=report, size_bytes=Path(path).stat().st_size)
     for m in iter_log(path, report=report):
         t = info.topics.get(m.topic)
         if t is None:
             t = info.topics[m.topic] = _TopicStats(m.schema_name, m.message_encoding)
-        t.add(m.log_time, m.sequence, len(m.data))
+        t.stats.add(m.log_time, m.sequence, len(m.data))
         if info.start_ns is None or m.log_time < info.start_ns:
             info.start_ns = m.log_time
         if info.end_ns is None or m.log_time > info.end_ns:
             info.end_ns = m.log_time
     return info
+
+
+def _from_summary(f: BinaryIO, path: str) -> LogInfo | None:
+    """The file described from its summary, its metadata records and the writer's per-topic counts; None
+    when it has no summary, no such counts, or counts that disagree with the summary's statistics."""
+    summary = read_summary(f, path)
+    if summary is None or summary.statistics is None:
+        return None
+    names = [mi.name for mi in summary.metadata_indexes]
+    if names.count(TOPIC_STATS_METADATA) != 1:
+        return None
+    try:
+        metadata = indexed_metadata(f, summary)
+        counted = {t: TopicStats.from_text(t, text) for t, text in metadata[TOPIC_STATS_METADATA].items()}
+    except (RecorderError, ValueError) as exc:  # an index that does not lead to its records, or counts that
+        log.debug("%s: not described from its summary (%s)", path, exc)  # are not: read it through
+        return None
+    if not _agrees(summary, counted):
+        log.debug("%s: its writer's counts disagree with its summary: read through", path)
+        return None
+    report = ReadReport(path, messages=summary.statistics.message_count, complete=True, metadata=metadata)
+    info = LogInfo(path=path, report=report, size_bytes=os.fstat(f.fileno()).st_size, from_summary=True)
+    channels = {c.topic: c for c in summary.channels.values()}
+    for topic, st in counted.items():
+        ch = channels[topic]
+        schema = summary.schemas.get(ch.schema_id)
+        info.topics[topic] = _TopicStats(schema.name if schema is not None else "", ch.message_encoding, st)
+    firsts = [st.first_ns for st in counted.values() if st.first_ns is not None]
+    lasts = [st.last_ns for st in counted.values() if st.last_ns is not None]
+    info.start_ns, info.end_ns = (min(firsts), max(lasts)) if firsts else (None, None)
+    return info
+
+
+def _agrees(summary: Summary, counted: dict[str, TopicStats]) -> bool:
+    """The writer's counts are the summary's: a channel per topic, the same message count for each (none
+    for a topic it did not count), and the same first and last log time over all."""
+    st = summary.statistics
+    assert st is not None
+    by_topic: dict[str, int] = {}
+    for ch in summary.channels.values():
+        if ch.topic in by_topic:  # (two channels of one topic: not a file rovlog wrote)
+            return False
+        by_topic[ch.topic] = st.channel_message_counts.get(ch.id, 0)
+    if any(t not in by_topic for t in counted):
+        return False
+    if any(n != (counted[t].count if t in counted else 0) for t, n in by_topic.items()):
+        return False
+    if sum(s.count for s in counted.values()) != st.message_count:
+        return False
+    firsts = [s.first_ns for s in counted.values() if s.first_ns is not None]
+    lasts = [s.last_ns for s in counted.values() if s.last_ns is not None]
+    if st.message_count and (min(firsts) != st.message_start_time or max(lasts) != st.message_end_time):
+        return False
+    return True
 
 
 def format_info(info: LogInfo) -> str:
@@ -113,6 +175,8 @@ def format_info(info: LogInfo) -> str:
         f"state:     {'TRUNCATED (recorder did not close it); counted what is readable' if j['truncated'] else 'complete'}",
         f"duration:  {j['duration_s']:.3f} s",
         f"messages:  {j['message_count']}",
+        "read:      " + ("its summary and its writer's counts (--verify reads every chunk)" if j["from_summary"]
+                         else "every chunk"),
     ]
     if j["skipped_chunks"]:
         lines.append(f"skipped:   {j['skipped_chunks']} damaged chunk(s)")

@@ -41,7 +41,8 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from hwlink.camera_model import CameraIntrinsics
 from hwlink.messages import Telemetry, ThrusterCommand
-from recorder.errors import IncompatibleLogVersion, LogFormatError, NotAnMcapFile
+from recorder.digest import FileDigest
+from recorder.errors import IncompatibleLogVersion, LogFormatError, NotAnMcapFile, UnreadableLog
 
 log = logging.getLogger(__name__)
 
@@ -716,6 +717,61 @@ class ReadReport:
         self.add_problem(f"{self.path}: skipped a damaged chunk {where} ({start_ns}..{end_ns} ns): {exc}")
 
 
+TOPIC_STATS_METADATA = "rovlog.topics"
+"""The metadata record a rovlog writer closes each file with: for each topic (key), its :class:`TopicStats`
+as canonical JSON (value). ``rovlog info`` describes a closed file from it and the summary, reading none of
+its chunks; a file without it (not written by rovlog, or a writer that hit a write error) is read through."""
+
+
+@dataclass(slots=True)
+class TopicStats:
+    """What ``rovlog info`` reports of one topic's messages in a file, counted message by message."""
+
+    count: int = 0
+    bytes: int = 0  # of message data
+    first_ns: int | None = None
+    last_ns: int | None = None
+    last_seq: int | None = None  # the highest sequence number
+    gaps: int = 0  # sequence numbers missing between the lowest and the highest
+    out_of_order: int = 0  # messages whose sequence number is not above every earlier one's
+
+    def add(self, log_time: int, seq: int, size: int) -> None:
+        self.count += 1
+        self.bytes += size
+        if self.first_ns is None or log_time < self.first_ns:
+            self.first_ns = log_time
+        if self.last_ns is None or log_time > self.last_ns:
+            self.last_ns = log_time
+        last = self.last_seq
+        if last is not None:
+            if seq > last + 1:
+                self.gaps += seq - last - 1
+            elif seq <= last:
+                self.out_of_order += 1
+        if last is None or seq > last:
+            self.last_seq = seq
+
+    def to_text(self) -> str:
+        """The value of this topic's key in :data:`TOPIC_STATS_METADATA`."""
+        return canonical_json(
+            {"bytes": self.bytes, "count": self.count, "first_ns": self.first_ns, "gaps": self.gaps,
+             "last_ns": self.last_ns, "last_seq": self.last_seq, "out_of_order": self.out_of_order}
+        ).decode()  # fmt: skip
+
+    @classmethod
+    def from_text(cls, topic: str, text: str) -> TopicStats:
+        """:meth:`to_text`'s value read back; ``LogFormatError`` naming the topic and field if it is not one."""
+        obj = json_object(f"{TOPIC_STATS_METADATA}[{topic}]", text.encode())
+        values: dict[str, int | None] = {}
+        for name in ("count", "bytes", "gaps", "out_of_order", "first_ns", "last_ns", "last_seq"):
+            v = obj.get(name)
+            optional = name in ("first_ns", "last_ns", "last_seq")
+            if not ((v is None and optional) or (type(v) is int and v >= 0)):
+                raise LogFormatError(f"{TOPIC_STATS_METADATA}[{topic}].{name}", f"expected a count, got {_shown(v)}")
+            values[name] = v
+        return cls(**values)  # type: ignore[arg-type]
+
+
 class BadMessages:
     """Messages a reader skipped because their contents are not usable (garbage in a readable file): a
     count per topic, with the first one's log time, sequence and reason. A reader never stops at garbage."""
@@ -850,6 +906,15 @@ RECORD_SIZE_LIMIT = 512 * 2**20
 """No record rovlog writes is near this; a larger length field is garbage, not a reason to allocate."""
 
 
+def open_log(path: str | Path) -> BinaryIO:
+    """A log opened for reading; :class:`UnreadableLog` (one line, naming it) when it cannot be (gone since
+    it was named, not readable by this user)."""
+    try:
+        return open(path, "rb")
+    except OSError as exc:
+        raise UnreadableLog(path, exc.strerror or str(exc)) from exc
+
+
 def read_summary(f: BinaryIO, path: str | Path = "") -> Summary | None:
     """A log's summary section (channels, statistics, chunk and metadata indexes), found from its footer;
     None when the file has none that can be read (a truncated file: a killed recorder)."""
@@ -874,12 +939,30 @@ def _record_at(f: BinaryIO, size: int, offset: int, op: int, cls: Any) -> Any:
     return cls.read(ReadDataStream(io.BytesIO(f.read(length))))
 
 
+def indexed_metadata(f: BinaryIO, summary: Summary) -> dict[str, dict[str, str]]:
+    """A closed file's metadata records, by name, found through its summary's metadata index (in file
+    order; of two of one name, the later). ``LogFormatError`` where the index does not lead to one."""
+    size = os.fstat(f.fileno()).st_size
+    out: dict[str, dict[str, str]] = {}
+    for mi in sorted(summary.metadata_indexes, key=lambda mi: mi.offset):
+        try:
+            rec = _record_at(f, size, mi.offset, _OP_METADATA, Metadata)
+        except LogFormatError:
+            raise
+        except Exception as exc:  # the mcap library raises many types on damaged bytes
+            raise LogFormatError("index", f"metadata record at byte {mi.offset} unreadable: {exc}") from exc
+        if rec.name != mi.name:
+            raise LogFormatError("index", f"metadata record at byte {mi.offset} is {rec.name!r}, not {mi.name!r}")
+        out[rec.name] = dict(rec.metadata)
+    return out
+
+
 def iter_attachments(path: str | Path) -> Iterator[tuple[str, str, bytes]]:
     """A log's attachments ``(name, media type, data)`` in file order, as far as the file can be read. A
     closed file's are found through its summary (its statistics count them, its index says where they
     are); a truncated file's (a killed recorder's), whose summary is gone, by walking its records: the
     others are skipped unread (a seek per record), the footer apart."""
-    with open(path, "rb") as f:
+    with open_log(path) as f:
         summary = read_summary(f, path)
         st = summary.statistics if summary is not None else None
         if summary is not None and st is not None and len(summary.attachment_indexes) == st.attachment_count:
@@ -1021,6 +1104,7 @@ def iter_log(
     since_ns: int | None = None,
     keep: frozenset[str] = frozenset(),
     use_index: bool = True,
+    digest: FileDigest | None = None,
 ) -> Iterator[LogMessage]:
     """Yield messages in file order, one chunk in memory at a time.
 
@@ -1032,13 +1116,16 @@ def iter_log(
     Reads truncated files (a killed recorder) up to the last whole record, and skips damaged chunks;
     ``report`` says what happened. Raises :class:`NotAnMcapFile` for a file that is not MCAP at all and
     :class:`IncompatibleLogVersion` for a log from a newer, incompatible format.
+
+    ``digest`` (of this file) sees the bytes read, so that the file's SHA-256 needs no second pass over it.
     """
     path = str(path)
     report = report if report is not None else ReadReport(path)
-    with open(path, "rb") as f:
+    with open_log(path) as raw:
+        f: BinaryIO = raw if digest is None else digest.reading(raw)
         source = None
         if since_ns is not None and use_index:
-            summary = read_summary(f, path)
+            summary = read_summary(raw, path)
             if summary is not None and summary.chunk_indexes:
                 source = _indexed_records(f, path, summary, since_ns, keep, report)
         if source is None:
@@ -1071,6 +1158,8 @@ def iter_log(
                         check_version(path, rec.metadata)
                 elif isinstance(rec, Footer):
                     report.complete = True
+        if digest is not None:  # read to the end: the rest of the file (its summary) hashed while it is open
+            digest.finish(raw)
     if not report.complete and not report.truncated:
         report.truncated = True
         report.add_problem(f"{path}: no footer — the recorder did not close this file (killed?)")
@@ -1079,7 +1168,7 @@ def iter_log(
 def log_start_ns(path: str | Path) -> int | None:
     """The log time of a log's first message, of any topic (what ``--start`` counts from): from its
     summary's statistics when it has them, else from its first messages read. None: it has none."""
-    with open(path, "rb") as f:
+    with open_log(path) as f:
         summary = read_summary(f, path)
     if summary is not None and summary.chunk_indexes:
         st = summary.statistics
@@ -1134,7 +1223,7 @@ def in_log_order(
 
 def log_topics(path: str | Path) -> set[str]:
     """The topics of a log: from its summary when it has one, else by reading it through."""
-    with open(path, "rb") as f:
+    with open_log(path) as f:
         summary = read_summary(f, path)
     if summary is not None:
         return {c.topic for c in summary.channels.values()}

@@ -25,7 +25,7 @@ from mcap.records import Chunk, ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
 from recorder.errors import UnwritableOutput, WriteFailed
-from recorder.logformat import METADATA_NAME, PROFILE, TopicSpec
+from recorder.logformat import METADATA_NAME, PROFILE, TOPIC_STATS_METADATA, TopicSpec, TopicStats
 
 log = logging.getLogger(__name__)
 
@@ -218,6 +218,8 @@ class LogWriter:
         self._file_started_ns = 0
         self._first_log_time: int | None = None
         self._pending = 0
+        self._stats: dict[str, TopicStats] = {}  # the current file's, by topic (TOPIC_STATS_METADATA)
+        self._write_failed = False  # in the current file: its contents may not be what was counted
         self.closed = False
 
     @property
@@ -245,6 +247,8 @@ class LogWriter:
         w.start(profile=PROFILE, library="rovlog")
         self._writer = w
         self._channels = {}
+        self._stats = {}
+        self._write_failed = False
         meta = dict(self.metadata)
         if self.splitting:
             meta["split_index"] = str(len(self.paths) - 1)
@@ -276,6 +280,7 @@ class LogWriter:
         self._attachments.append((name, media_type, data))
 
     def _failed(self, exc: OSError) -> WriteFailed:
+        self._write_failed = True
         if isinstance(exc, WriteFailed):
             return exc
         return WriteFailed(self.paths[-1] if self.paths else self.path, exc.strerror or str(exc))
@@ -320,7 +325,12 @@ class LogWriter:
         assert self._writer is not None
         if self._first_log_time is None:
             self._first_log_time = log_time
-        self._writer.add_message(self._channel(topic), log_time, data, publish_time, sequence & 0xFFFFFFFF)
+        sequence &= 0xFFFFFFFF  # (MCAP's sequence is 32 bits)
+        self._writer.add_message(self._channel(topic), log_time, data, publish_time, sequence)
+        stats = self._stats.get(topic)
+        if stats is None:
+            stats = self._stats[topic] = TopicStats()
+        stats.add(log_time, sequence, len(data))
         if self._chunk_opened_ns is None:
             self._chunk_opened_ns = self._mono()
         self._pending += len(data) + 31
@@ -362,6 +372,9 @@ class LogWriter:
     def _finish_file(self) -> None:
         if self._writer is None or self._file is None:
             return
+        if not self._write_failed:  # (after a failed write, what the file holds is for a reader to count)
+            self._writer.flush()
+            self._writer.add_metadata(TOPIC_STATS_METADATA, {t: st.to_text() for t, st in sorted(self._stats.items())})
         self._writer.finish()
         self._file.flush()
         self.bytes_closed += self._file.tell()

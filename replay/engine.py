@@ -23,7 +23,6 @@ read at all.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 from collections.abc import Callable, Iterator
@@ -38,7 +37,8 @@ from processing.config import CameraModel, RovlogConfig, canonical_json, config_
 from processing.controller import ManualCommand
 from processing.estimator import plan_for
 from recorder import logformat as lf
-from recorder.errors import LogFormatError, RecorderError, UnwritableOutput, WriteFailed
+from recorder.digest import FileDigest
+from recorder.errors import LogFormatError, RecorderError, UnreadableLog, UnwritableOutput, WriteFailed
 from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
 from replay.check import Divergence, OutputCheck
@@ -54,12 +54,21 @@ INPUT_TOPICS = {
 }  # fmt: skip
 
 
+REPLAY_METADATA = "rovlog.replay"
+"""The output's last record, what is known at the end: the inputs (file name and SHA-256) and, when the
+replayed commands left the logged ones, the open-loop mark ``counterfactual_from_ns``."""
+
+
 def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    """A file's SHA-256, read through once."""
+    return FileDigest(path).hexdigest()
+
+
+def _hex(digest: FileDigest) -> str:
+    try:
+        return digest.hexdigest()
+    except OSError as exc:  # the input went away since it was read: its hash cannot be taken
+        raise UnreadableLog(digest.path, f"{exc.strerror or exc} (reading the rest of it for its SHA-256)") from exc
 
 
 @dataclass
@@ -206,8 +215,10 @@ def replay(
         "mode": "replay",
         "software_version": software_version(),
         "config_sha256": res.config_sha256,
-        "inputs": json.dumps([{"file": p.name, "sha256": file_sha256(p)} for p in paths], sort_keys=True),
     }
+    # each input's SHA-256 from the reading itself (no second pass over a dive of hours): known at the end,
+    # so the metadata naming the inputs is the output's last record (rovlog.replay)
+    digests = [FileDigest(p) for p in paths]
     topics: dict[str, lf.TopicSpec] = dict(lf.JSON_OUTPUT_TOPICS)
     # deterministic output: chunks close by size only, never on a timer (there is no wall clock here)
     writer = LogWriter(out, topics, metadata=meta, monotonic_ns=lambda: 0,
@@ -218,9 +229,9 @@ def replay(
 
     def all_messages() -> Iterator[lf.LogMessage]:
         try:
-            for p, rep in zip(paths, reports, strict=True):
+            for p, rep, digest in zip(paths, reports, digests, strict=True):
                 yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep,
-                                       since_ns=since_ns, keep=lf.STICKY_TOPICS)  # fmt: skip
+                                       since_ns=since_ns, keep=lf.STICKY_TOPICS, digest=digest)  # fmt: skip
         except RecorderError:  # an input that cannot be read at all: no output is left half-written
             _abandon(writer, res.out)
             raise
@@ -349,11 +360,14 @@ def replay(
         if n_uncalibrated:
             seq, t = first_uncalibrated
             res.problems.append(f"{n_uncalibrated} frame(s) before any /camera/calibration, from frame {seq} at {t}: skipped")
+        named = [{"file": d.path.name, "sha256": _hex(d)} for d in digests]
+        end_meta = {"inputs": json.dumps(named, sort_keys=True)}
         if res.counterfactual_from_ns is not None:
-            writer.metadata_at_end("rovlog.replay", {"counterfactual_from_ns": str(res.counterfactual_from_ns)})
+            end_meta["counterfactual_from_ns"] = str(res.counterfactual_from_ns)
+        writer.metadata_at_end(REPLAY_METADATA, end_meta)
         writer.close()
-    except (WriteFailed, KeyboardInterrupt):  # cannot be written (a full disk), or stopped: none left half-written
-        _abandon(writer, res.out)
+    except (RecorderError, KeyboardInterrupt):  # cannot be written (a full disk), an input gone, or stopped:
+        _abandon(writer, res.out)  # none left half-written
         raise
     return res
 

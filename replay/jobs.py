@@ -158,7 +158,7 @@ def frame_count(paths: list[Path], start_s: float | None = None, end_s: float | 
     file's mean frame rate."""
     spans: list[tuple[int, int, int]] = []  # first and last log time, frames
     for p in paths:
-        with open(p, "rb") as f:
+        with lf.open_log(p) as f:
             summary = lf.read_summary(f, p)
         if summary is None or summary.statistics is None:
             return None

@@ -495,7 +495,7 @@ def cmd_info(args: argparse.Namespace) -> int:
             status = EXIT_BAD_INPUT
             continue
         try:
-            info = log_info(path)
+            info = log_info(path, verify=args.verify)
         except RecorderError as exc:
             _err(str(exc))
             status = EXIT_BAD_INPUT
@@ -598,6 +598,9 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="summarise a log")
     i.add_argument("files", nargs="+", metavar="FILE")
     i.add_argument("--json", action="store_true", help="one JSON object per file")
+    i.add_argument("--verify", action="store_true",
+                   help="read every chunk (decompressed, CRC checked) and count every message, even of a file "
+                        "whose summary describes it")  # fmt: skip
     i.set_defaults(func=cmd_info)
     return p
 

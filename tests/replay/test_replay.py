@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shlex
 import shutil
@@ -14,6 +15,7 @@ import pytest
 
 from processing.config import RovlogConfig, dumps_toml, load_config
 from recorder import logformat as lf
+from recorder.errors import UnreadableLog
 from replay.engine import replay
 from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
 from tests.conftest import SimProcess, limited_to
@@ -98,8 +100,8 @@ def test_outputs_use_the_live_topics_and_name_their_inputs(run_log: Path, tmp_pa
     topics = {m.topic for m in lf.iter_log(out, report=report)}
     assert topics == set(lf.LIVE_OUTPUT_TOPICS)  # inputs not copied unless asked
     meta = report.metadata["rovlog"]
-    inputs = json.loads(meta["inputs"])
-    assert inputs[0]["file"] == "run.mcap" and len(inputs[0]["sha256"]) == 64
+    inputs = json.loads(report.metadata["rovlog.replay"]["inputs"])  # (the last record: hashed as read)
+    assert inputs == [{"file": "run.mcap", "sha256": hashlib.sha256(run_log.read_bytes()).hexdigest()}]
     assert meta["config_sha256"] == res.config_sha256 and meta["software_version"]
     with_inputs = tmp_path / "wi.mcap"
     replay([run_log], with_inputs, with_inputs=True)
@@ -560,4 +562,73 @@ def test_a_replay_stopped_part_way_leaves_no_output(run_log: Path, tmp_path: Pat
 
     with pytest.raises(KeyboardInterrupt):
         replay([run_log], out, progress=stop)
+    assert not out.exists()
+
+
+def _named_inputs(out: Path) -> list[dict[str, str]]:
+    report = lf.ReadReport(str(out))
+    for _ in lf.iter_log(out, report=report):
+        pass
+    return json.loads(report.metadata["rovlog.replay"]["inputs"])
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_the_inputs_are_named_by_the_sha256_of_the_bytes_read_as_the_replay_reads_them(
+    run_log: Path, tmp_path: Path
+) -> None:
+    # the hash is taken from the reading (no second pass over the log): read through, through the index
+    # from --start, stopped at --end, a file without its summary, a split series stopped in its first part
+    data = run_log.read_bytes()
+    through = tmp_path / "through.mcap"
+    through.write_bytes(data[: int.from_bytes(data[-28:-20], "little")])
+    first = lf.log_start_ns(run_log)
+    assert first is not None
+    mid = first + 2_000_000_000
+    parts = [tmp_path / "s_000.mcap", tmp_path / "s_001.mcap"]
+    _copy_without(run_log, parts[0], lambda topic, seq: False, when=lambda t: t < mid)
+    _copy_without(run_log, parts[1], lambda topic, seq: False, when=lambda t: t >= mid)
+    cases: list[tuple[list[Path], dict[str, float]]] = [
+        ([run_log], {}), ([run_log], {"start_s": 2.5}), ([run_log], {"end_s": 1.0}),
+        ([run_log], {"start_s": 1.0, "end_s": 2.0}), ([through], {}), ([through], {"start_s": 2.5}),
+        (parts, {}), (parts, {"end_s": 1.0}), (parts, {"start_s": 3.0}),
+    ]  # fmt: skip
+    for i, (paths, window) in enumerate(cases):
+        out = tmp_path / f"o{i}.mcap"
+        res = replay(paths, out, with_inputs=i % 2 == 1, **window)
+        assert res.frames > 0, (paths, window)
+        assert _named_inputs(out) == [{"file": p.name, "sha256": _sha256(p)} for p in paths], (paths, window)
+
+
+def test_an_input_gone_before_its_hash_is_taken_is_said_and_leaves_no_output(run_log: Path, tmp_path: Path) -> None:
+    # a split series' second part removed while the replay reads the first, which stops before it (--end):
+    # its SHA-256 cannot be taken, so the output (which would name it) is not left
+    mid = (lf.log_start_ns(run_log) or 0) + 2_000_000_000
+    parts = [tmp_path / "s_000.mcap", tmp_path / "s_001.mcap"]
+    _copy_without(run_log, parts[0], lambda topic, seq: False, when=lambda t: t < mid)
+    _copy_without(run_log, parts[1], lambda topic, seq: False, when=lambda t: t >= mid)
+    out = tmp_path / "o.mcap"
+
+    def remove_second_part(m: lf.LogMessage) -> None:
+        parts[1].unlink(missing_ok=True)
+
+    with pytest.raises(UnreadableLog, match=f"^cannot read {parts[1]}: No such file or directory"):
+        replay(parts, out, end_s=1.0, tap=remove_second_part)
+    assert not out.exists()
+
+
+def test_a_split_part_gone_before_it_is_read_is_said_and_leaves_no_output(tmp_path: Path) -> None:
+    # (the first part long enough that the second is opened only after the first messages are replayed)
+    parts = [tmp_path / "s_000.mcap", tmp_path / "s_001.mcap"]
+    shutil.copy(GOLDEN, parts[0])
+    shutil.copy(GOLDEN, parts[1])
+    out = tmp_path / "o.mcap"
+
+    def remove_second_part(m: lf.LogMessage) -> None:
+        parts[1].unlink(missing_ok=True)
+
+    with pytest.raises(UnreadableLog, match=f"^cannot read {parts[1]}: No such file or directory$"):
+        replay(parts, out, tap=remove_second_part)
     assert not out.exists()

@@ -1,0 +1,161 @@
+"""``rovlog info``: a closed rovlog file described from its summary and its writer's counts, the same as read
+through; any other file, and any file with ``verify``, read through."""
+
+from __future__ import annotations
+
+import resource
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.writer import Writer
+
+from hwlink.camera_model import NOMINAL_PRO_CAMERA
+from hwlink.clock import ManualClock
+from recorder import logformat as lf
+from recorder.info import format_info, log_info
+from recorder.writer import LogWriter, WriterConfig
+
+TOPICS = {**lf.JSON_TOPICS, lf.TOPIC_CALIBRATION: lf.CALIBRATION}
+REFERENCE_SAMPLE = Path(__file__).resolve().parents[2] / "logs" / "sample-pro4.mcap"
+
+
+def _same_but_how_read(path: Path) -> dict:
+    fast, full = log_info(path).to_json(), log_info(path, verify=True).to_json()
+    assert fast.pop("from_summary") and not full.pop("from_summary")
+    assert fast == full
+    return fast
+
+
+def _dive(path: Path, config: WriterConfig | None = None) -> LogWriter:
+    # compass at 20 Hz with sequence numbers that skip (3 missing) and go back once; depth; a calibration
+    clock = ManualClock()
+    w = LogWriter(path, TOPICS, metadata={"log_format_version": "1", "site": "test"},
+                  monotonic_ns=clock.monotonic_ns, config=config, sticky=(lf.TOPIC_CALIBRATION,))  # fmt: skip
+    w.write(lf.TOPIC_CALIBRATION, 0, 0, 0, lf.encode_calibration(NOMINAL_PRO_CAMERA, 0))
+    seqs = [*range(0, 40), *range(43, 60), 50, *range(60, 80)]
+    for k, seq in enumerate(seqs):
+        t = 1_000_000 + k * 50_000_000
+        w.write(lf.TOPIC_COMPASS, t, t, seq, lf.COMPASS.encode({"heading_deg": float(k % 360)}))
+        if k % 2 == 0:
+            w.write(lf.TOPIC_DEPTH, t + 1, t + 1, k // 2, lf.DEPTH.encode({"depth_m": 1.0 + k / 100}))
+        clock.advance(0.05)
+    return w
+
+
+def test_a_closed_rovlog_file_is_described_from_its_summary_as_read_through(tmp_path: Path) -> None:
+    path = tmp_path / "dive.mcap"
+    w = _dive(path)
+    w.metadata_at_end("rovlog.replay", {"k": "at the end"})
+    w.close()
+    j = _same_but_how_read(path)
+    compass = j["topics"][lf.TOPIC_COMPASS]
+    assert (compass["count"], compass["gaps"], compass["out_of_order"]) == (78, 3, 1)
+    assert j["message_count"] == 1 + 78 + 39 and j["complete"] and not j["problems"]
+    assert j["metadata"]["rovlog"]["site"] == "test" and j["metadata"]["rovlog.replay"] == {"k": "at the end"}
+    assert lf.TOPIC_STATS_METADATA not in j["metadata"]  # (what the topic table shows)
+    assert "read:      its summary and its writer's counts" in format_info(log_info(path))
+
+
+def test_each_file_of_a_split_series_is_described_from_its_summary(tmp_path: Path) -> None:
+    w = _dive(tmp_path / "dive.mcap", WriterConfig(split_duration_s=1.5))
+    w.close()
+    assert len(w.paths) >= 3
+    counts = [_same_but_how_read(p)["topics"][lf.TOPIC_CALIBRATION]["count"] for p in w.paths]
+    assert counts == [1] * len(w.paths)  # (the sticky calibration repeated at the start of each file)
+
+
+def test_files_without_the_writers_counts_or_with_counts_that_disagree_are_read_through(tmp_path: Path) -> None:
+    # rovlog's committed sample (written before the writer counted) and a file of another writer
+    info = log_info(REFERENCE_SAMPLE)
+    assert not info.from_summary and info.to_json()["topics"][lf.TOPIC_IMAGE]["count"] > 50
+    assert "read:      every chunk" in format_info(info)
+    # counts that disagree with the summary (a topic's count one off): not believed
+    path = tmp_path / "lying.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = w.register_schema("rovlog.Compass", "jsonschema", lf.COMPASS.schema_bytes())
+        ch = w.register_channel(lf.TOPIC_COMPASS, "json", schema)
+        for i in range(5):
+            w.add_message(ch, i, lf.COMPASS.encode({"heading_deg": 1.0}), i, i)
+        stats = lf.TopicStats(count=6, bytes=100, first_ns=0, last_ns=4, last_seq=4)
+        w.add_metadata(lf.TOPIC_STATS_METADATA, {lf.TOPIC_COMPASS: stats.to_text()})
+        w.finish()
+    info = log_info(path)
+    assert not info.from_summary and info.to_json()["topics"][lf.TOPIC_COMPASS]["count"] == 5
+
+
+@pytest.mark.parametrize("text", ['{"count": -1}', "[]", "not json", '{"bytes":1,"count":"5","gaps":0}'])
+def test_counts_that_are_not_counts_are_read_through(tmp_path: Path, text: str) -> None:
+    path = tmp_path / "bad.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = w.register_schema("rovlog.Compass", "jsonschema", lf.COMPASS.schema_bytes())
+        ch = w.register_channel(lf.TOPIC_COMPASS, "json", schema)
+        w.add_message(ch, 1, lf.COMPASS.encode({"heading_deg": 1.0}), 1, 0)
+        w.add_metadata(lf.TOPIC_STATS_METADATA, {lf.TOPIC_COMPASS: text})
+        w.finish()
+    info = log_info(path)
+    assert not info.from_summary and info.to_json()["topics"][lf.TOPIC_COMPASS]["count"] == 1
+
+
+def test_a_damaged_chunk_is_found_by_verify(tmp_path: Path) -> None:
+    # a byte of a closed file's first chunk changed after it was written (a bad disk sector): the summary
+    # describes the file as written; --verify reads every chunk, checks its CRC, and finds it
+    path = tmp_path / "dive.mcap"
+    w = _dive(path, WriterConfig(chunk_size=2048, compression="none"))
+    w.close()
+    data = bytearray(path.read_bytes())
+    at = data.index(b'"heading_deg":5.0')
+    data[at + 15] ^= 0x01
+    path.write_bytes(bytes(data))
+    fast, full = log_info(path).to_json(), log_info(path, verify=True).to_json()
+    assert fast["from_summary"] and fast["skipped_chunks"] == 0 and fast["message_count"] == 118
+    assert not full["from_summary"] and full["skipped_chunks"] == 1 and full["message_count"] < 118
+    assert "CRC mismatch" in full["problems"][0]
+
+
+_TRANSIENT_FULL_DISK_WRITER = """
+import resource, sys
+from pathlib import Path
+from hwlink.clock import ManualClock
+from recorder import logformat as lf
+from recorder.errors import WriteFailed
+from recorder.writer import LogWriter, WriterConfig
+
+clock = ManualClock()
+w = LogWriter(Path(sys.argv[1]), dict(lf.JSON_TOPICS), metadata={"log_format_version": "1"},
+              monotonic_ns=clock.monotonic_ns, config=WriterConfig(chunk_size=4096, compression="none"))
+failed = 0
+for i in range(3000):
+    try:
+        w.write(lf.TOPIC_COMPASS, i * 10_000_000, i * 10_000_000, i, lf.COMPASS.encode({"heading_deg": i / 100}))
+    except WriteFailed:
+        failed += 1
+        resource.setrlimit(resource.RLIMIT_FSIZE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))  # space freed
+w.close()
+print(failed)
+"""
+
+
+def _soft_file_size_limit(n_bytes: int):  # type: ignore[no-untyped-def]
+    def limit() -> None:  # (the hard limit left unlimited: the child can lift it again, as space is freed)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (n_bytes, resource.RLIM_INFINITY))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    return limit
+
+
+def test_a_file_whose_writer_met_a_failed_write_is_read_through(tmp_path: Path) -> None:
+    # the disk full for a moment, then space again: the file is closed with its summary, but what it holds
+    # is not what the writer counted, so it carries no counts and info reads what is there
+    path = tmp_path / "full.mcap"
+    r = subprocess.run([sys.executable, "-c", _TRANSIENT_FULL_DISK_WRITER, str(path)], capture_output=True,
+                       text=True, timeout=120, preexec_fn=_soft_file_size_limit(30_000))  # fmt: skip
+    assert r.returncode == 0 and int(r.stdout) == 1, r.stderr
+    info = log_info(path)
+    assert not info.from_summary and lf.TOPIC_STATS_METADATA not in info.report.metadata
