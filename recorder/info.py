@@ -83,6 +83,7 @@ class LogInfo:
             "truncated": self.report.truncated,
             "complete": self.report.complete,
             "skipped_chunks": self.report.skipped_chunks,
+            "skipped_regions": self.report.skipped_regions,
             "problems": list(self.report.problems),
             "topics": topics,
             "metadata": {k: v for k, v in self.report.metadata.items() if k != TOPIC_STATS_METADATA},
@@ -178,8 +179,9 @@ def format_info(info: LogInfo) -> str:
         "read:      " + ("its summary and its writer's counts (--verify reads every chunk)" if j["from_summary"]
                          else "every chunk"),
     ]
-    if j["skipped_chunks"]:
-        lines.append(f"skipped:   {j['skipped_chunks']} damaged chunk(s)")
+    if j["skipped_chunks"] or j["skipped_regions"]:
+        lines.append(f"skipped:   {j['skipped_chunks']} damaged chunk(s), {j['skipped_regions']} damaged stretch(es) "
+                     "of records")  # fmt: skip
     lines.append("")
     lines.append(f"{'topic':<22} {'count':>8} {'rate Hz':>9} {'gaps':>6}  {'encoding':<9} schema")
     for name, t in j["topics"].items():

@@ -703,6 +703,7 @@ class ReadReport:
     complete: bool = False  # a footer was reached: the file was closed properly
     truncated: bool = False
     skipped_chunks: int = 0
+    skipped_regions: int = 0  # damaged stretches of records read past (to the next whole chunk)
     problems: list[str] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     unknown_channel_messages: int = 0
@@ -823,16 +824,27 @@ _ATTACHMENT_RECORDS: Mapping[int, Any] = {0x09: Attachment, _OP_FOOTER: Footer}
 
 
 def _records(
-    f: BinaryIO, size: int, pos: list[int], parse: Mapping[int, Any] = _TOP_LEVEL, messages: bool = True
+    f: BinaryIO,
+    size: int,
+    pos: list[int],
+    parse: Mapping[int, Any] = _TOP_LEVEL,
+    messages: bool = True,
+    resume_at: int | None = None,
 ) -> Iterator[Any]:
     """Top-level records in file order: the ones a reader of messages needs (chunks, schemas, channels,
     messages, metadata, footer; or the record types ``parse`` names, and messages only if ``messages``) are
     parsed; indexes and statistics are skipped unread (parsing mcap's message indexes costs as much as the
     messages themselves). ``pos[0]`` is the end of the last whole record. Raises on the first damaged or
-    missing byte."""
-    if f.read(8) != MCAP_MAGIC:
-        raise InvalidMagic(0)
-    pos[0] = 8
+    missing byte. ``resume_at``: from the record that starts there (a chunk found past damage), not from
+    the file's start and its magic."""
+    if resume_at is None:
+        if f.read(8) != MCAP_MAGIC:
+            raise InvalidMagic(0)
+        pos[0] = 8
+    else:
+        f.seek(resume_at)
+        pos[0] = resume_at
+    chunked = False  # a chunk seen: a message outside one after it means the reader is out of step
     while True:
         head = f.read(9)
         if len(head) < 9:
@@ -847,11 +859,18 @@ def _records(
             f.seek(length, io.SEEK_CUR)
             pos[0] += 9 + length
             continue
+        if op == _OP_FOOTER and (length != 20 or pos[0] + 9 + 20 + len(MCAP_MAGIC) != size):
+            raise LogFormatError("record", f"a footer at byte {pos[0]}, not at the end of the file")
+        if op == _OP_MESSAGE and chunked:  # (where a skipped record's damaged length put the reader inside a
+            raise LogFormatError("record", "a message outside any chunk, after chunks")  # chunk not compressed)
+        chunked = chunked or op == _OP_CHUNK
         body = f.read(length)
         if len(body) < length:
             raise LogFormatError("record", f"opcode 0x{op:02x} record cut by the end of the file")
         stream = ReadDataStream(io.BytesIO(body))
         record = Message.read(stream, length) if op == _OP_MESSAGE else cls.read(stream)
+        if op == _OP_CHUNK and _chunk_record_length(record) != 9 + length:  # (a changed length field: the
+            raise LogFormatError("record", f"chunk of {9 + length} bytes holds {_chunk_record_length(record)}")  # next record is not where it says)
         pos[0] += 9 + length
         yield record
         if op == _OP_FOOTER:
@@ -919,6 +938,7 @@ def read_summary(f: BinaryIO, path: str | Path = "") -> Summary | None:
     """A log's summary section (channels, statistics, chunk and metadata indexes), found from its footer;
     None when the file has none that can be read (a truncated file: a killed recorder)."""
     try:
+        f.seek(0)  # (mcap's reader begins where the file is)
         summary = make_reader(f).get_summary()
     except Exception as exc:  # the mcap library raises many types on a missing or damaged summary
         log.debug("%s: no summary (%s)", path, exc)
@@ -1014,6 +1034,55 @@ class _Channels:
         return head
 
 
+_CHUNK_HEAD = struct.Struct("<BQQQQII")  # opcode, length; message start and end time, uncompressed size
+# and CRC, the compression name's length (MCAP Chunk, up to its compression name)
+_COMPRESSIONS = {0: b"", 3: b"lz4", 4: b"zstd"}  # by the name's length
+_SCAN_BLOCK = 1 << 20
+
+
+def _next_chunk(f: BinaryIO, size: int, after: int) -> int | None:
+    """Where the first whole, undamaged Chunk record after byte ``after`` starts, or None: the damaged
+    stretch runs to the end. A candidate is an opcode byte 0x06 whose header is a chunk's (a length that
+    fits the file, start ≤ end time, a known compression named, the records' length agreeing with the
+    record's), and it counts only if it decompresses to its stated size with its stated CRC: a chance
+    0x06 in compressed data passes the header alone about once in 2³² tries, and the CRC too, never."""
+    base = after + 1
+    while base < size:
+        f.seek(base)
+        buf = f.read(_SCAN_BLOCK + _CHUNK_HEAD.size)
+        i = buf.find(b"\x06")
+        while 0 <= i < _SCAN_BLOCK and i + _CHUNK_HEAD.size <= len(buf):
+            at = base + i
+            op, length, start, end, usize, _crc, clen = _CHUNK_HEAD.unpack_from(buf, i)
+            if (clen in _COMPRESSIONS and 40 + clen <= length <= min(RECORD_SIZE_LIMIT, size - at - 9)
+                    and start <= end and usize <= RECORD_SIZE_LIMIT and _whole_chunk_at(f, at, length)):  # fmt: skip
+                return at
+            i = buf.find(b"\x06", i + 1)
+        if len(buf) < _SCAN_BLOCK + _CHUNK_HEAD.size:
+            return None
+        base += _SCAN_BLOCK
+    return None
+
+
+def _whole_chunk_at(f: BinaryIO, at: int, length: int) -> bool:
+    """The record at byte ``at`` (opcode and length read) is a chunk whose records can be read."""
+    f.seek(at + 9)
+    body = f.read(length)
+    try:
+        chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
+        if chunk.compression.encode() != _COMPRESSIONS.get(len(chunk.compression)):
+            return False
+        _chunk_records(chunk)
+    except Exception:  # (not a chunk after all: the scan goes on)
+        return False
+    return 9 + length == _chunk_record_length(chunk)
+
+
+def _chunk_record_length(chunk: Chunk) -> int:
+    # opcode and length; start, end, uncompressed size, CRC; the compression name; the records
+    return 9 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression) + 8 + len(chunk.data)
+
+
 def _indexed_records(
     f: BinaryIO, path: str, summary: Summary, since_ns: int, keep: frozenset[str], report: ReadReport
 ) -> Iterator[list[Any]] | None:
@@ -1029,11 +1098,23 @@ def _indexed_records(
     except Exception as exc:
         log.debug("%s: metadata index unusable (%s): read through", path, exc)
         return None
+    # every chunk indexed (a chunk index record lost to damage leaves the statistics' count above the
+    # indexes'), and no two overlapping
+    st = summary.statistics
+    ordered = sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
+    if st is None or st.chunk_count != len(ordered) or any(
+        a.chunk_start_offset + a.chunk_length > b.chunk_start_offset for a, b in zip(ordered, ordered[1:], strict=False)
+    ):
+        log.debug("%s: chunk indexes incomplete or overlapping: read through", path)
+        return None
     keep_ids = {ch.id for ch in summary.channels.values() if ch.topic in keep}
-    chunks = [ci for ci in sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
+    chunks = [ci for ci in ordered
               if ci.message_end_time >= since_ns or not ci.message_index_offsets
               or not keep_ids.isdisjoint(ci.message_index_offsets)]  # fmt: skip
     for ci in chunks:  # each where its index says, of the length it says (a 9-byte read each)
+        if not 8 <= ci.chunk_start_offset <= size - 9:
+            log.debug("%s: chunk index points outside the file (byte %d): read through", path, ci.chunk_start_offset)
+            return None
         f.seek(ci.chunk_start_offset)
         head = f.read(9)
         if len(head) < 9 or _RECORD_HEAD.unpack(head) != (_OP_CHUNK, ci.chunk_length - 9):
@@ -1057,11 +1138,14 @@ def _indexed_records(
 def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[Any]]:
     """:func:`iter_log`'s records of a file read through, a list at a time: a top-level record, or the
     records of one chunk (:func:`_chunk_records`; an unchunked message in the same tuple form). Up to the
-    last whole record of a truncated file; a damaged chunk is skipped; both are said in ``report``."""
+    last whole record of a truncated file; a damaged chunk is skipped; where the records themselves are
+    damaged (a length field changed, bytes lost or overwritten in the middle), reading goes on from the
+    next whole chunk after the damage (:func:`_next_chunk`); all of it said in ``report``."""
     size = os.fstat(f.fileno()).st_size
     pos = [0]
     records = _records(f, size, pos)
     first = True
+    good = 0  # the end of the last record read (records skipped unread since, e.g. indexes, not counted)
     while True:
         try:
             record = next(records)
@@ -1072,6 +1156,20 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
                 reason = ("empty" if size == 0 else f"{size} bytes, shorter than MCAP's magic" if size < 8
                           else "it does not begin with MCAP's magic bytes")  # fmt: skip
                 raise NotAnMcapFile(path, reason) from exc
+            # (from the last record read: a damaged length in a record skipped unread since may have
+            # carried the reader past the start of the next chunk)
+            resume = None if pos[0] == size else _next_chunk(f, size, max(good, 8) - 1)
+            if resume is not None:  # the damage is behind us: read on from the chunk after it
+                report.skipped_regions += 1
+                report.add_problem(f"{path}: unreadable from byte {good} to byte {resume} "
+                                   f"({exc or type(exc).__name__}): those {resume - good} bytes skipped, "
+                                   "read on from the whole chunk there")  # fmt: skip
+                if report.skipped_regions == 1:  # a closed file's summary declares every channel, should the
+                    summary = read_summary(f, path)  # stretch lost have held a declaration
+                    if summary is not None:
+                        yield [*summary.schemas.values(), *summary.channels.values()]
+                records = _records(f, size, pos, resume_at=resume)
+                continue
             report.truncated = True
             if pos[0] == size:  # every byte read is whole records: the file just stops
                 report.add_problem(f"{path}: no footer after its last whole record (byte {size}) — the "
@@ -1083,6 +1181,7 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
                 )
             return
         first = False
+        good = pos[0]
         if isinstance(record, Chunk):
             try:
                 inner = _chunk_records(record)
@@ -1126,7 +1225,7 @@ def iter_log(
         source = None
         if since_ns is not None and use_index:
             summary = read_summary(raw, path)
-            if summary is not None and summary.chunk_indexes:
+            if summary is not None and summary.chunk_indexes:  # (None: it does not hold; read through)
                 source = _indexed_records(f, path, summary, since_ns, keep, report)
         if source is None:
             f.seek(0)
@@ -1160,6 +1259,9 @@ def iter_log(
                     report.complete = True
         if digest is not None:  # read to the end: the rest of the file (its summary) hashed while it is open
             digest.finish(raw)
+    if report.unknown_channel_messages:
+        report.add_problem(f"{path}: {report.unknown_channel_messages} message(s) of a channel whose Channel record "
+                           "was not read (lost with a damaged stretch): skipped")  # fmt: skip
     if not report.complete and not report.truncated:
         report.truncated = True
         report.add_problem(f"{path}: no footer — the recorder did not close this file (killed?)")

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import io
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import cv2
@@ -11,8 +12,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap.records import Chunk
+from mcap.writer import CompressionType, Writer
 
 from hwlink.camera_model import NOMINAL_PRO_CAMERA
 from recorder import logformat as lf
@@ -138,7 +141,7 @@ def test_iter_log_matches_conformance_suite(reference: Path) -> None:
 def test_reading_from_a_time_and_the_attachments_match_the_conformance_suite(reference: Path) -> None:
     """Every file of the suite (every writer option: chunked or not, indexed or not, with or without
     statistics): the messages from a time on are those of the file read through (through the index where
-    it has one), and the attachments are the expected ones (through the summary where it counts them)."""
+    it has one and statistics that count its chunks), and the attachments are the expected ones (through the summary where it counts them)."""
     through_index = 0
     for path in _conformance_files(reference):
         records = json.loads(path.with_suffix(".json").read_text())["records"]
@@ -152,8 +155,9 @@ def test_reading_from_a_time_and_the_attachments_match_the_conformance_suite(ref
             assert got == [m for m in everything if m.log_time >= since] and not report.problems, (path.name, since)
         with open(path, "rb") as f:
             summary = lf.read_summary(f)
-        through_index += summary is not None and bool(summary.chunk_indexes)
-    assert through_index > 100
+        st = summary.statistics if summary is not None else None
+        through_index += st is not None and bool(summary.chunk_indexes) and st.chunk_count == len(summary.chunk_indexes)
+    assert through_index >= 80
 
 
 def test_iter_log_reads_truncated_files(reference: Path, tmp_path: Path) -> None:
@@ -172,10 +176,10 @@ def test_iter_log_reads_truncated_files(reference: Path, tmp_path: Path) -> None
             assert report.truncated or report.complete
 
 
-def _compass_log(path: Path, n: int) -> None:
+def _compass_log(path: Path, n: int, compression: CompressionType = CompressionType.ZSTD) -> None:
     """``n`` compass messages (log time, sequence = 0 … n − 1) in chunks of a few."""
     with open(path, "wb") as f:
-        w = Writer(f, chunk_size=200)
+        w = Writer(f, chunk_size=200, compression=compression)
         w.start()
         sid = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
         cid = w.register_channel(lf.TOPIC_COMPASS, "json", sid)
@@ -245,6 +249,97 @@ def test_iter_log_skips_a_damaged_chunk(tmp_path: Path) -> None:
     assert report.skipped_chunks == 1
     assert 0 < len(got) < 100 and got == sorted(got)
     assert "damaged chunk" in report.problems[0]
+
+
+def _chunks_and_their_messages(path: Path) -> list[tuple[int, int, list[int]]]:
+    """Each chunk record's (start, end) byte and its messages' sequence numbers, through the summary."""
+    with open(path, "rb") as f:
+        summary = lf.read_summary(f)
+        assert summary is not None
+        out = []
+        for ci in sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset):
+            f.seek(ci.chunk_start_offset + 9)
+            chunk = Chunk.read(ReadDataStream(io.BytesIO(f.read(ci.chunk_length - 9))))
+            seqs = [r[1] for r in lf._chunk_records(chunk) if type(r) is tuple]
+            out.append((ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, seqs))
+    return out
+
+
+def _damaged_copy(src: Path, dst: Path, mutate: Callable[[bytearray], None]) -> lf.ReadReport:
+    data = bytearray(src.read_bytes())
+    mutate(data)
+    dst.write_bytes(bytes(data))
+    return lf.ReadReport(str(dst))
+
+
+@pytest.mark.parametrize("compression", [CompressionType.ZSTD, CompressionType.NONE])
+def test_iter_log_reads_on_past_damaged_records_from_the_next_whole_chunk(tmp_path: Path, compression) -> None:
+    # the records' framing itself damaged (a length field changed, bytes lost or put in): before, reading
+    # stopped there and the rest of the dive was lost; now only the chunks the damage touches are
+    path = tmp_path / "d.mcap"
+    _compass_log(path, 200, compression)
+    chunks = _chunks_and_their_messages(path)
+    assert len(chunks) > 20
+    start5, end5, seqs5 = chunks[5]
+    start8 = chunks[8][0]
+    cases: dict[str, tuple[Callable[[bytearray], None], set[int]]] = {
+        # chunk 5's length field: the reader jumps into the middle of the file
+        "a length": (lambda d: d.__setitem__(slice(start5 + 1, start5 + 9), (end5 - start5 + 999).to_bytes(8, "little")),
+                     set(seqs5)),
+        # bytes lost from the middle of chunk 5 on: it is gone, and the records after it are shifted
+        "bytes lost": (lambda d: d.__delitem__(slice(start5 + 30, start5 + 70)), set(seqs5)),
+        # garbage put in before chunk 8: nothing lost
+        "bytes put in": (lambda d: d.__setitem__(slice(start8, start8), b"\x06garbage" * 50), set()),
+        # a message index's length (after chunk 5) changed: skipped unread, it carries the reader past chunk 6
+        "an index's length": (lambda d: d.__setitem__(slice(end5 + 1, end5 + 9), (chunks[6][0] - end5 + 40).to_bytes(8, "little")),
+                              set()),
+    }  # fmt: skip
+    for name, (mutate, lost) in cases.items():
+        damaged = tmp_path / "damaged.mcap"
+        report = _damaged_copy(path, damaged, mutate)
+        got = [m.sequence for m in lf.iter_log(damaged, report=report)]
+        assert got == [i for i in range(200) if i not in lost], name
+        assert report.complete and not report.truncated, name
+        assert report.skipped_regions == 1 and any(" read on from the whole chunk there" in p for p in report.problems), (
+            name, report.problems)
+
+
+@settings(max_examples=120, deadline=None)
+@given(at=st.floats(0.0, 1.0), garbage=st.binary(min_size=1, max_size=1500), shift=st.sampled_from([0, -1, 1]),
+       compression=st.sampled_from([CompressionType.ZSTD, CompressionType.NONE]))  # fmt: skip
+def test_iter_log_past_any_damage_reads_every_chunk_it_does_not_touch(
+    at: float, garbage: bytes, shift: int, compression: CompressionType
+) -> None:
+    # bytes overwritten (shift 0), or put in or lost (±1: the rest of the file shifted) anywhere after the
+    # first chunk (which declares the channel): every message read is one written, in order, and every
+    # chunk the damage does not touch is read whole — read through, and from a time on through the index
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "d.mcap"
+        _compass_log(path, 150, compression)
+        chunks = _chunks_and_their_messages(path)
+        size = path.stat().st_size
+        a = chunks[0][1] + int(at * (size - chunks[0][1] - 1))
+        b = a + len(garbage)
+
+        def mutate(data: bytearray) -> None:
+            if shift == 0:
+                data[a:b] = garbage[: max(0, len(data) - a)]
+            elif shift > 0:
+                data[a:a] = garbage
+            else:
+                del data[a:b]
+
+        damaged = Path(d) / "damaged.mcap"
+        _damaged_copy(path, damaged, mutate)
+        touched_end = b if shift <= 0 else a + 1
+        whole = {s for start, end, seqs in chunks if end <= a or start >= touched_end for s in seqs}
+        for since in (None, 0):
+            report = lf.ReadReport(str(damaged))
+            got = [m.sequence for m in lf.iter_log(damaged, report=report, since_ns=since)]
+            assert got == sorted(set(got)) and set(got) <= set(range(150)), since
+            assert whole <= set(got), (since, sorted(whole - set(got)), report.problems)
 
 
 def _chunked_log(path: Path, n: int = 300) -> None:
@@ -509,3 +604,23 @@ def test_a_calibration_must_be_of_a_camera_that_can_be() -> None:
         lf.decode_calibration(cal(K=[float("nan"), 0, 319.5, 0, 554, 239.5, 0, 0, 1]))
     with pytest.raises(LogFormatError, match="empty jpeg image"):
         lf.decode_grey(lf.COMPRESSED_IMAGE.schema_name, lf.COMPRESSED_IMAGE.message_class(format="jpeg").SerializeToString())
+
+
+def test_messages_of_a_channel_declared_in_a_lost_stretch_are_read_by_the_summarys_or_said(tmp_path: Path) -> None:
+    # the first chunk (which declares the channel) damaged in its framing: the chunks after it are read,
+    # their messages' channel known from the summary; without a summary (a killed recorder's), unknown:
+    # skipped, and said in one line, not dropped in silence
+    path = tmp_path / "d.mcap"
+    _compass_log(path, 100)
+    chunks = _chunks_and_their_messages(path)
+    start0 = chunks[0][0]
+    damaged = tmp_path / "damaged.mcap"
+    report = _damaged_copy(path, damaged, lambda d: d.__setitem__(slice(start0 + 1, start0 + 9), (10**6).to_bytes(8, "little")))
+    assert [m.sequence for m in lf.iter_log(damaged, report=report)] == list(range(len(chunks[0][2]), 100))
+    assert report.skipped_regions == 1 and report.unknown_channel_messages == 0 and report.complete
+    _strip_summary(damaged, damaged)
+    report = lf.ReadReport(str(damaged))
+    assert list(lf.iter_log(damaged, report=report)) == []
+    assert report.skipped_regions == 1 and report.unknown_channel_messages > 90
+    assert report.problems[-1] == (f"{damaged}: {report.unknown_channel_messages} message(s) of a channel whose "
+                                   "Channel record was not read (lost with a damaged stretch): skipped")  # fmt: skip
