@@ -512,7 +512,22 @@ RAW_IMAGE = ProtobufTopic(TOPIC_IMAGE, RawImage)
 COMPRESSED_IMAGE = ProtobufTopic(TOPIC_IMAGE, CompressedImage)
 CALIBRATION = ProtobufTopic(TOPIC_CALIBRATION, CameraCalibration)
 
-TopicSpec = JsonTopic | ProtobufTopic
+@dataclass(frozen=True)
+class CopiedTopic:
+    """A topic as a file declares it — its schema's name, encoding and bytes as they are there — for a
+    writer that copies messages unchanged (``rovlog recover``), whatever rovlog's own spec of the topic."""
+
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    message_encoding: str
+    schema_data: bytes
+
+    def schema_bytes(self) -> bytes:
+        return self.schema_data
+
+
+TopicSpec = JsonTopic | ProtobufTopic | CopiedTopic
 
 JSON_TOPICS: Mapping[str, JsonTopic] = {t.topic: t for t in (COMPASS, DEPTH, THRUSTERS, LINK_STATUS, TRUTH)}
 
@@ -707,6 +722,8 @@ class ReadReport:
     problems: list[str] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     unknown_channel_messages: int = 0
+    declared: dict[str, CopiedTopic] = field(default_factory=dict)
+    """Each topic read, as the file declared it (its first channel's, for a topic of several)."""
 
     def add_problem(self, text: str) -> None:
         log.info("%s", text)
@@ -1033,6 +1050,12 @@ class _Channels:
         head = self.heads[ch_id] = (ch.topic, sc.name if sc else "", ch.message_encoding)
         return head
 
+    def declared(self, ch_id: int) -> CopiedTopic:
+        ch = self.channels[ch_id]
+        sc = self.schemas.get(ch.schema_id)
+        return CopiedTopic(ch.topic, sc.name if sc else "", sc.encoding if sc else "", ch.message_encoding,
+                           bytes(sc.data) if sc else b"")  # fmt: skip
+
 
 _CHUNK_HEAD = struct.Struct("<BQQQQII")  # opcode, length; message start and end time, uncompressed size
 # and CRC, the compression name's length (MCAP Chunk, up to its compression name)
@@ -1242,6 +1265,8 @@ def iter_log(
                         if head is None:
                             report.unknown_channel_messages += 1
                             continue
+                        if head[0] not in report.declared:
+                            report.declared[head[0]] = known.declared(ch_id)
                     topic = head[0]
                     if topics is not None and topic not in topics:
                         continue

@@ -507,6 +507,31 @@ def cmd_info(args: argparse.Namespace) -> int:
     return status
 
 
+# -- rovlog recover ----------------------------------------------------------------------------------------
+def cmd_recover(args: argparse.Namespace) -> int:
+    from recorder.errors import RecorderError
+    from recorder.recover import recover
+    from recorder.writer import check_writable
+
+    out = Path(args.out)
+    if _no_log_file(args.log):
+        return EXIT_BAD_INPUT
+    if out.exists() and not args.overwrite and not out.samefile(args.log):
+        _err(f"{out} exists: give another --out, or --overwrite to replace it")
+        return EXIT_BAD_INPUT
+    try:
+        check_writable(out)
+        res = recover(Path(args.log), out)
+    except RecorderError as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    for problem in res.problems:
+        print(f"rovlog recover: {problem}", file=sys.stderr)
+    print(f"recovered {res.messages} messages of {len(res.topics)} topic(s) and {res.attachments} attachment(s) "
+          f"from {args.log} -> {out}")  # fmt: skip
+    return EXIT_OK
+
+
 def _add_capture_flags(p: argparse.ArgumentParser, image_codec: str) -> None:
     """The flags ``record`` and ``run`` share: link, camera, output and metadata."""
     p.add_argument("--link", required=True, help="serial device or pyserial URL (/dev/ttyUSB0, socket://h:p, a pty)")
@@ -594,6 +619,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="draw at most this many camera frames a second of log time (a long dive's .rrd stays small)")
     v.add_argument("--jpeg-quality", type=int, metavar="Q", help="draw raw frames as JPEG of this quality (1..100)")
     v.set_defaults(func=cmd_view)
+
+    rc = sub.add_parser("recover", help="rewrite a killed recorder's or a damaged log as a whole, indexed one")
+    rc.add_argument("log", metavar="LOG")
+    rc.add_argument("--out", required=True, help="the recovered FILE.mcap")
+    rc.add_argument("--overwrite", action="store_true", help="replace an existing FILE.mcap")
+    rc.set_defaults(func=cmd_recover)
 
     i = sub.add_parser("info", help="summarise a log")
     i.add_argument("files", nargs="+", metavar="FILE")
