@@ -14,7 +14,8 @@
    dive — bounded by chunks and windows, it should not grow with the length.
 5. ``--start`` near the end of the dive: through the file's index against the same file read through
    (as one without a summary is): time and bytes read.
-6. ``rovlog info`` of the dive from its summary against ``--verify``: time and bytes read.
+6. ``rovlog info`` of the dive from its summary against ``--verify``: time and bytes read; ``rovlog
+   recover`` of the dive without its summary: speed.
 7. ``rovlog view`` conversion speed as a multiple of real time (target ≥ 5×).
 """
 
@@ -43,6 +44,7 @@ from processing.config import CameraModel, RovlogConfig  # noqa: E402
 from processing.estimator import estimate  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
 from recorder.info import log_info  # noqa: E402
+from recorder.recover import recover  # noqa: E402
 from recorder.writer import LogWriter, WriterConfig  # noqa: E402
 from replay.compare import compare  # noqa: E402
 from replay.engine import _frame_inputs, _Reading, replay  # noqa: E402
@@ -262,6 +264,13 @@ def main() -> None:
             print(f"{how:>22}: {best * 1e3:.1f} ms, {nread / 2**20:.2f} MiB read; {info.report.messages} messages "
                   f"(read from the summary: {info.from_summary})")  # fmt: skip
         print(f"from the summary: {took[True] / took[False]:.0f}x faster")
+
+        print("\n== rovlog recover of the dive without its summary (as a killed recorder leaves it) ==")
+        t0 = time.perf_counter()
+        rec = recover(through, dd / "recovered.mcap")
+        dt = time.perf_counter() - t0
+        print(f"{rec.messages} messages, {through.stat().st_size / 2**20:.1f} MiB in {dt:.2f} s: "
+              f"{through.stat().st_size / 2**20 / dt:.0f} MiB/s, {args.seconds / dt:.0f}x the dive's length")  # fmt: skip
 
         t0 = time.perf_counter()
         stats = view([log], save=dd / "v.rrd")

@@ -876,18 +876,22 @@ def _records(
             f.seek(length, io.SEEK_CUR)
             pos[0] += 9 + length
             continue
+        # what damage makes look like records: a footer before the end of the file (an opcode byte changed),
+        # a message outside any chunk after chunks (a skipped record's length changed, putting the reader
+        # inside an uncompressed chunk)
         if op == _OP_FOOTER and (length != 20 or pos[0] + 9 + 20 + len(MCAP_MAGIC) != size):
             raise LogFormatError("record", f"a footer at byte {pos[0]}, not at the end of the file")
-        if op == _OP_MESSAGE and chunked:  # (where a skipped record's damaged length put the reader inside a
-            raise LogFormatError("record", "a message outside any chunk, after chunks")  # chunk not compressed)
+        if op == _OP_MESSAGE and chunked:
+            raise LogFormatError("record", "a message outside any chunk, after chunks")
         chunked = chunked or op == _OP_CHUNK
         body = f.read(length)
         if len(body) < length:
             raise LogFormatError("record", f"opcode 0x{op:02x} record cut by the end of the file")
         stream = ReadDataStream(io.BytesIO(body))
         record = Message.read(stream, length) if op == _OP_MESSAGE else cls.read(stream)
-        if op == _OP_CHUNK and _chunk_record_length(record) != 9 + length:  # (a changed length field: the
-            raise LogFormatError("record", f"chunk of {9 + length} bytes holds {_chunk_record_length(record)}")  # next record is not where it says)
+        if op == _OP_CHUNK and _chunk_record_length(record) != 9 + length:  # (its length field changed: the
+            # next record is not where it says)
+            raise LogFormatError("record", f"chunk of {9 + length} bytes holds {_chunk_record_length(record)}")
         pos[0] += 9 + length
         yield record
         if op == _OP_FOOTER:
@@ -1248,7 +1252,7 @@ def iter_log(
         source = None
         if since_ns is not None and use_index:
             summary = read_summary(raw, path)
-            if summary is not None and summary.chunk_indexes:  # (None: it does not hold; read through)
+            if summary is not None and summary.chunk_indexes:  # (None when the index does not hold)
                 source = _indexed_records(f, path, summary, since_ns, keep, report)
         if source is None:
             f.seek(0)
