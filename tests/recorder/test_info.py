@@ -67,6 +67,19 @@ def test_each_file_of_a_split_series_is_described_from_its_summary(tmp_path: Pat
     assert counts == [1] * len(w.paths)  # (the sticky calibration repeated at the start of each file)
 
 
+def _compass_file(path: Path, n: int, counts_text: str) -> None:
+    """A file of another writer (mcap's): ``n`` compass messages, and ``counts_text`` as the topic's counts."""
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = w.register_schema("rovlog.Compass", "jsonschema", lf.COMPASS.schema_bytes())
+        ch = w.register_channel(lf.TOPIC_COMPASS, "json", schema)
+        for i in range(n):
+            w.add_message(ch, i, lf.COMPASS.encode({"heading_deg": 1.0}), i, i)
+        w.add_metadata(lf.TOPIC_STATS_METADATA, {lf.TOPIC_COMPASS: counts_text})
+        w.finish()
+
+
 def test_files_without_the_writers_counts_or_with_counts_that_disagree_are_read_through(tmp_path: Path) -> None:
     # rovlog's committed sample (written before the writer counted) and a file of another writer
     info = log_info(REFERENCE_SAMPLE)
@@ -74,16 +87,7 @@ def test_files_without_the_writers_counts_or_with_counts_that_disagree_are_read_
     assert "read:      every chunk" in format_info(info)
     # counts that disagree with the summary (a topic's count one off): not believed
     path = tmp_path / "lying.mcap"
-    with open(path, "wb") as f:
-        w = Writer(f)
-        w.start()
-        schema = w.register_schema("rovlog.Compass", "jsonschema", lf.COMPASS.schema_bytes())
-        ch = w.register_channel(lf.TOPIC_COMPASS, "json", schema)
-        for i in range(5):
-            w.add_message(ch, i, lf.COMPASS.encode({"heading_deg": 1.0}), i, i)
-        stats = lf.TopicStats(count=6, bytes=100, first_ns=0, last_ns=4, last_seq=4)
-        w.add_metadata(lf.TOPIC_STATS_METADATA, {lf.TOPIC_COMPASS: stats.to_text()})
-        w.finish()
+    _compass_file(path, 5, lf.TopicStats(count=6, bytes=100, first_ns=0, last_ns=4, last_seq=4).to_text())
     info = log_info(path)
     assert not info.from_summary and info.to_json()["topics"][lf.TOPIC_COMPASS]["count"] == 5
 
@@ -91,14 +95,7 @@ def test_files_without_the_writers_counts_or_with_counts_that_disagree_are_read_
 @pytest.mark.parametrize("text", ['{"count": -1}', "[]", "not json", '{"bytes":1,"count":"5","gaps":0}'])
 def test_counts_that_are_not_counts_are_read_through(tmp_path: Path, text: str) -> None:
     path = tmp_path / "bad.mcap"
-    with open(path, "wb") as f:
-        w = Writer(f)
-        w.start()
-        schema = w.register_schema("rovlog.Compass", "jsonschema", lf.COMPASS.schema_bytes())
-        ch = w.register_channel(lf.TOPIC_COMPASS, "json", schema)
-        w.add_message(ch, 1, lf.COMPASS.encode({"heading_deg": 1.0}), 1, 0)
-        w.add_metadata(lf.TOPIC_STATS_METADATA, {lf.TOPIC_COMPASS: text})
-        w.finish()
+    _compass_file(path, 1, text)
     info = log_info(path)
     assert not info.from_summary and info.to_json()["topics"][lf.TOPIC_COMPASS]["count"] == 1
 
