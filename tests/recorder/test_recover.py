@@ -158,3 +158,22 @@ def test_bad_inputs_leave_no_output(tmp_path: Path) -> None:
     assert not (tmp_path / "o.mcap").exists()
     with pytest.raises(UnwritableOutput, match="is the input"):
         recover(bad, bad)
+
+
+def test_a_recovered_run_replays_and_checks_as_the_file_it_came_from(tmp_path: Path) -> None:
+    # the golden `rovlog run` dive cut as a killed run leaves it: recovered, it replays with the run's own
+    # configuration (its config.json attachment) to the same outputs, and --check says the same
+    from replay.engine import replay
+
+    golden = Path(__file__).resolve().parents[1] / "golden" / "dive-seed21.mcap"
+    data = golden.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 3 // 5])
+    recovered = tmp_path / "recovered.mcap"
+    recover(cut, recovered)
+    a = replay([cut], tmp_path / "a.mcap", check=True)
+    b = replay([recovered], tmp_path / "b.mcap", check=True)
+    assert a.frames == b.frames > 20 and a.config_sha256 == b.config_sha256
+    assert (a.divergence, a.counterfactual_from_ns) == (b.divergence, b.counterfactual_from_ns)
+    outputs = [_messages(tmp_path / n) for n in ("a.mcap", "b.mcap")]
+    assert outputs[0] == outputs[1] and outputs[0]
