@@ -288,7 +288,8 @@ class Recorder:
                 "dropped": self.frames_dropped,
                 "read_failures": self.camera.read_failures,
             },
-            "writer": {"messages": self.writer.messages, "bytes": self.writer.bytes_written, "errors": self.write_errors},
+            "writer": {"messages": self.writer.messages - self.writer.lost_messages, "bytes": self.writer.bytes_written,
+                       "errors": self.write_errors},
             **({"truth": {"lines": self.truth.lines, "bad": self.truth.bad_lines + self.truth_bad}} if self.truth else {}),
         }
 
@@ -353,6 +354,9 @@ class Recorder:
                         self._status(self.status_line((now - t0) / 1e9))
         finally:
             self._shutdown()
+        if self.writer.lost_messages:
+            self.problems.append(f"at least {self.writer.lost_messages} message(s) not in the log: lost with the "
+                                 "chunks whose writes failed (rovlog info counts what it holds)")  # fmt: skip
         if self.write_errors > 1:
             self.problems.append(f"{self.write_errors} writes failed in all")
         if self.truth is not None and (self.truth.bad_lines or self.truth_bad):
@@ -364,7 +368,7 @@ class Recorder:
             frames=self.frames,
             frames_dropped=self.frames_dropped,
             telemetry=self.telemetry,
-            messages=self.writer.messages,
+            messages=self.writer.messages - self.writer.lost_messages,  # (those in the log)
             bytes_written=self.writer.bytes_written,
             duration_s=(clock.monotonic_ns() - t0) / 1e9,
             write_errors=self.write_errors,

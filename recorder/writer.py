@@ -54,6 +54,8 @@ class _LevelledWriter(Writer):
     def __init__(self, output: BinaryIO, *, zstd_level: int, **kwargs: object) -> None:
         super().__init__(output, **kwargs)  # type: ignore[arg-type]
         self._zstd = zstandard.ZstdCompressor(level=zstd_level)
+        self.lost_messages = 0
+        """Messages of chunks a failed write took (a full disk): not in the file, nor in its index."""
 
     def add_message(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
@@ -92,9 +94,30 @@ class _LevelledWriter(Writer):
             self._Writer__finalize_chunk()
 
     def _Writer__finalize_chunk(self) -> None:
+        """The open chunk written. When its write fails, its messages are lost (its bytes have left mcap's
+        buffer), so they are taken out of the statistics and the chunk builder starts afresh: mcap's own
+        code keeps them counted, and keeps their message index entries, which would then point into the
+        next chunk's bytes (the next chunk's index had twice its messages' entries)."""
         builder = self._Writer__chunk_builder  # type: ignore[attr-defined]
         if not builder or builder.num_messages == 0:
             return
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        indexes, chunk_count = self._Writer__chunk_indices, stats.chunk_count  # type: ignore[attr-defined]
+        n_indexes = len(indexes)
+        try:
+            self._finalize_chunk(builder)
+        except OSError:
+            lost = {ch: len(ix.records) for ch, ix in builder.message_indices.items()}
+            for ch, n in lost.items():
+                stats.channel_message_counts[ch] -= n
+            stats.message_count -= sum(lost.values())
+            stats.chunk_count = chunk_count
+            del indexes[n_indexes:]
+            self.lost_messages += sum(lost.values())
+            builder.reset()
+            raise
+
+    def _finalize_chunk(self, builder: object) -> None:
         if self._Writer__compression != CompressionType.ZSTD:  # type: ignore[attr-defined]
             Writer._Writer__finalize_chunk(self)  # type: ignore[attr-defined]
             return
@@ -210,6 +233,8 @@ class LogWriter:
         self._last_sticky: dict[str, tuple[int, int, int, bytes]] = {}
         self.paths: list[Path] = []
         self.messages = 0
+        """Messages taken (``lost_messages`` of them then lost with a chunk a failed write took)."""
+        self._lost_closed = 0  # lost_messages of the files already finished
         self.bytes_closed = 0  # bytes of files already finished
         self._file: BinaryIO | None = None
         self._writer: Writer | None = None
@@ -302,11 +327,18 @@ class LogWriter:
             raise ValueError(f"{topic} already has messages in {self.paths[-1]}")
         self.topics[topic] = spec
 
+    @property
+    def lost_messages(self) -> int:
+        """Messages taken but not in the files: their chunk's write failed (a full disk)."""
+        current = self._writer.lost_messages if isinstance(self._writer, _LevelledWriter) else 0
+        return self._lost_closed + current
+
     def write(self, topic: str, log_time: int, publish_time: int, sequence: int, data: bytes) -> None:
         if self.closed:
             raise RuntimeError("LogWriter is closed")
         if topic not in self.topics:
             raise KeyError(f"topic {topic} is not registered")
+        lost_before = self.lost_messages
         try:
             if self._writer is None:
                 self._open()
@@ -315,6 +347,8 @@ class LogWriter:
                 self._open()
             self._write(topic, log_time, publish_time, sequence, data)
         except OSError as exc:  # (WriteFailed: what was written before stays readable)
+            if self.lost_messages > lost_before:  # taken, into the chunk whose write failed
+                self.messages += 1
             raise self._failed(exc) from exc
         if topic in self._sticky:
             self._last_sticky[topic] = (log_time, publish_time, sequence, data)
@@ -379,8 +413,12 @@ class LogWriter:
         self._file.flush()
         self.bytes_closed += self._file.tell()
         self._file.close()
-        self._writer = None
-        self._file = None
+        self._drop_writer()
+
+    def _drop_writer(self) -> None:
+        # the current file is done with (finished, or given up): what its chunks lost stays counted
+        self._lost_closed = self.lost_messages
+        self._file, self._writer = None, None
 
     def close(self) -> None:
         """Finish the file (summary, indexes, footer). Safe to call twice. ``WriteFailed`` when that cannot
@@ -402,4 +440,4 @@ class LogWriter:
                     self._file.close()
                 except OSError as exc:  # its buffer could not be written either (WriteFailed says so)
                     log.debug("%s: closed with its buffer unwritten: %s", self.paths[-1], exc)
-                self._file, self._writer = None, None
+                self._drop_writer()

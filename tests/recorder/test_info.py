@@ -3,10 +3,6 @@ through; any other file, and any file with ``verify``, read through."""
 
 from __future__ import annotations
 
-import resource
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -114,45 +110,3 @@ def test_a_damaged_chunk_is_found_by_verify(tmp_path: Path) -> None:
     assert fast["from_summary"] and fast["skipped_chunks"] == 0 and fast["message_count"] == 118
     assert not full["from_summary"] and full["skipped_chunks"] == 1 and full["message_count"] < 118
     assert "CRC mismatch" in full["problems"][0]
-
-
-_TRANSIENT_FULL_DISK_WRITER = """
-import resource, sys
-from pathlib import Path
-from hwlink.clock import ManualClock
-from recorder import logformat as lf
-from recorder.errors import WriteFailed
-from recorder.writer import LogWriter, WriterConfig
-
-clock = ManualClock()
-w = LogWriter(Path(sys.argv[1]), dict(lf.JSON_TOPICS), metadata={"log_format_version": "1"},
-              monotonic_ns=clock.monotonic_ns, config=WriterConfig(chunk_size=4096, compression="none"))
-failed = 0
-for i in range(3000):
-    try:
-        w.write(lf.TOPIC_COMPASS, i * 10_000_000, i * 10_000_000, i, lf.COMPASS.encode({"heading_deg": i / 100}))
-    except WriteFailed:
-        failed += 1
-        resource.setrlimit(resource.RLIMIT_FSIZE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))  # space freed
-w.close()
-print(failed)
-"""
-
-
-def _soft_file_size_limit(n_bytes: int):  # type: ignore[no-untyped-def]
-    def limit() -> None:  # (the hard limit left unlimited: the child can lift it again, as space is freed)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (n_bytes, resource.RLIM_INFINITY))
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-
-    return limit
-
-
-def test_a_file_whose_writer_met_a_failed_write_is_read_through(tmp_path: Path) -> None:
-    # the disk full for a moment, then space again: the file is closed with its summary, but what it holds
-    # is not what the writer counted, so it carries no counts and info reads what is there
-    path = tmp_path / "full.mcap"
-    r = subprocess.run([sys.executable, "-c", _TRANSIENT_FULL_DISK_WRITER, str(path)], capture_output=True,
-                       text=True, timeout=120, preexec_fn=_soft_file_size_limit(30_000))  # fmt: skip
-    assert r.returncode == 0 and int(r.stdout) == 1, r.stderr
-    info = log_info(path)
-    assert not info.from_summary and lf.TOPIC_STATS_METADATA not in info.report.metadata

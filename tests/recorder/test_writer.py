@@ -2,19 +2,26 @@
 
 from __future__ import annotations
 
+import io
 import os
+import resource
+import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import BinaryIO
 
 import pytest
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
+from mcap.records import Chunk, ChunkIndex, MessageIndex
 from mcap.stream_reader import StreamReader
 
 from hwlink.camera_model import NOMINAL_PRO_CAMERA
 from hwlink.clock import ManualClock
 from recorder import logformat as lf
 from recorder.errors import UnwritableOutput
+from recorder.info import log_info
 from recorder.writer import LogWriter, WriterConfig, check_writable
 from tests.conftest import limited_to
 
@@ -188,3 +195,76 @@ def test_a_write_past_what_the_disk_takes_fails_and_keeps_what_was_written(tmp_p
     report = lf.ReadReport(str(path))
     got = [m.sequence for m in lf.iter_log(path, report=report)]
     assert report.truncated and got == list(range(len(got))) and 0 < len(got) <= int(written)
+
+
+_TRANSIENT_FULL_DISK_WRITER = """
+import resource, sys
+from pathlib import Path
+from hwlink.clock import ManualClock
+from recorder import logformat as lf
+from recorder.errors import WriteFailed
+from recorder.writer import LogWriter, WriterConfig
+
+clock = ManualClock()
+w = LogWriter(Path(sys.argv[1]), dict(lf.JSON_TOPICS), metadata={"log_format_version": "1"},
+              monotonic_ns=clock.monotonic_ns, config=WriterConfig(chunk_size=4096, compression="none"))
+failed = 0
+for i in range(3000):
+    try:
+        w.write(lf.TOPIC_COMPASS, i * 10_000_000, i * 10_000_000, i, lf.COMPASS.encode({"heading_deg": i / 100}))
+    except WriteFailed:
+        failed += 1
+        resource.setrlimit(resource.RLIMIT_FSIZE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))  # space freed
+w.close()
+print(failed, w.messages, w.lost_messages)
+"""
+
+
+def _index_entries(f: BinaryIO, ci: ChunkIndex) -> int:
+    n = 0
+    for offset in ci.message_index_offsets.values():
+        f.seek(offset + 1)
+        length = int.from_bytes(f.read(8), "little")
+        n += len(MessageIndex.read(ReadDataStream(io.BytesIO(f.read(length)))).records)
+    return n
+
+
+def _chunk_messages(f: BinaryIO, ci: ChunkIndex) -> int:
+    f.seek(ci.chunk_start_offset + 9)
+    chunk = Chunk.read(ReadDataStream(io.BytesIO(f.read(ci.chunk_length - 9))))
+    return sum(1 for r in lf._chunk_records(chunk) if type(r) is tuple)
+
+
+def _soft_file_size_limit(n_bytes: int):  # type: ignore[no-untyped-def]
+    def limit() -> None:  # (the hard limit left unlimited: the child can lift it again, as space is freed)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (n_bytes, resource.RLIM_INFINITY))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    return limit
+
+
+def test_a_disk_full_for_a_moment_loses_one_chunk_and_leaves_an_index_true_to_the_file(tmp_path: Path) -> None:
+    # the disk full for a moment, then space again: the chunk whose write failed is lost (counted), and the
+    # file closed with a summary whose statistics and indexes are those of what it holds — before, the
+    # statistics still counted the lost messages and the next chunk's message index kept their entries,
+    # pointing into its own bytes. It carries no per-topic counts (rovlog.topics): info reads it through
+    path = tmp_path / "full.mcap"
+    r = subprocess.run([sys.executable, "-c", _TRANSIENT_FULL_DISK_WRITER, str(path)], capture_output=True,
+                       text=True, timeout=120, preexec_fn=_soft_file_size_limit(30_000))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    failed, taken, lost = map(int, r.stdout.split())
+    assert failed == 1 and taken == 3000 and 0 < lost < 200
+    report = lf.ReadReport(str(path))
+    seqs = [m.sequence for m in lf.iter_log(path, report=report)]
+    assert len(seqs) == taken - lost and report.complete and not report.problems
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == len(seqs) == sum(summary.statistics.channel_message_counts.values())
+        assert summary.statistics.chunk_count == len(summary.chunk_indexes)
+        for ci in summary.chunk_indexes:  # each chunk's message index: an entry per message it holds
+            assert _index_entries(f, ci) == _chunk_messages(f, ci), ci.chunk_start_offset
+    info = log_info(path)
+    assert not info.from_summary and lf.TOPIC_STATS_METADATA not in info.report.metadata
+    assert info.to_json()["message_count"] == len(seqs)
