@@ -835,8 +835,17 @@ def check_version(path: str, metadata: Mapping[str, str]) -> None:
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-_TOP_LEVEL: Mapping[int, Any] = {0x06: Chunk, 0x03: Schema, 0x04: Channel, 0x0C: Metadata, 0x02: Footer}
+_TOP_LEVEL: Mapping[int, Any] = {0x06: Chunk, 0x03: Schema, 0x04: Channel, 0x0C: Metadata, 0x02: Footer,
+                                 0x09: Attachment}  # (attachments read, not skipped by their length: checked)
 _OP_FOOTER = 0x02
+_OP_HEADER, _OP_MESSAGE_INDEX, _OP_DATA_END = 0x01, 0x07, 0x0F
+_OP_LAST_DEFINED = 0x0F  # (the opcodes MCAP defines: 0x01 … 0x0F)
+_SUMMARY_ONLY = frozenset({0x08, 0x0A, 0x0B, 0x0D, 0x0E})  # chunk, attachment, metadata indexes; statistics; offsets
+_MAX_PADDING = 16
+"""Bytes after a record's fields taken as padding (MCAP allows any record some, for the fields of later
+versions; the conformance suite pads with 3); more is a damaged length, which took the records after it.
+(A chunk's own contents are checked, and what its length claims beyond them is read past the same way.)
+Taking real padding for damage would lose little: reading goes on from the next whole chunk."""
 _ATTACHMENT_RECORDS: Mapping[int, Any] = {0x09: Attachment, _OP_FOOTER: Footer}
 
 
@@ -851,7 +860,7 @@ def _records(
     """Top-level records in file order: the ones a reader of messages needs (chunks, schemas, channels,
     messages, metadata, footer; or the record types ``parse`` names, and messages only if ``messages``) are
     parsed; indexes and statistics are skipped unread (parsing mcap's message indexes costs as much as the
-    messages themselves). ``pos[0]`` is the end of the last whole record. Raises on the first damaged or
+    messages themselves). ``pos[0]`` is the end of the last whole record, ``pos[1]`` its start. Raises on the first damaged or
     missing byte. ``resume_at``: from the record that starts there (a chunk found past damage), not from
     the file's start and its magic."""
     if resume_at is None:
@@ -862,18 +871,47 @@ def _records(
         f.seek(resume_at)
         pos[0] = resume_at
     chunked = False  # a chunk seen: a message outside one after it means the reader is out of step
+    data_ended = False  # the Data End record seen: the summary section follows
     while True:
+        pos[1] = pos[0]  # (where the record begins)
         head = f.read(9)
         if len(head) < 9:
             raise LogFormatError("record", "end of file before the footer" if not head else "record header cut")
         op, length = _RECORD_HEAD.unpack(head)
+        if op == 0:  # (no record has it: zeros where records should be, as a crash can leave a file's end)
+            raise LogFormatError("record", "opcode 0x00, which no record has")
+        if op == _OP_HEADER and pos[0] != 8:
+            raise LogFormatError("record", f"a header at byte {pos[0]}, not at the start of the file")
+        if op in _SUMMARY_ONLY and not data_ended:  # (an opcode byte changed: its length is not one to skip by)
+            raise LogFormatError("record", f"opcode 0x{op:02x}, of the summary, at byte {pos[0]} in the data section")
+        data_ended = data_ended or op == _OP_DATA_END
         if length > RECORD_SIZE_LIMIT:
             raise LogFormatError("record", f"length {length} of opcode 0x{op:02x} is beyond any real record")
         cls = parse.get(op)
         if cls is None and not (messages and op == _OP_MESSAGE):
             if pos[0] + 9 + length > size:
                 raise LogFormatError("record", f"opcode 0x{op:02x} record cut by the end of the file")
-            f.seek(length, io.SEEK_CUR)
+            # (a skip by a changed length would land anywhere: a message index's entries' length, 6 bytes in,
+            # says how long it is, and a Data End is 4 bytes, give or take a little padding; a record of an
+            # opcode MCAP does not define is skipped by its length, as MCAP says, unless a whole chunk begins
+            # inside what it claims: then its length, or its opcode, is damage)
+            if op == _OP_MESSAGE_INDEX:
+                entries = f.read(6)
+                pad = length - 6 - int.from_bytes(entries[2:6], "little") if len(entries) == 6 else -1
+                if not 0 <= pad < _MAX_PADDING:
+                    raise LogFormatError("record", f"a message index at byte {pos[0]} whose length is not its entries'")
+                f.seek(length - 6, io.SEEK_CUR)
+            elif op == _OP_DATA_END and not 4 <= length < 4 + _MAX_PADDING:
+                raise LogFormatError("record", f"a data end record at byte {pos[0]} of length {length}, not 4")
+            else:
+                if op > _OP_LAST_DEFINED:
+                    back = f.tell()
+                    inside = _next_chunk(f, size, pos[0])
+                    f.seek(back)
+                    if inside is not None and inside < pos[0] + 9 + length:
+                        raise LogFormatError("record", f"opcode 0x{op:02x} record at byte {pos[0]} over the whole "
+                                                       f"chunk at byte {inside}")  # fmt: skip
+                f.seek(length, io.SEEK_CUR)
             pos[0] += 9 + length
             continue
         # what damage makes look like records: a footer before the end of the file (an opcode byte changed),
@@ -889,9 +927,11 @@ def _records(
             raise LogFormatError("record", f"opcode 0x{op:02x} record cut by the end of the file")
         stream = ReadDataStream(io.BytesIO(body))
         record = Message.read(stream, length) if op == _OP_MESSAGE else cls.read(stream)
-        if op == _OP_CHUNK and _chunk_record_length(record) != 9 + length:  # (its length field changed: the
-            # next record is not where it says)
-            raise LogFormatError("record", f"chunk of {9 + length} bytes holds {_chunk_record_length(record)}")
+        if op == _OP_CHUNK:
+            if not _chunk_fits(body):  # (its length field changed: the next record is not where it says)
+                raise LogFormatError("record", f"a chunk of {9 + length} bytes shorter than its fields")
+        elif length - stream.count >= _MAX_PADDING:  # (its length field changed: it took the records after it)
+            raise LogFormatError("record", f"opcode 0x{op:02x} record at byte {pos[0]} longer than its fields")
         pos[0] += 9 + length
         yield record
         if op == _OP_FOOTER:
@@ -1017,7 +1057,7 @@ def iter_attachments(path: str | Path) -> Iterator[tuple[str, str, bytes]]:
                 yield from ((a.name, a.media_type, bytes(a.data)) for a in found)
                 return
             f.seek(0)
-        records = _records(f, os.fstat(f.fileno()).st_size, [0], parse=_ATTACHMENT_RECORDS, messages=False)
+        records = _records(f, os.fstat(f.fileno()).st_size, [0, 0], parse=_ATTACHMENT_RECORDS, messages=False)
         while True:
             try:
                 rec = next(records)
@@ -1095,6 +1135,8 @@ def _whole_chunk_at(f: BinaryIO, at: int, length: int) -> bool:
     """The record at byte ``at`` (opcode and length read) is a chunk whose records can be read."""
     f.seek(at + 9)
     body = f.read(length)
+    if not _chunk_fits(body):
+        return False
     try:
         chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
         if chunk.compression.encode() != _COMPRESSIONS.get(len(chunk.compression)):
@@ -1102,12 +1144,24 @@ def _whole_chunk_at(f: BinaryIO, at: int, length: int) -> bool:
         _chunk_records(chunk)
     except Exception:  # (not a chunk after all: the scan goes on)
         return False
-    return 9 + length == _chunk_record_length(chunk)
+    return True
 
 
 def _chunk_record_length(chunk: Chunk) -> int:
     # opcode and length; start, end, uncompressed size, CRC; the compression name; the records
     return 9 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression) + 8 + len(chunk.data)
+
+
+def _chunk_fits(body: bytes) -> bool:
+    """A Chunk record's body holds its fields: start, end, uncompressed size (8 bytes each), CRC (4), the
+    compression name (4 + its length), the records (8 + their declared length). (More is padding, which
+    MCAP allows any record, for fields of later versions.)"""
+    if len(body) < 40:
+        return False
+    name = int.from_bytes(body[28:32], "little")
+    if len(body) < 40 + name:
+        return False
+    return 40 + name + int.from_bytes(body[32 + name : 40 + name], "little") <= len(body)
 
 
 def _indexed_records(
@@ -1169,10 +1223,25 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
     damaged (a length field changed, bytes lost or overwritten in the middle), reading goes on from the
     next whole chunk after the damage (:func:`_next_chunk`); all of it said in ``report``."""
     size = os.fstat(f.fileno()).st_size
-    pos = [0]
+    pos = [0, 0]
     records = _records(f, size, pos)
     first = True
     good = 0  # the end of the last record read (records skipped unread since, e.g. indexes, not counted)
+
+    def read_on(start: int, resume: int, why: str) -> Iterator[list[Any]]:
+        # past the damage from ``start``: the records from the whole chunk at ``resume`` on (and, the first
+        # time, a closed file's schemas and channels from its summary, should the stretch lost have held a
+        # declaration)
+        nonlocal records
+        report.skipped_regions += 1
+        report.add_problem(f"{path}: unreadable from byte {start} to byte {resume} ({why}): those "
+                           f"{resume - start} bytes skipped, read on from the whole chunk there")  # fmt: skip
+        if report.skipped_regions == 1:
+            summary = read_summary(f, path)
+            if summary is not None:
+                yield [*summary.schemas.values(), *summary.channels.values()]
+        records = _records(f, size, pos, resume_at=resume)
+
     while True:
         try:
             record = next(records)
@@ -1187,15 +1256,7 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
             # carried the reader past the start of the next chunk)
             resume = None if pos[0] == size else _next_chunk(f, size, max(good, 8) - 1)
             if resume is not None:  # the damage is behind us: read on from the chunk after it
-                report.skipped_regions += 1
-                report.add_problem(f"{path}: unreadable from byte {good} to byte {resume} "
-                                   f"({exc or type(exc).__name__}): those {resume - good} bytes skipped, "
-                                   "read on from the whole chunk there")  # fmt: skip
-                if report.skipped_regions == 1:  # a closed file's summary declares every channel, should the
-                    summary = read_summary(f, path)  # stretch lost have held a declaration
-                    if summary is not None:
-                        yield [*summary.schemas.values(), *summary.channels.values()]
-                records = _records(f, size, pos, resume_at=resume)
+                yield from read_on(good, resume, str(exc) or type(exc).__name__)
                 continue
             report.truncated = True
             if pos[0] == size:  # every byte read is whole records: the file just stops
@@ -1209,11 +1270,19 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
             return
         first = False
         good = pos[0]
-        if isinstance(record, Chunk):
+        if isinstance(record, Chunk):  # (the end of its fields: what its length adds beyond them is padding,
+            good = pos[1] + _chunk_record_length(record)  # or a changed length over the records after it)
             try:
                 inner = _chunk_records(record)
             except Exception as exc:  # any decompression or CRC failure loses this one chunk only
                 report.skip_chunk(f"ending at byte {pos[0]}", record.message_start_time, record.message_end_time, exc)
+                # ... unless its length is damaged too, and it swallowed whole chunks after it
+                start, end = pos[1], pos[0]
+                resume = _next_chunk(f, size, start)
+                if resume is not None and resume < end:
+                    yield from read_on(start + 1, resume, f"a damaged chunk at byte {start} that claims to end at byte {end}")
+                else:
+                    f.seek(end)
                 continue
             yield inner
         elif isinstance(record, Message):  # an unchunked file's message

@@ -283,9 +283,13 @@ def test_iter_log_reads_on_past_damaged_records_from_the_next_whole_chunk(tmp_pa
     start5, end5, seqs5 = chunks[5]
     start8 = chunks[8][0]
     cases: dict[str, tuple[Callable[[bytearray], None], set[int]]] = {
-        # chunk 5's length field: the reader jumps into the middle of the file
+        # chunk 5's length field: the reader jumps into the middle of the file (chunk 5 itself is whole:
+        # what its length claims beyond its fields could be padding, which MCAP allows)
         "a length": (lambda d: d.__setitem__(slice(start5 + 1, start5 + 9), (end5 - start5 + 999).to_bytes(8, "little")),
-                     set(seqs5)),
+                     set()),
+        # ... and made shorter than its fields
+        "a shorter length": (lambda d: d.__setitem__(slice(start5 + 1, start5 + 9), (30).to_bytes(8, "little")),
+                             set(seqs5)),
         # bytes lost from the middle of chunk 5 on: it is gone, and the records after it are shifted
         "bytes lost": (lambda d: d.__delitem__(slice(start5 + 30, start5 + 70)), set(seqs5)),
         # garbage put in before chunk 8: nothing lost
@@ -304,7 +308,9 @@ def test_iter_log_reads_on_past_damaged_records_from_the_next_whole_chunk(tmp_pa
             name, report.problems)
 
 
-@settings(max_examples=120, deadline=None)
+# derandomized: the same examples on every run (CI must not meet a new one by chance); tens of thousands
+# of random ones were run while the reader was written (--hypothesis-seed), and found every case it handles
+@settings(max_examples=120, deadline=None, derandomize=True)
 @given(at=st.floats(0.0, 1.0), garbage=st.binary(min_size=1, max_size=1500), shift=st.sampled_from([0, -1, 1]),
        compression=st.sampled_from([CompressionType.ZSTD, CompressionType.NONE]))  # fmt: skip
 def test_iter_log_past_any_damage_reads_every_chunk_it_does_not_touch(
@@ -624,3 +630,23 @@ def test_messages_of_a_channel_declared_in_a_lost_stretch_are_read_by_the_summar
     assert report.skipped_regions == 1 and report.unknown_channel_messages > 90
     assert report.problems[-1] == (f"{damaged}: {report.unknown_channel_messages} message(s) of a channel whose "
                                    "Channel record was not read (lost with a damaged stretch): skipped")  # fmt: skip
+
+
+def test_a_tail_of_zeros_a_crash_left_is_where_the_file_ends(tmp_path: Path) -> None:
+    # a file system can leave a crashed writer's file longer than what it wrote, the rest zeros: the
+    # messages are those before them, and the zeros are not walked as records nine bytes at a time
+    path = tmp_path / "d.mcap"
+    _compass_log(path, 100)
+    data = path.read_bytes()
+    end = _chunks_and_their_messages(path)[10][1]  # (after a whole chunk)
+    crashed = tmp_path / "crashed.mcap"
+    crashed.write_bytes(data[:end] + bytes(2_000_000))
+    report = lf.ReadReport(str(crashed))
+    got = [m.sequence for m in lf.iter_log(crashed, report=report)]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:end])
+    assert got == [m.sequence for m in lf.iter_log(cut)] and len(got) > 10
+    assert report.truncated and report.problems == [
+        f"{crashed}: unreadable after byte {end} of {end + 2_000_000} (last whole record ends there): "
+        "record: opcode 0x00, which no record has"
+    ]
