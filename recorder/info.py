@@ -107,10 +107,7 @@ def log_info(path: str | Path, *, verify: bool = False) -> LogInfo:
         if t is None:
             t = info.topics[m.topic] = _TopicStats(m.schema_name, m.message_encoding)
         t.stats.add(m.log_time, m.sequence, len(m.data))
-        if info.start_ns is None or m.log_time < info.start_ns:
-            info.start_ns = m.log_time
-        if info.end_ns is None or m.log_time > info.end_ns:
-            info.end_ns = m.log_time
+    info.start_ns, info.end_ns = _span([t.stats for t in info.topics.values()])
     return info
 
 
@@ -129,7 +126,8 @@ def _from_summary(f: BinaryIO, path: str) -> LogInfo | None:
     except (RecorderError, ValueError) as exc:  # an index that does not lead to its records, or counts that
         log.debug("%s: not described from its summary (%s)", path, exc)  # are not: read it through
         return None
-    if not _agrees(summary, counted):
+    span = _span(list(counted.values()))
+    if not _agrees(summary, counted, span):
         log.debug("%s: its writer's counts disagree with its summary: read through", path)
         return None
     report = ReadReport(path, messages=summary.statistics.message_count, complete=True, metadata=metadata)
@@ -139,13 +137,18 @@ def _from_summary(f: BinaryIO, path: str) -> LogInfo | None:
         ch = channels[topic]
         schema = summary.schemas.get(ch.schema_id)
         info.topics[topic] = _TopicStats(schema.name if schema is not None else "", ch.message_encoding, st)
-    firsts = [st.first_ns for st in counted.values() if st.first_ns is not None]
-    lasts = [st.last_ns for st in counted.values() if st.last_ns is not None]
-    info.start_ns, info.end_ns = (min(firsts), max(lasts)) if firsts else (None, None)
+    info.start_ns, info.end_ns = span
     return info
 
 
-def _agrees(summary: Summary, counted: dict[str, TopicStats]) -> bool:
+def _span(stats: list[TopicStats]) -> tuple[int | None, int | None]:
+    """The first and last log time over all the topics' messages; (None, None) without any."""
+    firsts = [st.first_ns for st in stats if st.first_ns is not None]
+    lasts = [st.last_ns for st in stats if st.last_ns is not None]
+    return (min(firsts), max(lasts)) if firsts else (None, None)
+
+
+def _agrees(summary: Summary, counted: dict[str, TopicStats], span: tuple[int | None, int | None]) -> bool:
     """The writer's counts are the summary's: a channel per topic, the same message count for each (none
     for a topic it did not count), and the same first and last log time over all."""
     st = summary.statistics
@@ -161,11 +164,7 @@ def _agrees(summary: Summary, counted: dict[str, TopicStats]) -> bool:
         return False
     if sum(s.count for s in counted.values()) != st.message_count:
         return False
-    firsts = [s.first_ns for s in counted.values() if s.first_ns is not None]
-    lasts = [s.last_ns for s in counted.values() if s.last_ns is not None]
-    if st.message_count and (min(firsts) != st.message_start_time or max(lasts) != st.message_end_time):
-        return False
-    return True
+    return not st.message_count or span == (st.message_start_time, st.message_end_time)
 
 
 def format_info(info: LogInfo) -> str:

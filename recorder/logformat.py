@@ -835,18 +835,21 @@ def check_version(path: str, metadata: Mapping[str, str]) -> None:
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-_TOP_LEVEL: Mapping[int, Any] = {0x06: Chunk, 0x03: Schema, 0x04: Channel, 0x0C: Metadata, 0x02: Footer,
-                                 0x09: Attachment}  # (attachments read, not skipped by their length: checked)
-_OP_FOOTER = 0x02
-_OP_HEADER, _OP_MESSAGE_INDEX, _OP_DATA_END = 0x01, 0x07, 0x0F
+# MCAP's opcodes, those the reader needs by name
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_OP_MESSAGE_INDEX, _OP_ATTACHMENT, _OP_METADATA, _OP_DATA_END = 0x07, 0x09, 0x0C, 0x0F
 _OP_LAST_DEFINED = 0x0F  # (the opcodes MCAP defines: 0x01 … 0x0F)
+_TOP_LEVEL: Mapping[int, Any] = {
+    _OP_CHUNK: Chunk, _OP_SCHEMA: Schema, _OP_CHANNEL: Channel, _OP_METADATA: Metadata, _OP_FOOTER: Footer,
+    _OP_ATTACHMENT: Attachment,  # (attachments read, not skipped by their length: checked)
+}  # fmt: skip
 _SUMMARY_ONLY = frozenset({0x08, 0x0A, 0x0B, 0x0D, 0x0E})  # chunk, attachment, metadata indexes; statistics; offsets
 _MAX_PADDING = 16
 """Bytes after a record's fields taken as padding (MCAP allows any record some, for the fields of later
 versions; the conformance suite pads with 3); more is a damaged length, which took the records after it.
 (A chunk's own contents are checked, and what its length claims beyond them is read past the same way.)
 Taking real padding for damage would lose little: reading goes on from the next whole chunk."""
-_ATTACHMENT_RECORDS: Mapping[int, Any] = {0x09: Attachment, _OP_FOOTER: Footer}
+_ATTACHMENT_RECORDS: Mapping[int, Any] = {_OP_ATTACHMENT: Attachment, _OP_FOOTER: Footer}
 
 
 def _records(
@@ -891,27 +894,8 @@ def _records(
         if cls is None and not (messages and op == _OP_MESSAGE):
             if pos[0] + 9 + length > size:
                 raise LogFormatError("record", f"opcode 0x{op:02x} record cut by the end of the file")
-            # (a skip by a changed length would land anywhere: a message index's entries' length, 6 bytes in,
-            # says how long it is, and a Data End is 4 bytes, give or take a little padding; a record of an
-            # opcode MCAP does not define is skipped by its length, as MCAP says, unless a whole chunk begins
-            # inside what it claims: then its length, or its opcode, is damage)
-            if op == _OP_MESSAGE_INDEX:
-                entries = f.read(6)
-                pad = length - 6 - int.from_bytes(entries[2:6], "little") if len(entries) == 6 else -1
-                if not 0 <= pad < _MAX_PADDING:
-                    raise LogFormatError("record", f"a message index at byte {pos[0]} whose length is not its entries'")
-                f.seek(length - 6, io.SEEK_CUR)
-            elif op == _OP_DATA_END and not 4 <= length < 4 + _MAX_PADDING:
-                raise LogFormatError("record", f"a data end record at byte {pos[0]} of length {length}, not 4")
-            else:
-                if op > _OP_LAST_DEFINED:
-                    back = f.tell()
-                    inside = _next_chunk(f, size, pos[0])
-                    f.seek(back)
-                    if inside is not None and inside < pos[0] + 9 + length:
-                        raise LogFormatError("record", f"opcode 0x{op:02x} record at byte {pos[0]} over the whole "
-                                                       f"chunk at byte {inside}")  # fmt: skip
-                f.seek(length, io.SEEK_CUR)
+            _check_skip(f, size, op, length, pos[0])
+            f.seek(pos[0] + 9 + length)
             pos[0] += 9 + length
             continue
         # what damage makes look like records: a footer before the end of the file (an opcode byte changed),
@@ -938,9 +922,27 @@ def _records(
             return
 
 
+def _check_skip(f: BinaryIO, size: int, op: int, length: int, at: int) -> None:
+    """A record about to be skipped unread by its length, from ``f`` just past its 9-byte head at byte
+    ``at``: a skip by a changed length would land anywhere, so what can be checked is. A message index's
+    entries' length, 6 bytes in, says how long it is, and a Data End is 4 bytes, give or take a little
+    padding; a record of an opcode MCAP does not define is skipped, as MCAP says, unless a whole chunk
+    begins inside what it claims (then its length, or its opcode, is damage). Moves ``f``."""
+    if op == _OP_MESSAGE_INDEX:
+        entries = f.read(6)
+        pad = length - 6 - int.from_bytes(entries[2:6], "little") if len(entries) == 6 else -1
+        if not 0 <= pad < _MAX_PADDING:
+            raise LogFormatError("record", f"a message index at byte {at} whose length is not its entries'")
+    elif op == _OP_DATA_END and not 4 <= length < 4 + _MAX_PADDING:
+        raise LogFormatError("record", f"a data end record at byte {at} of length {length}, not 4")
+    elif op > _OP_LAST_DEFINED:
+        inside = _next_chunk(f, size, at)
+        if inside is not None and inside < at + 9 + length:
+            raise LogFormatError("record", f"opcode 0x{op:02x} record at byte {at} over the whole chunk at byte {inside}")
+
+
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time (MCAP Message)
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_ATTACHMENT, _OP_METADATA = 0x03, 0x04, 0x05, 0x06, 0x09, 0x0C
 
 
 def _chunk_records(chunk: Chunk) -> list[Any]:
@@ -1009,6 +1011,12 @@ def read_summary(f: BinaryIO, path: str | Path = "") -> Summary | None:
     return summary
 
 
+def summary_of(path: str | Path) -> Summary | None:
+    """:func:`read_summary` of the log at ``path``."""
+    with open_log(path) as f:
+        return read_summary(f, path)
+
+
 def _record_at(f: BinaryIO, size: int, offset: int, op: int, cls: Any) -> Any:
     """The record of opcode ``op`` that an index says starts at byte ``offset``."""
     if not 8 <= offset <= size - 9:
@@ -1020,11 +1028,11 @@ def _record_at(f: BinaryIO, size: int, offset: int, op: int, cls: Any) -> Any:
     return cls.read(ReadDataStream(io.BytesIO(f.read(length))))
 
 
-def indexed_metadata(f: BinaryIO, summary: Summary) -> dict[str, dict[str, str]]:
-    """A closed file's metadata records, by name, found through its summary's metadata index (in file
-    order; of two of one name, the later). ``LogFormatError`` where the index does not lead to one."""
+def _indexed_metadata_records(f: BinaryIO, summary: Summary) -> list[Metadata]:
+    """A closed file's metadata records, in file order, found through its summary's metadata index;
+    ``LogFormatError`` where the index does not lead to one (of the name it gives)."""
     size = os.fstat(f.fileno()).st_size
-    out: dict[str, dict[str, str]] = {}
+    out = []
     for mi in sorted(summary.metadata_indexes, key=lambda mi: mi.offset):
         try:
             rec = _record_at(f, size, mi.offset, _OP_METADATA, Metadata)
@@ -1034,8 +1042,14 @@ def indexed_metadata(f: BinaryIO, summary: Summary) -> dict[str, dict[str, str]]
             raise LogFormatError("index", f"metadata record at byte {mi.offset} unreadable: {exc}") from exc
         if rec.name != mi.name:
             raise LogFormatError("index", f"metadata record at byte {mi.offset} is {rec.name!r}, not {mi.name!r}")
-        out[rec.name] = dict(rec.metadata)
+        out.append(rec)
     return out
+
+
+def indexed_metadata(f: BinaryIO, summary: Summary) -> dict[str, dict[str, str]]:
+    """A closed file's metadata by record name (of two of one name, the later), through its summary's
+    metadata index; ``LogFormatError`` where the index does not lead to its records."""
+    return {rec.name: dict(rec.metadata) for rec in _indexed_metadata_records(f, summary)}
 
 
 def iter_attachments(path: str | Path) -> Iterator[tuple[str, str, bytes]]:
@@ -1174,9 +1188,8 @@ def _indexed_records(
     does not lead to the records it names: the file is then read through instead."""
     size = os.fstat(f.fileno()).st_size
     try:
-        metadata = [_record_at(f, size, mi.offset, _OP_METADATA, Metadata)
-                    for mi in sorted(summary.metadata_indexes, key=lambda mi: mi.offset)]  # fmt: skip
-    except Exception as exc:
+        metadata = _indexed_metadata_records(f, summary)
+    except LogFormatError as exc:
         log.debug("%s: metadata index unusable (%s): read through", path, exc)
         return None
     # every chunk indexed (a chunk index record lost to damage leaves the statistics' count above the
@@ -1368,8 +1381,7 @@ def iter_log(
 def log_start_ns(path: str | Path) -> int | None:
     """The log time of a log's first message, of any topic (what ``--start`` counts from): from its
     summary's statistics when it has them, else from its first messages read. None: it has none."""
-    with open_log(path) as f:
-        summary = read_summary(f, path)
+    summary = summary_of(path)
     if summary is not None and summary.chunk_indexes:
         st = summary.statistics
         if st is not None and st.message_count:
@@ -1423,8 +1435,7 @@ def in_log_order(
 
 def log_topics(path: str | Path) -> set[str]:
     """The topics of a log: from its summary when it has one, else by reading it through."""
-    with open_log(path) as f:
-        summary = read_summary(f, path)
+    summary = summary_of(path)
     if summary is not None:
         return {c.topic for c in summary.channels.values()}
     return {m.topic for m in iter_log(path)}

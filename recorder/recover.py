@@ -94,7 +94,7 @@ def recover(source: Path, out: Path, *, config: WriterConfig | None = None) -> R
         writer.close()
     except (RecorderError, OSError, KeyboardInterrupt):
         if writer is not None:
-            _abandon(writer, out)
+            writer.abandon()
         raise
     log.info("%s: %d messages recovered into %s", source, res.messages, out)
     return res
@@ -111,11 +111,3 @@ def _writer(
     for name, media_type, data in attachments:
         writer.add_attachment_on_open(name, media_type, data)
     return writer
-
-
-def _abandon(writer: LogWriter, out: Path) -> None:
-    try:
-        writer.close()
-    except RecorderError as exc:
-        log.debug("%s", exc)
-    out.unlink(missing_ok=True)

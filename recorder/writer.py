@@ -237,7 +237,7 @@ class LogWriter:
         self._lost_closed = 0  # lost_messages of the files already finished
         self.bytes_closed = 0  # bytes of files already finished
         self._file: BinaryIO | None = None
-        self._writer: Writer | None = None
+        self._writer: _LevelledWriter | None = None
         self._channels: dict[str, int] = {}
         self._chunk_opened_ns: int | None = None
         self._file_started_ns = 0
@@ -330,8 +330,7 @@ class LogWriter:
     @property
     def lost_messages(self) -> int:
         """Messages taken but not in the files: their chunk's write failed (a full disk)."""
-        current = self._writer.lost_messages if isinstance(self._writer, _LevelledWriter) else 0
-        return self._lost_closed + current
+        return self._lost_closed + (self._writer.lost_messages if self._writer is not None else 0)
 
     def write(self, topic: str, log_time: int, publish_time: int, sequence: int, data: bytes) -> None:
         if self.closed:
@@ -419,6 +418,16 @@ class LogWriter:
         # the current file is done with (finished, or given up): what its chunks lost stays counted
         self._lost_closed = self.lost_messages
         self._file, self._writer = None, None
+
+    def abandon(self) -> None:
+        """Give the output up (an input that cannot be read, a full disk, an interruption): closed as far as
+        it can be, and its files removed, so that none is left half-written."""
+        try:
+            self.close()
+        except WriteFailed as exc:  # (closed all the same; removed next)
+            log.debug("%s", exc)
+        for path in self.paths:
+            path.unlink(missing_ok=True)
 
     def close(self) -> None:
         """Finish the file (summary, indexes, footer). Safe to call twice. ``WriteFailed`` when that cannot

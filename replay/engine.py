@@ -38,7 +38,7 @@ from processing.controller import ManualCommand
 from processing.estimator import plan_for
 from recorder import logformat as lf
 from recorder.digest import FileDigest
-from recorder.errors import LogFormatError, RecorderError, UnreadableLog, UnwritableOutput, WriteFailed
+from recorder.errors import LogFormatError, RecorderError, UnreadableLog, UnwritableOutput
 from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
 from replay.check import Divergence, OutputCheck
@@ -57,11 +57,6 @@ INPUT_TOPICS = {
 REPLAY_METADATA = "rovlog.replay"
 """The output's last record, what is known at the end: the inputs (file name and SHA-256) and, when the
 replayed commands left the logged ones, the open-loop mark ``counterfactual_from_ns``."""
-
-
-def file_sha256(path: Path) -> str:
-    """A file's SHA-256, read through once."""
-    return FileDigest(path).hexdigest()
 
 
 def _hex(digest: FileDigest) -> str:
@@ -228,13 +223,9 @@ def replay(
     reports = [lf.ReadReport(str(p)) for p in paths]
 
     def all_messages() -> Iterator[lf.LogMessage]:
-        try:
-            for p, rep, digest in zip(paths, reports, digests, strict=True):
-                yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep,
-                                       since_ns=since_ns, keep=lf.STICKY_TOPICS, digest=digest)  # fmt: skip
-        except RecorderError:  # an input that cannot be read at all: no output is left half-written
-            _abandon(writer, res.out)
-            raise
+        for p, rep, digest in zip(paths, reports, digests, strict=True):
+            yield from lf.iter_log(p, topics=None if with_inputs or tap else INPUT_TOPICS, report=rep,
+                                   since_ns=since_ns, keep=lf.STICKY_TOPICS, digest=digest)  # fmt: skip
 
     state = pipeline.initial_state(cfg)
     camera = None
@@ -366,19 +357,10 @@ def replay(
             end_meta["counterfactual_from_ns"] = str(res.counterfactual_from_ns)
         writer.metadata_at_end(REPLAY_METADATA, end_meta)
         writer.close()
-    except (RecorderError, KeyboardInterrupt):  # cannot be written (a full disk), an input gone, or stopped:
-        _abandon(writer, res.out)  # none left half-written
+    except (RecorderError, KeyboardInterrupt):  # an input that cannot be read (at all, or no longer), the
+        writer.abandon()  # output that cannot be written (a full disk), or stopped: none left half-written
         raise
     return res
-
-
-def _abandon(writer: LogWriter, out: Path) -> None:
-    """The output given up: closed as far as it can be, and removed."""
-    try:
-        writer.close()
-    except WriteFailed as exc:  # (closed all the same; removed next)
-        log.debug("%s", exc)
-    out.unlink(missing_ok=True)
 
 
 def _copy_input(writer: LogWriter, m: lf.LogMessage) -> None:

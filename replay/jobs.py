@@ -158,8 +158,7 @@ def frame_count(paths: list[Path], start_s: float | None = None, end_s: float | 
     file's mean frame rate."""
     spans: list[tuple[int, int, int]] = []  # first and last log time, frames
     for p in paths:
-        with lf.open_log(p) as f:
-            summary = lf.read_summary(f, p)
+        summary = lf.summary_of(p)
         if summary is None or summary.statistics is None:
             return None
         st = summary.statistics
