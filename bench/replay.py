@@ -43,6 +43,7 @@ from processing import pipeline  # noqa: E402
 from processing.config import CameraModel, RovlogConfig  # noqa: E402
 from processing.estimator import estimate  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
+from recorder.digest import FileDigest, HashCache  # noqa: E402
 from recorder.info import log_info  # noqa: E402
 from recorder.recover import recover  # noqa: E402
 from recorder.writer import LogWriter, WriterConfig  # noqa: E402
@@ -172,6 +173,13 @@ def main() -> None:
             t0 = time.perf_counter()
             res = replay([path], dd / f"out-{path.stem}.mcap")
             t_rep = time.perf_counter() - t0
+            # the same replay again, the input's SHA-256 known from rovlog replay's hash cache (a log replayed
+            # before: CI's reference logs, a dive looked at again)
+            hc = HashCache(dd / f"hashes-{path.stem}")
+            FileDigest(path, hc).hexdigest()
+            t0 = time.perf_counter()
+            replay([path], dd / f"out-{path.stem}-cached.mcap", hash_cache=hc)
+            t_rep_cached = time.perf_counter() - t0
             replayed = [json.loads(m.data).get("window") for m in lf.iter_log(dd / f"out-{path.stem}.mcap",
                                                                           topics={lf.TOPIC_OBSERVATION})]  # fmt: skip
             assert replayed == [None if w is None else list(w) for w in windows], "the fold and the replay differ"
@@ -187,6 +195,9 @@ def main() -> None:
             print(f"  of which the pipeline's own beyond the estimator (end-on fallback, tracker, controller) "
                   f"{1e3 * (t_fold - t_est) / len(frames):.2f} ms/frame; the engine's I/O alone: replay / (the "
                   f"pipeline's fold alone) = {t_rep / t_fold:.3f}")  # fmt: skip
+            print(f"  with the input's SHA-256 in the hash cache (a log replayed again): {args.seconds / t_rep_cached:.1f}x "
+                  f"real time; replay / (decode + estimator alone) = {t_rep_cached / t_est:.3f}; replay / (the "
+                  f"pipeline's fold alone) = {t_rep_cached / t_fold:.3f}")  # fmt: skip
 
         tel = dd / "telemetry.mcap"
         n = make_log(tel, args.seconds * 5, seed=2, telemetry_hz=100.0, frames=False)
@@ -238,18 +249,22 @@ def main() -> None:
         through.write_bytes(data[: int.from_bytes(data[-28:-20], "little")])  # (the footer's summary_start)
         start = max(0.0, args.seconds - 5.0)
         took, read = {}, {}
-        for name, path in (("index", follow), ("read through", through)):
+        hashes = HashCache(dd / "hashes")
+        FileDigest(follow, hashes).hexdigest()  # (a replay before this one kept the dive's SHA-256)
+        for name, path, cache in (("index", follow, None), ("read through", through, None),
+                                  ("index, hash cached", follow, hashes)):  # fmt: skip
             best = float("inf")
             for _ in range(3):
                 r0, t0 = _bytes_read(), time.perf_counter()
-                res = replay([path], dd / "late.mcap", start_s=start)
+                res = replay([path], dd / "late.mcap", start_s=start, hash_cache=cache)
                 best, read[name] = min(best, time.perf_counter() - t0), _bytes_read() - r0
             took[name] = best
-            print(f"{name:>12}: the last {args.seconds - start:g} s ({res.frames} frames) in {best:.3f} s; "
+            print(f"{name:>18}: the last {args.seconds - start:g} s ({res.frames} frames) in {best:.3f} s; "
                   f"{read[name] / 2**20:.1f} MiB read in all (the file: {len(data) / 2**20:.1f} MiB)")  # fmt: skip
-        print(f"through the index: {took['read through'] / took['index']:.2f}x faster (either way the whole file "
-              "is read once, for the SHA-256 the output names it by; through the index, the chunks before "
-              "--start are hashed, not decompressed or parsed)")  # fmt: skip
+        print(f"through the index: {took['read through'] / took['index']:.2f}x faster (without the hash cache the "
+              "whole file is read once, for the SHA-256 the output names it by; through the index, the chunks "
+              "before --start are hashed, not decompressed or parsed); with the dive's SHA-256 already in "
+              f"rovlog replay's hash cache, {took['read through'] / took['index, hash cached']:.1f}x faster")  # fmt: skip
 
         print("\n== rovlog info of the dive: from its summary and its writer's counts, against --verify ==")
         took = {}

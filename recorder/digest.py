@@ -9,26 +9,123 @@ record seeked over, the chunks before ``--start``) is read for the hash when the
 it; what it never reaches (a replay that stops at ``--end``, a split part not begun) is read by
 :meth:`FileDigest.hexdigest`. The digest is the file's SHA-256 all the same: the bytes hashed are the
 file's bytes ``[0, size)``, in order, exactly once.
+
+A :class:`HashCache` keeps the SHA-256s already taken, each under the file's identity and state as the
+file system gives them (device, inode, size, modification and change times, path), so that a log replayed
+again — the same dive from ``--start`` near its end, or a CI set of logs replayed on every change — is
+not read whole again only to be named. A file written since it was hashed has a new change time, which
+no program can set back, so its entry no longer applies.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
+import logging
+import os
+import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
+log = logging.getLogger(__name__)
+
 _BLOCK = 1 << 20  # bytes read at a time for the parts the reader skipped
+_HEX = re.compile(r"[0-9a-f]{64}")
+
+
+@dataclass(frozen=True)
+class FileState:
+    """What the file system says of a file: who it is and when it last changed."""
+
+    path: str  # resolved
+    device: int
+    inode: int
+    size: int
+    mtime_ns: int
+    ctime_ns: int
+
+    @classmethod
+    def of(cls, path: Path) -> FileState:
+        """``OSError`` if the file cannot be stat'ed."""
+        st = os.stat(path)
+        return cls(str(path.resolve()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+    def key(self) -> str:
+        text = f"{self.path}\0{self.device}\0{self.inode}\0{self.size}\0{self.mtime_ns}\0{self.ctime_ns}"
+        return hashlib.sha256(text.encode("utf-8", "surrogateescape")).hexdigest()
+
+
+class HashCache:
+    """Files' SHA-256s, one small file per hashed file in ``directory`` (made when first written to),
+    named by the hash of its :class:`FileState`. Each entry is written whole under a temporary name and
+    renamed into place, so worker processes replaying at once share one cache. An entry that is not a
+    SHA-256 (a damaged cache) is said and not used; a cache that cannot be written is said once, and the
+    hashes are taken all the same."""
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+        self._unwritable = False
+
+    def _entry(self, state: FileState) -> Path:
+        return self.directory / state.key()
+
+    def get(self, state: FileState) -> str | None:
+        """The SHA-256 of the file in ``state``, if this cache has it."""
+        entry = self._entry(state)
+        try:
+            text = entry.read_bytes()[:66].decode("ascii", "replace").rstrip("\n")
+        except (FileNotFoundError, NotADirectoryError):  # not hashed yet (or no cache there at all)
+            return None
+        except OSError as exc:
+            log.warning("hash cache %s: not readable (%s): %s hashed again", entry, exc.strerror or exc, state.path)
+            return None
+        if not _HEX.fullmatch(text):
+            log.warning("hash cache %s: not a SHA-256: %s hashed again", entry, state.path)
+            return None
+        return text
+
+    def put(self, state: FileState, hexdigest: str) -> None:
+        """Keep ``hexdigest`` as the SHA-256 of the file in ``state``."""
+        if self._unwritable:
+            return
+        entry = self._entry(state)
+        tmp = entry.with_name(f".{entry.name}.{os.getpid()}.tmp")
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            tmp.write_text(hexdigest + "\n", encoding="ascii")
+            os.replace(tmp, entry)
+        except OSError as exc:
+            self._unwritable = True
+            log.warning("hash cache %s: cannot be written (%s): hashes not kept", self.directory,
+                        exc.strerror or exc)  # fmt: skip
+            with contextlib.suppress(OSError):  # (a half-written entry, if it was made at all: said above)
+                tmp.unlink(missing_ok=True)
 
 
 class FileDigest:
     """The SHA-256 of the file at ``path``, from the reads of :meth:`reading`'s wrappers and its own."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, cache: HashCache | None = None) -> None:
+        """With a ``cache`` that already has this file's SHA-256 as the file now is, nothing is hashed: the
+        reads go by, and :meth:`hexdigest` gives the cached one (unless the file changed meanwhile). One
+        taken here is kept in it, if the file did not change while it was read."""
         self.path = Path(path)
         self._hash = hashlib.sha256()
         self._hashed = 0  # the bytes [0, _hashed) are in the hash
         self._hex: str | None = None
+        self._cache = cache
+        self._state: FileState | None = None  # the file when the digest began (with a cache)
+        self.cached = False
+        """The digest came from the cache."""
+        if cache is not None:
+            try:
+                self._state = FileState.of(self.path)
+            except OSError:  # (the reader says so, when it opens it)
+                return
+            self._hex = cache.get(self._state)
+            self.cached = self._hex is not None
 
     @property
     def hashed_bytes(self) -> int:
@@ -70,10 +167,34 @@ class FileDigest:
             f.seek(self._hashed)
             self._fill(f, None)
             self._hex = self._hash.hexdigest()
+            self._keep()
+
+    def _keep(self) -> None:
+        # into the cache, if the file is as it was when the digest began (a log still being recorded is not)
+        if self._cache is None or self._state is None or self.cached:
+            return
+        try:
+            same = FileState.of(self.path) == self._state and self._hashed == self._state.size
+        except OSError:
+            return
+        if same:
+            assert self._hex is not None
+            self._cache.put(self._state, self._hex)
 
     def hexdigest(self) -> str:
         """The file's SHA-256 as hex. The bytes the reads did not reach (a reader that stopped early, or
-        never began) are read now, once; later calls give the same. ``OSError`` if the file cannot be opened."""
+        never began) are read now, once; later calls give the same. ``OSError`` if the file cannot be opened.
+        A cached digest is given only if the file is still as it was when the digest began; else the file
+        is hashed whole now."""
+        if self.cached:
+            assert self._state is not None
+            try:
+                changed = FileState.of(self.path) != self._state
+            except OSError:
+                changed = True
+            if changed:
+                log.warning("%s changed while it was read: its SHA-256 taken again", self.path)
+                self._hash, self._hashed, self._hex, self.cached = hashlib.sha256(), 0, None, False
         if self._hex is None:
             with open(self.path, "rb") as f:
                 self.finish(f)

@@ -51,9 +51,11 @@ class _LevelledWriter(Writer):
     ``tests/recorder/test_writer.py`` reads the output back with mcap's readers.
     """
 
-    def __init__(self, output: BinaryIO, *, zstd_level: int, **kwargs: object) -> None:
+    def __init__(self, output: BinaryIO, *, zstd_level: int, min_saving: float = 0.0, **kwargs: object) -> None:
         super().__init__(output, **kwargs)  # type: ignore[arg-type]
         self._zstd = zstandard.ZstdCompressor(level=zstd_level)
+        self.min_saving = min_saving
+        """A chunk whose zstd form is not at least this fraction smaller is written uncompressed."""
         self.lost_messages = 0
         """Messages of chunks a failed write took (a full disk): not in the file, nor in its index."""
 
@@ -124,8 +126,13 @@ class _LevelledWriter(Writer):
         self._Writer__statistics.chunk_count += 1  # type: ignore[attr-defined]
         chunk_data = builder.end()
         compressed = self._zstd.compress(chunk_data)
+        compression = "zstd"
+        if len(compressed) > len(chunk_data) * (1.0 - self.min_saving):
+            # (camera frames already compressed: zstd takes them to about 0.93, and reading them back would
+            # pay its decompression on every frame of every replay for 7 % of disk)
+            compressed, compression = chunk_data, ""
         chunk = Chunk(
-            compression="zstd",
+            compression=compression,
             data=compressed,
             message_start_time=builder.message_start_time,
             message_end_time=builder.message_end_time,
@@ -174,6 +181,10 @@ def _message_index_record(channel_id: int, entries: list[tuple[int, int]]) -> by
 class WriterConfig:
     compression: str = "zstd"
     zstd_level: int = 1
+    min_compression_saving: float = 0.10
+    """With zstd, a chunk that compresses by less than this fraction is stored uncompressed (MCAP's
+    compression ""): JPEG or PNG frames gain 7 % at most, and every read of them would pay the
+    decompression (docs/log-format.md)."""
     chunk_size: int = 1024 * 1024
     flush_interval_s: float = 1.0
     split_size_bytes: int | None = None
@@ -224,6 +235,8 @@ class LogWriter:
         self.config = config or WriterConfig()
         if self.config.compression not in COMPRESSIONS:
             raise ValueError(f"unknown compression {self.config.compression!r}; known: {', '.join(COMPRESSIONS)}")
+        if not 0.0 <= self.config.min_compression_saving < 1.0:
+            raise ValueError(f"min_compression_saving {self.config.min_compression_saving!r}: a fraction in [0, 1)")
         self.path = Path(path)
         self.topics = dict(topics)
         self.metadata = dict(metadata)
@@ -266,6 +279,7 @@ class LogWriter:
         w = _LevelledWriter(
             self._file,
             zstd_level=self.config.zstd_level,
+            min_saving=self.config.min_compression_saving,
             chunk_size=self.config.chunk_size,
             compression=COMPRESSIONS[self.config.compression],
         )

@@ -37,7 +37,7 @@ from processing.config import CameraModel, RovlogConfig, canonical_json, config_
 from processing.controller import ManualCommand
 from processing.estimator import plan_for
 from recorder import logformat as lf
-from recorder.digest import FileDigest
+from recorder.digest import FileDigest, HashCache
 from recorder.errors import LogFormatError, RecorderError, UnreadableLog, UnwritableOutput
 from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
@@ -50,8 +50,10 @@ TELEMETRY_STALE_NS = 1_000_000_000
 _END_OF_LOG = 1 << 64  # later than any log time
 INPUT_TOPICS = {
     lf.TOPIC_IMAGE, lf.TOPIC_CALIBRATION, lf.TOPIC_COMPASS, lf.TOPIC_DEPTH,
-    lf.TOPIC_OBSERVATION, lf.TOPIC_CONTROL, lf.TOPIC_TRACK, lf.TOPIC_THRUSTERS,
+    lf.TOPIC_OBSERVATION, lf.TOPIC_CONTROL, lf.TOPIC_TRACK,
 }  # fmt: skip
+"""What a replay reads of a log (all of it with ``with_inputs`` or a ``tap``): the thruster commands sent
+live are in ``/control/command`` too, as the replay checks them."""
 
 
 REPLAY_METADATA = "rovlog.replay"
@@ -184,10 +186,13 @@ def replay(
     check: bool = False,
     progress: Callable[[int, int], None] | None = None,
     tap: Callable[[lf.LogMessage], None] | None = None,
+    hash_cache: HashCache | None = None,
 ) -> ReplayResult:
     """Replay one log (or one split series, in order) into ``out``. ``check``: compare every replayed
     output with the live one as the replay goes (``result.divergence``, :class:`~replay.check.OutputCheck`).
-    ``tap`` sees every input message and every replayed output (``--rerun`` streams them to a viewer)."""
+    ``tap`` sees every input message and every replayed output (``--rerun`` streams them to a viewer).
+    ``hash_cache``: the inputs' SHA-256s already taken (an input in it is not hashed again, and from
+    ``--start`` is not read before it), and where those taken now are kept."""
     paths = [Path(p) for p in paths]
     same = next((p for p in paths if Path(out).exists() and Path(out).samefile(p)), None)
     if same is not None:  # (writing it would destroy the log being read)
@@ -213,7 +218,7 @@ def replay(
     }
     # each input's SHA-256 from the reading itself (no second pass over a dive of hours): known at the end,
     # so the metadata naming the inputs is the output's last record (rovlog.replay)
-    digests = [FileDigest(p) for p in paths]
+    digests = [FileDigest(p, hash_cache) for p in paths]
     topics: dict[str, lf.TopicSpec] = dict(lf.JSON_OUTPUT_TOPICS)
     # deterministic output: chunks close by size only, never on a timer (there is no wall clock here)
     writer = LogWriter(out, topics, metadata=meta, monotonic_ns=lambda: 0,

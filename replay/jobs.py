@@ -16,6 +16,7 @@ from typing import Any
 
 from processing.config import RovlogConfig
 from recorder import logformat as lf
+from recorder.digest import HashCache
 from recorder.errors import RecorderError
 from recorder.writer import SPLIT_PART
 from replay.engine import replay
@@ -50,12 +51,14 @@ def group_inputs(paths: list[Path]) -> list[list[Path]]:
 
 
 def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None, end_s: float | None,
-             with_inputs: bool, check: bool, progress: bool = False, tap: Any = None) -> dict[str, Any]:  # fmt: skip
+             with_inputs: bool, check: bool, hash_cache: Path | None, progress: bool = False,
+             tap: Any = None) -> dict[str, Any]:  # fmt: skip
     t0 = time.perf_counter()
     bar = _ProgressBar(job.inputs[0].name, frame_count(job.inputs, start_s, end_s)) if progress else None
     try:
         res = replay(job.inputs, job.out, config=config, start_s=start_s, end_s=end_s, with_inputs=with_inputs,
-                     check=check, progress=bar.update if bar else None, tap=tap)  # fmt: skip
+                     check=check, progress=bar.update if bar else None, tap=tap,
+                     hash_cache=None if hash_cache is None else HashCache(hash_cache))  # fmt: skip
     except RecorderError as exc:  # this log is unreadable: said in its summary, the others still replay
         if bar:
             bar.close(0)
@@ -97,8 +100,11 @@ def run_jobs(
     engine: str = "local",
     progress: bool = False,
     tap: Any = None,
+    hash_cache: Path | None = None,
 ) -> list[dict[str, Any]]:
-    args = [(j, config, start_s, end_s, with_inputs, check) for j in jobs]
+    """Each job's replay, by the chosen engine; ``hash_cache``: the directory of the inputs' SHA-256s
+    (:class:`~recorder.digest.HashCache`), shared by the workers, or None to hash every input."""
+    args = [(j, config, start_s, end_s, with_inputs, check, hash_cache) for j in jobs]
     if engine == "ray":
         return _run_ray(args)
     if engine != "local":

@@ -250,6 +250,20 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 # -- rovlog replay ------------------------------------------------------------------------------------------
+def _hash_cache_dir(args: argparse.Namespace) -> Path | None:
+    """Where replay keeps its inputs' SHA-256s (recorder.digest.HashCache): --hash-cache, else
+    $ROVLOG_HASH_CACHE, else the user's cache directory ($XDG_CACHE_HOME or ~/.cache, then rovlog/sha256);
+    None with --no-hash-cache."""
+    if args.no_hash_cache:
+        return None
+    if args.hash_cache:
+        return Path(args.hash_cache)
+    if os.environ.get("ROVLOG_HASH_CACHE"):
+        return Path(os.environ["ROVLOG_HASH_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "rovlog" / "sha256"
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from processing.config import load_config
     from recorder.errors import RecorderError
@@ -288,7 +302,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         summaries = run_jobs(
             jobs, config=config, start_s=args.start, end_s=args.end, with_inputs=args.with_inputs,
             check=args.check, workers=args.jobs, engine=args.engine, progress=show,
-            tap=live_view.feed if live_view is not None else None,
+            tap=live_view.feed if live_view is not None else None, hash_cache=_hash_cache_dir(args),
         )  # fmt: skip
     except (RecorderError, ValueError) as exc:
         _err(str(exc))
@@ -590,6 +604,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_r.add_argument("--engine", choices=("local", "ray"), default="local")
     p_r.add_argument("--with-inputs", action="store_true", help="copy the inputs into the output too")
     p_r.add_argument("--quiet", action="store_true", help="no progress bar")
+    cache = p_r.add_mutually_exclusive_group()
+    cache.add_argument("--hash-cache", metavar="DIR", help="where the inputs' SHA-256s are kept between "
+                       "replays (default: $ROVLOG_HASH_CACHE, else ~/.cache/rovlog/sha256)")  # fmt: skip
+    cache.add_argument("--no-hash-cache", action="store_true", help="hash every input whole, keep nothing")
     p_r.add_argument("--json", action="store_true", help="print each log's outcome as JSON (for machines)")
     _add_rerun_flags(p_r)
     p_r.set_defaults(func=cmd_replay)

@@ -51,6 +51,13 @@ def pytest_sessionstart(session: pytest.Session) -> None:
                     returncode=2)  # fmt: skip
 
 
+@pytest.fixture(autouse=True)
+def _own_hash_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each test's ``rovlog replay`` (in process or as a subprocess) keeps its inputs' SHA-256s in a
+    directory of its own, not in the user's cache, so that no test sees another's."""
+    monkeypatch.setenv("ROVLOG_HASH_CACHE", str(tmp_path_factory.mktemp("hash-cache")))
+
+
 @pytest.fixture(scope="session")
 def reference() -> Path:
     return reference_dir()

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import hashlib
 import io
+import logging
+import os
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from recorder.digest import FileDigest
+from recorder.digest import FileDigest, HashCache
 
 # a reader's moves: ("read", n) reads n bytes (-1: to the end); ("seek", offset, whence)
 moves = st.lists(
@@ -78,3 +81,82 @@ def test_a_file_never_read_is_hashed_whole(tmp_path: Path) -> None:
     path = tmp_path / "f.bin"
     path.write_bytes(b"x" * (3 << 20))
     assert FileDigest(path).hexdigest() == hashlib.sha256(b"x" * (3 << 20)).hexdigest()
+
+
+def _read_through(digest: FileDigest, path: Path) -> None:
+    with open(path, "rb") as raw:
+        f = digest.reading(raw)
+        while f.read(1 << 16):
+            pass
+        digest.finish(raw)
+
+
+def test_a_cached_sha256_is_given_without_hashing_and_only_for_the_file_as_it_was(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    cache = HashCache(tmp_path / "cache")
+    path = tmp_path / "f.bin"
+    data = bytes(range(256)) * 4000
+    path.write_bytes(data)
+    first = FileDigest(path, cache)
+    _read_through(first, path)
+    assert not first.cached and first.hexdigest() == hashlib.sha256(data).hexdigest()
+    assert len(list((tmp_path / "cache").iterdir())) == 1  # kept
+    again = FileDigest(path, cache)
+    assert again.cached
+    _read_through(again, path)
+    assert again.hashed_bytes == 0 and again.hexdigest() == hashlib.sha256(data).hexdigest()  # nothing hashed
+    # rewritten in place, same size, its modification time put back: its change time moved, so not the entry
+    st = os.stat(path)
+    changed = data[:-1] + b"!"
+    path.write_bytes(changed)
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert os.stat(path).st_mtime_ns == st.st_mtime_ns and os.stat(path).st_size == st.st_size
+    rewritten = FileDigest(path, cache)
+    assert not rewritten.cached and rewritten.hexdigest() == hashlib.sha256(changed).hexdigest()
+    # changed after a cached digest began (read while it changes): hashed again at the end, and said
+    during = FileDigest(path, cache)
+    assert during.cached
+    path.write_bytes(data)
+    with caplog.at_level(logging.WARNING, logger="recorder.digest"):
+        assert during.hexdigest() == hashlib.sha256(data).hexdigest() and not during.cached
+    assert "changed while it was read" in caplog.text
+
+
+def test_a_file_growing_while_it_is_hashed_is_not_kept(tmp_path: Path) -> None:
+    # (a log still being recorded)
+    cache = HashCache(tmp_path / "cache")
+    path = tmp_path / "growing.mcap"
+    path.write_bytes(b"a" * 10_000)
+    digest = FileDigest(path, cache)
+    with open(path, "ab") as w:
+        w.write(b"b" * 10_000)
+    assert digest.hexdigest() == hashlib.sha256(b"a" * 10_000 + b"b" * 10_000).hexdigest()
+    assert not (tmp_path / "cache").exists() and not FileDigest(path, cache).cached
+
+
+def test_a_damaged_or_unwritable_cache_is_said_and_the_hash_taken_all_the_same(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = tmp_path / "f.bin"
+    path.write_bytes(b"x" * 5000)
+    want = hashlib.sha256(b"x" * 5000).hexdigest()
+    cache = HashCache(tmp_path / "cache")
+    FileDigest(path, cache).hexdigest()
+    (entry,) = (tmp_path / "cache").iterdir()
+    for garbage in (b"not a hash\n", b"\xff\xfe" * 40, b"", want.upper().encode()):
+        entry.write_bytes(garbage)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="recorder.digest"):
+            d = FileDigest(path, cache)
+            assert not d.cached and d.hexdigest() == want
+        assert str(entry) in caplog.text and "hashed again" in caplog.text
+        assert entry.read_text() == want + "\n"  # (and put right)
+    blocked = tmp_path / "blocked"
+    blocked.write_text("a file where the cache directory would be")
+    unwritable = HashCache(blocked / "cache")
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="recorder.digest"):
+        assert FileDigest(path, unwritable).hexdigest() == want
+        assert FileDigest(path, unwritable).hexdigest() == want
+    assert caplog.text.count("cannot be written") == 1  # said once

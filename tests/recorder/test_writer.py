@@ -155,6 +155,64 @@ def test_chunks_use_the_configured_zstd_level(tmp_path: Path, level: int) -> Non
         assert sum(1 for _ in make_reader(f).iter_messages()) == 3000  # indexes written by our chunk path
 
 
+def _jpeg_frames(n: int) -> list[bytes]:
+    """Real JPEG frames of noise (about 25 KB each): data that zstd hardly shrinks."""
+    import cv2
+    import numpy as np
+
+    rng = np.random.default_rng(7)
+    frames = []
+    for _ in range(n):
+        img = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
+        assert ok
+        frames.append(buf.tobytes())
+    return frames
+
+
+@pytest.mark.parametrize("min_saving", [0.10, 0.0])
+def test_a_chunk_that_zstd_hardly_shrinks_is_stored_uncompressed(tmp_path: Path, min_saving: float) -> None:
+    import zstandard
+
+    jpeg = lf.get_image_codec("jpeg")
+    topics = {**TOPICS, lf.TOPIC_IMAGE: jpeg.spec}
+    path = tmp_path / "frames.mcap"
+    w = LogWriter(path, topics, metadata={}, monotonic_ns=ManualClock().monotonic_ns,
+                  config=WriterConfig(chunk_size=200_000, min_compression_saving=min_saving))  # fmt: skip
+    frames = _jpeg_frames(30)
+    for i, data in enumerate(frames):  # a JPEG frame, then compass readings: each chunk holds both
+        w.write(lf.TOPIC_IMAGE, 10 * i, 10 * i, i, data)
+        for k in range(3):
+            w.write(lf.TOPIC_COMPASS, 10 * i + k + 1, 10 * i + k + 1, 3 * i + k, _compass(i))
+    w.close()
+    with open(path, "rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(chunks) > 2
+    for c in chunks:
+        raw = c.data if c.compression == "" else zstandard.decompress(c.data, c.uncompressed_size)
+        saving = 1 - len(zstandard.ZstdCompressor(level=1).compress(raw)) / len(raw)
+        # stored as zstd only where it saves at least min_saving (and is smaller at all)
+        assert c.compression == ("zstd" if saving > 0 and saving >= min_saving else ""), (c.compression, saving)
+        assert len(c.data) == (c.uncompressed_size if c.compression == "" else len(c.data))
+    if min_saving:
+        assert all(c.compression == "" for c in chunks)  # JPEG noise: zstd saves about 1 %
+    with open(path, "rb") as f:  # mcap's own readers: through the index and straight through
+        assert [m.data for _, _, m in make_reader(f).iter_messages(topics=[lf.TOPIC_IMAGE])] == frames
+    with open(path, "rb") as f:
+        assert sum(1 for r in StreamReader(f).records if type(r).__name__ == "Message") == 120
+    assert [m.data for m in lf.iter_log(path, topics={lf.TOPIC_IMAGE})] == frames
+    for verify in (False, True):  # from the summary, and with every chunk read and its CRC checked
+        info = log_info(path, verify=verify)
+        assert info.topics[lf.TOPIC_IMAGE].stats.count == 30 and info.report.complete
+
+
+def test_compression_saving_must_be_a_fraction(tmp_path: Path) -> None:
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="min_compression_saving"):
+            LogWriter(tmp_path / "x.mcap", TOPICS, metadata={}, monotonic_ns=ManualClock().monotonic_ns,
+                      config=WriterConfig(min_compression_saving=bad))  # fmt: skip
+
+
 _FULL_DISK_WRITER = """
 import sys
 from pathlib import Path

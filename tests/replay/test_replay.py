@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shlex
 import shutil
 import subprocess
@@ -15,6 +16,7 @@ import pytest
 
 from processing.config import RovlogConfig, dumps_toml, load_config
 from recorder import logformat as lf
+from recorder.digest import HashCache
 from recorder.errors import UnreadableLog
 from replay.engine import replay
 from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
@@ -600,6 +602,55 @@ def test_the_inputs_are_named_by_the_sha256_of_the_bytes_read_as_the_replay_read
         res = replay(paths, out, with_inputs=i % 2 == 1, **window)
         assert res.frames > 0, (paths, window)
         assert _named_inputs(out) == [{"file": p.name, "sha256": _sha256(p)} for p in paths], (paths, window)
+
+
+def _bytes_read() -> int:
+    """Bytes this process has read from files so far (the kernel's rchar)."""
+    line = next(x for x in Path("/proc/self/io").read_text().splitlines() if x.startswith("rchar:"))
+    return int(line.split()[1])
+
+
+def test_a_hash_cache_gives_the_same_outputs_and_spares_reading_the_log_before_start(
+    run_log: Path, tmp_path: Path
+) -> None:
+    cache = HashCache(tmp_path / "cache")
+    size = run_log.stat().st_size
+    plain = replay([run_log], tmp_path / "plain.mcap", start_s=4.0)
+    before = _bytes_read()
+    first = replay([run_log], tmp_path / "first.mcap", start_s=4.0, hash_cache=cache)  # hashed, and kept
+    read_first = _bytes_read() - before
+    before = _bytes_read()
+    again = replay([run_log], tmp_path / "again.mcap", start_s=4.0, hash_cache=cache)  # from the cache
+    read_again = _bytes_read() - before
+    assert plain.frames == first.frames == again.frames > 0
+    out = (tmp_path / "plain.mcap").read_bytes()
+    assert (tmp_path / "first.mcap").read_bytes() == out == (tmp_path / "again.mcap").read_bytes()  # byte for byte
+    assert _named_inputs(tmp_path / "again.mcap") == [{"file": run_log.name, "sha256": _sha256(run_log)}]
+    # (the log's 1 MiB chunks from the one --start is in: 80 % of this 5 s log; of a dive of hours, seconds)
+    assert read_first - read_again >= 0.95 * size and read_again < 0.9 * size, (read_first, read_again, size)
+    # the log rewritten (here: the same bytes again): a new change time, so hashed again, not taken as known
+    run_copy = tmp_path / "copy" / run_log.name
+    run_copy.parent.mkdir()
+    shutil.copy(run_log, run_copy)
+    replay([run_copy], tmp_path / "c1.mcap", hash_cache=cache)
+    data = run_copy.read_bytes()
+    run_copy.write_bytes(data[:-1] + bytes([data[-1] ^ 1]))  # (the magic's last byte: read, and hashed)
+    res = replay([run_copy], tmp_path / "c2.mcap", hash_cache=cache)
+    assert res.frames > 0
+    assert _named_inputs(tmp_path / "c2.mcap") == [{"file": run_log.name, "sha256": _sha256(run_copy)}]
+    assert _sha256(run_copy) != _sha256(run_log)
+
+
+def test_rovlog_replay_keeps_its_hashes_where_it_is_told(run_log: Path, tmp_path: Path) -> None:
+    cache = tmp_path / "hashes"
+    for i, flags in enumerate((["--hash-cache", str(cache)], ["--hash-cache", str(cache)], ["--no-hash-cache"])):
+        r = rovlog("replay", str(run_log), "--out", str(tmp_path / f"o{i}.mcap"), "--quiet", *flags)
+        assert r.returncode == 0, r.stderr
+        assert len(list(cache.iterdir())) == 1
+    assert (tmp_path / "o0.mcap").read_bytes() == (tmp_path / "o1.mcap").read_bytes() == (tmp_path / "o2.mcap").read_bytes()
+    # by default, $ROVLOG_HASH_CACHE (tests/conftest.py sets it per test)
+    r = rovlog("replay", str(run_log), "--out", str(tmp_path / "o3.mcap"), "--quiet")
+    assert r.returncode == 0 and len(list(Path(os.environ["ROVLOG_HASH_CACHE"]).iterdir())) == 1
 
 
 def test_an_input_gone_before_its_hash_is_taken_is_said_and_leaves_no_output(run_log: Path, tmp_path: Path) -> None:
