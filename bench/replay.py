@@ -28,6 +28,7 @@ import tempfile
 import time
 import tracemalloc
 from pathlib import Path
+from typing import Any
 
 import cv2
 
@@ -130,6 +131,7 @@ def _bytes_read() -> int:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the benchmark dive")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the replay measurements")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     with tempfile.TemporaryDirectory() as d:
@@ -150,42 +152,50 @@ def main() -> None:
             # engine does: what the engine adds beyond it is its own (reading, ordering, encoding and writing
             # the outputs, hashing the input). It also gives each frame's tracking window.
             steps = _frame_steps(path)
-            windows = []
-            t0 = time.perf_counter()
-            pstate = pipeline.initial_state(cfg)
-            for m, heading, depth in steps:
-                img = lf.decode_grey(m.schema_name, m.data)
-                pstate, fout = pipeline.step(pstate, pipeline.FrameInput(m.log_time, m.sequence, img, heading, depth), cfg, cam)
-                windows.append(fout.observation.window if fout.observation is not None else None)
-            t_fold = time.perf_counter() - t0
-            # the estimator alone (the paper's stages, without the end-on fallback, which the pipeline runs
-            # only for a confirmed track: its cost is counted as the engine's), same frames, same process,
-            # each searched in the same tracking window as in the fold (processing.config.WindowConfig)
             frames = [m for m, _, _ in steps]
-            t0 = time.perf_counter()
-            found = sum(estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator, blob=False,
-                                 window=w).found for m, w in zip(frames, windows, strict=True))  # fmt: skip
-            t_est = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            for m in frames:
-                lf.decode_grey(m.schema_name, m.data)
-            t_dec = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            res = replay([path], dd / f"out-{path.stem}.mcap")
-            t_rep = time.perf_counter() - t0
-            # the same replay again, the input's SHA-256 known from rovlog replay's hash cache (a log replayed
-            # before: CI's reference logs, a dive looked at again)
-            hc = HashCache(dd / f"hashes-{path.stem}")
+            hc = HashCache(dd / f"hashes-{path.stem}")  # (for the replay with the input's SHA-256 cached)
             FileDigest(path, hc).hexdigest()
-            t0 = time.perf_counter()
-            replay([path], dd / f"out-{path.stem}-cached.mcap", hash_cache=hc)
-            t_rep_cached = time.perf_counter() - t0
+            # each measurement in turn, round after round, the best of each kept: the machine is shared,
+            # and a slow spell of it then spoils one round, not one side of a ratio
+            took: dict[str, list[float]] = {k: [] for k in ("fold", "est", "dec", "rep", "rep_cached")}
+            windows: list[Any] = []
+            for _ in range(args.rounds):
+                windows = []
+                t0 = time.perf_counter()
+                pstate = pipeline.initial_state(cfg)
+                for m, heading, depth in steps:
+                    img = lf.decode_grey(m.schema_name, m.data)
+                    pstate, fout = pipeline.step(pstate, pipeline.FrameInput(m.log_time, m.sequence, img, heading, depth), cfg, cam)
+                    windows.append(fout.observation.window if fout.observation is not None else None)
+                took["fold"].append(time.perf_counter() - t0)
+                # the estimator alone (the paper's stages, without the end-on fallback, which the pipeline
+                # runs only for a confirmed track: its cost is counted as the engine's), same frames, same
+                # process, each searched in the same tracking window as in the fold (processing.config.WindowConfig)
+                t0 = time.perf_counter()
+                found = sum(estimate(lf.decode_grey(m.schema_name, m.data), cam, cfg.estimator, blob=False,
+                                     window=w).found for m, w in zip(frames, windows, strict=True))  # fmt: skip
+                took["est"].append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                for m in frames:
+                    lf.decode_grey(m.schema_name, m.data)
+                took["dec"].append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                res = replay([path], dd / f"out-{path.stem}.mcap")
+                took["rep"].append(time.perf_counter() - t0)
+                # the same replay, the input's SHA-256 known from rovlog replay's hash cache (a log replayed
+                # before: CI's reference logs, a dive looked at again)
+                t0 = time.perf_counter()
+                replay([path], dd / f"out-{path.stem}-cached.mcap", hash_cache=hc)
+                took["rep_cached"].append(time.perf_counter() - t0)
+            t_fold, t_est, t_dec, t_rep, t_rep_cached = (min(took[k]) for k in ("fold", "est", "dec", "rep", "rep_cached"))
+            spread = max(took["rep"]) / t_rep
             replayed = [json.loads(m.data).get("window") for m in lf.iter_log(dd / f"out-{path.stem}.mcap",
                                                                           topics={lf.TOPIC_OBSERVATION})]  # fmt: skip
             assert replayed == [None if w is None else list(w) for w in windows], "the fold and the replay differ"
             n_win = sum(w is not None for w in windows)
             print(f"-- {label}: fish found in {100 * found / len(frames):.0f} % of the frames; "
                   f"{100 * n_win / len(frames):.0f} % searched in a tracking window --")  # fmt: skip
+            print(f"(best of {args.rounds} interleaved rounds; the slowest replay took {spread:.2f}x the best)")
             print(f"frames {res.frames}; decode + estimator alone {t_est:.2f} s "
                   f"({1e3 * t_est / len(frames):.2f} ms/frame, of which the JPEG decode "
                   f"{1e3 * t_dec / len(frames):.2f}); full replay {t_rep:.2f} s")  # fmt: skip
@@ -212,13 +222,14 @@ def main() -> None:
             p = dd / f"four{i}.mcap"
             make_log(p, args.seconds / 3, seed=10 + i)
             logs.append(p)
-        times = {}
-        for jobs in (1, 2):
-            outd = dd / f"jobs{jobs}"
-            outd.mkdir()
-            t0 = time.perf_counter()
-            run_jobs([ReplayJob([p], outd / p.name) for p in logs], config=None, workers=jobs)
-            times[jobs] = time.perf_counter() - t0
+        times = {1: float("inf"), 2: float("inf")}
+        for _ in range(args.rounds):  # (interleaved, the best of each: as above)
+            for jobs in (1, 2):
+                outd = dd / f"jobs{jobs}"
+                outd.mkdir(exist_ok=True)
+                t0 = time.perf_counter()
+                run_jobs([ReplayJob([p], outd / p.name) for p in logs], config=None, workers=jobs)
+                times[jobs] = min(times[jobs], time.perf_counter() - t0)
         same = all((dd / "jobs1" / p.name).read_bytes() == (dd / "jobs2" / p.name).read_bytes() for p in logs)
         print("\n== four logs: --jobs 1 vs --jobs 2 ==")
         print(f"--jobs 1 {times[1]:.2f} s, --jobs 2 {times[2]:.2f} s: speed-up {times[1] / times[2]:.2f}x "
@@ -248,18 +259,17 @@ def main() -> None:
         through = dd / "through.mcap"  # the same file without its summary (a killed recorder's): read through
         through.write_bytes(data[: int.from_bytes(data[-28:-20], "little")])  # (the footer's summary_start)
         start = max(0.0, args.seconds - 5.0)
-        took, read = {}, {}
+        took, read, frames_late = {}, {}, {}
         hashes = HashCache(dd / "hashes")
         FileDigest(follow, hashes).hexdigest()  # (a replay before this one kept the dive's SHA-256)
-        for name, path, cache in (("index", follow, None), ("read through", through, None),
-                                  ("index, hash cached", follow, hashes)):  # fmt: skip
-            best = float("inf")
-            for _ in range(3):
+        ways = (("index", follow, None), ("read through", through, None), ("index, hash cached", follow, hashes))
+        for _ in range(max(3, args.rounds)):  # (interleaved, the best of each)
+            for name, path, cache in ways:
                 r0, t0 = _bytes_read(), time.perf_counter()
-                res = replay([path], dd / "late.mcap", start_s=start, hash_cache=cache)
-                best, read[name] = min(best, time.perf_counter() - t0), _bytes_read() - r0
-            took[name] = best
-            print(f"{name:>18}: the last {args.seconds - start:g} s ({res.frames} frames) in {best:.3f} s; "
+                frames_late[name] = replay([path], dd / "late.mcap", start_s=start, hash_cache=cache).frames
+                took[name], read[name] = min(took.get(name, float("inf")), time.perf_counter() - t0), _bytes_read() - r0
+        for name, _, _ in ways:
+            print(f"{name:>18}: the last {args.seconds - start:g} s ({frames_late[name]} frames) in {took[name]:.3f} s; "
                   f"{read[name] / 2**20:.1f} MiB read in all (the file: {len(data) / 2**20:.1f} MiB)")  # fmt: skip
         print(f"through the index: {took['read through'] / took['index']:.2f}x faster (without the hash cache the "
               "whole file is read once, for the SHA-256 the output names it by; through the index, the chunks "

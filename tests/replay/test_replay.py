@@ -87,6 +87,13 @@ def test_replay_is_byte_identical_twice_and_across_workers(run_log: Path, tmp_pa
     one = run_jobs([ReplayJob([p], tmp_path / "w1" / p.name) for p in logs], config=None, workers=1)
     two = run_jobs([ReplayJob([p], tmp_path / "w2" / p.name) for p in logs], config=None, workers=2)
     assert len(one) == len(two) == 2
+    # two workers sharing one hash cache: each keeps its log's SHA-256, and the outputs are the same bytes
+    (tmp_path / "w3").mkdir()
+    cached = run_jobs([ReplayJob([p], tmp_path / "w3" / p.name) for p in logs], config=None, workers=2,
+                      hash_cache=tmp_path / "hashes")  # fmt: skip
+    assert all(r["error"] is None for r in cached) and len(list((tmp_path / "hashes").iterdir())) == 2
+    for p in logs:
+        assert (tmp_path / "w3" / p.name).read_bytes() == (tmp_path / "w2" / p.name).read_bytes()
     from replay.golden import digests
 
     ref = {k: v for k, v in digests(a).items() if k != "file"}  # the metadata names the input file
