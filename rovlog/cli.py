@@ -87,6 +87,26 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_warm_up(args: argparse.Namespace) -> int:
+    import time
+
+    from hwlink.camera_model import NOMINAL_PRO_CAMERA
+    from processing.config import RovlogConfig
+    from recorder.calibration import load_calibration
+    from recorder.live import warm_up
+
+    try:
+        intrinsics = load_calibration(args.calibration) if args.calibration else NOMINAL_PRO_CAMERA
+    except (ValueError, OSError) as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    t0 = time.perf_counter()
+    done = warm_up(RovlogConfig(), intrinsics)
+    print(f"pipeline ready in {time.perf_counter() - t0:.1f} s ({intrinsics.width}x{intrinsics.height}, "
+          f"{done.frames} synthetic frames, the fish found in {done.found})")  # fmt: skip
+    return EXIT_OK
+
+
 def _record_config(args: argparse.Namespace, split: bool, config_source: str | None = None) -> object:
     """The capture configuration ``record`` and ``run`` build from their shared flags."""
     from recorder.record import RecordConfig
@@ -579,6 +599,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--link-path", help="also make this symlink to the vehicle's pty (like socat's link=)")
     s.add_argument("--duration", type=float, help="stop after this many seconds (default: until SIGINT/SIGTERM)")
     s.set_defaults(func=cmd_sim)
+
+    w = sub.add_parser("warm-up", help="compile the pipeline's kernels into their on-disk cache now (once per "
+                       "install: otherwise the first run waits about a minute for them)")  # fmt: skip
+    w.add_argument("--calibration", metavar="FILE", help="the camera's calibration (default: the nominal PRO camera)")
+    w.set_defaults(func=cmd_warm_up)
 
     r = sub.add_parser("record", help="record a dive into MCAP")
     _add_capture_flags(r, image_codec="raw")

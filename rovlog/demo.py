@@ -21,12 +21,14 @@ from replay.compare import TruthCursor
 def summarise(path: Path) -> list[str]:
     """Time tracked and errors against truth, from the log alone."""
     truth_of = TruthCursor.of(path).at
-    n = tracked = in_view = centred = 0
+    n = tracked = end_on = coasting = in_view = centred = 0
     errs: dict[str, list[float]] = {"range_m": [], "bearing_deg": [], "z_m": []}
     for m in lf.iter_log(path, topics={lf.TOPIC_TRACK}):
         t = json.loads(m.data)
         n += 1
         tracked += t["status"] == "tracking"
+        end_on += t["status"] == "coasting" and bool(t.get("blob_update"))
+        coasting += t["status"] == "coasting" and not t.get("blob_update")
         truth = truth_of(m.log_time)
         if truth is None or not truth["fish_in_view"]:
             continue
@@ -43,8 +45,9 @@ def summarise(path: Path) -> list[str]:
     lat = [json.loads(m.data).get("latency_ms") for m in lf.iter_log(path, topics={lf.TOPIC_THRUSTERS})]
     lat = sorted(x for x in lat if x is not None)
     return [
-        f"frames processed: {n}; fish in view {100 * in_view / max(1, n):.0f} % of them; "
-        f"tracked {100 * tracked / max(1, n):.0f} % of the time",
+        f"frames processed: {n}; fish in view {100 * in_view / max(1, n):.0f} % of them",
+        f"track: measured side-on {100 * tracked / max(1, n):.0f} % of the time, end-on (its image blob: "
+        f"bearing only) {100 * end_on / max(1, n):.0f} %, coasting on no measurement {100 * coasting / max(1, n):.0f} %",
         f"fish within 5 deg of the image centre: {100 * centred / max(1, in_view):.0f} % of in-view frames",
         f"track error against truth (RMS): range {rms(errs['range_m']):.3f} m, bearing "
         f"{rms(errs['bearing_deg']):.2f} deg, height {rms(errs['z_m']):.3f} m",
@@ -64,6 +67,13 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     log_path, rrd = out / "demo.mcap", out / "demo.rrd"
     rovlog = [sys.executable, "-m", "rovlog.cli"]
+    # the kernels compiled before the simulator's world starts moving: on a fresh install they take about a
+    # minute, and the fish would have swum off by the time rovlog run (which warms up too) took the helm
+    print("building the pipeline's compiled kernels (about a minute the first time on a machine) ...", flush=True)
+    warm = subprocess.run([*rovlog, "warm-up"], check=False)
+    if warm.returncode != 0:
+        print(f"demo: rovlog warm-up exited {warm.returncode}", file=sys.stderr)
+        return warm.returncode
     print(f"starting the simulator (seed {args.seed}, {args.protocol}) ...", flush=True)
     sim = subprocess.Popen([*rovlog, "sim", "--seed", str(args.seed), "--protocol", args.protocol],
                            stdout=subprocess.PIPE, text=True)  # fmt: skip

@@ -443,6 +443,14 @@ class Renderer:
 
     # ---- public API ----------------------------------------------------------------------------
 
+    def prepare(self, fish: FishState) -> None:
+        """Build every template of ``fish`` now. They are otherwise built the first time the fish is seen
+        at each distance, and the finest (the fish close to the camera) takes most of a second: a live
+        simulator would stall its camera stream for that long in the middle of a dive."""
+        for level in range(_TEMPLATE_LEVELS):
+            for piece in ("body", "tail"):
+                self._template(fish, piece, level)
+
     def render(self, world: World) -> np.ndarray:
         """The camera frame for the world's current state (H×W×3 uint8 BGR, C-contiguous)."""
         return self.render_scene(

@@ -130,6 +130,7 @@ class Simulator:
         self._clock = clock
         self.world = World(WorldConfig(seed=config.seed))
         self.renderer = Renderer(NOMINAL_PRO_CAMERA, seed=config.seed)
+        self.renderer.prepare(self.world.fish)  # its templates built now (the finest takes 0.7 s), not mid-dive
         self._latest = _Latest()
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -170,7 +171,8 @@ class Simulator:
     def stop(self) -> None:
         self._stop.set()
         self._latest.close()
-        self._http.shutdown()
+        if self._threads:  # (shutdown() waits for serve_forever to end: forever, if it never ran)
+            self._http.shutdown()
         self._http.server_close()
         for t in self._threads:
             t.join(2.0)
@@ -240,10 +242,13 @@ class Simulator:
             if delay > 0 and self._stop.wait(delay):
                 break
             command = self._current_command()
-            with self._lock:
+            with self._lock:  # the link thread reads the world's sensors under this lock: held only to step it
                 self.world.step(period, command)
-                frame = self.renderer.render(self.world)
+                vehicle, fish, t_s = self.world.vehicle, self.world.fish, self.world.time_s  # frozen: a snapshot
                 truth = relative_truth(self.world)
+            # rendered outside the lock, so the vehicle keeps answering on the tether however long a frame takes
+            frame = self.renderer.render_scene(vehicle, fish, t_s, self.world.config.bottom_depth_m,
+                                               camera_offset_m=self.world.config.camera_forward_offset_m)  # fmt: skip
             render_ns = self._clock.now_ns()
             ok, jpeg = cv2.imencode(".jpg", frame, params)
             if not ok:
@@ -253,7 +258,7 @@ class Simulator:
             record.update(
                 frame_seq=seq,
                 render_time_ns=render_ns,
-                sim_time_s=round(self.world.time_s, 6),
+                sim_time_s=round(t_s, 6),
                 command={"port": command.port, "starboard": command.starboard, "vertical": command.vertical},
             )
             line = json.dumps(record, sort_keys=True, separators=(",", ":")).encode()

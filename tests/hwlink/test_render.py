@@ -255,3 +255,22 @@ def test_seaweed_visible_near_the_bottom_only(renderer):
     high = VehicleState(0.0, 0.0, 2.0, 0.0)
     assert max(vertical_dark_features(renderer.render_scene(near, None, t, 6.0)) for t in (0.0, 3.0)) > 8.0
     assert vertical_dark_features(renderer.render_scene(high, None, 0.0, DEEP)) < 5.0
+
+
+def test_prepared_fish_is_rendered_at_any_range_without_building_a_template(monkeypatch):
+    # the finest template takes most of a second to build: a live simulator builds them all up front
+    r = Renderer(CAM, seed=5)
+    fish = place_fish(VEH, range_m=1.0, bearing_deg=0.0, z_m=0.0)
+    r.prepare(fish)
+    import hwlink.sim.render as render_module
+
+    def built(*_: object, **__: object) -> None:
+        raise AssertionError("a template was built after prepare()")
+
+    monkeypatch.setattr(render_module, "_body_template", built)
+    monkeypatch.setattr(render_module, "_tail_template", built)
+    for range_m in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
+        moved = place_fish(VEH, range_m=range_m, bearing_deg=5.0, z_m=0.0)
+        assert (moved.length_m, moved.tail_len_m, moved.body_line_w_m) == (
+            fish.length_m, fish.tail_len_m, fish.body_line_w_m)  # fmt: skip
+        assert r.render_scene(VEH, moved, 1.0, DEEP).shape == (CAM.height, CAM.width, 3)

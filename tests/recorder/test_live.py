@@ -196,3 +196,14 @@ def test_warm_up_builds_what_a_dive_runs_before_it_starts(tmp_path: Path) -> Non
     w = j["warm_up"]
     assert w["frames"] == 30 and w["found"] >= 15 and w["tracked"] >= 25 and w["blob_updates"] >= 5
     assert j["built"] > 20 and j["built_during_the_dive"] == []
+
+
+def test_warm_up_command_readies_the_pipeline_and_names_a_bad_calibration(tmp_path: Path) -> None:
+    r = subprocess.run([*ROVLOG, "warm-up"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("pipeline ready in ") and "640x480" in r.stdout
+    bad = tmp_path / "cam.json"
+    bad.write_text("{not json")
+    r = subprocess.run([*ROVLOG, "warm-up", "--calibration", str(bad)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.count("\n") == 1 and str(bad) in r.stderr and "JSON" in r.stderr
