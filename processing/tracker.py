@@ -139,6 +139,8 @@ _RHO_EPS_M = 1e-6
 _VAR_EPS = 1e-12
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
 _H.setflags(write=False)
+_I3 = np.eye(3)
+_I3.setflags(write=False)  # (a constant: only ever multiplied, never written)
 
 
 @dataclass(frozen=True, slots=True)
@@ -590,10 +592,10 @@ def _transition(dt: float, tau: float = 0.0) -> np.ndarray:
     F = np.eye(6)
     if tau > 0.0:
         e = math.expm1(-dt / tau)  # a − 1
-        F[:3, 3:] = -tau * e * np.eye(3)  # F_pv = τ(1 − a)
-        F[3:, 3:] = (1.0 + e) * np.eye(3)  # F_vv = a = e^(−dt/τ)
+        F[:3, 3:] = -tau * e * _I3  # F_pv = τ(1 − a)
+        F[3:, 3:] = (1.0 + e) * _I3  # F_vv = a = e^(−dt/τ)
     else:
-        F[:3, 3:] = dt * np.eye(3)
+        F[:3, 3:] = dt * _I3
     F.setflags(write=False)
     return F
 
@@ -623,8 +625,13 @@ def _process_noise(dt: float, q: float, tau: float = 0.0) -> np.ndarray:
     q_pp = 0.5 * q * tau**3 * g  # q·τ³/2·(2dt/τ − 3 + 4a − a²)
     q_pv = 0.5 * q * tau**2 * e * e  # q·τ²/2·(1 − a)²
     q_vv = -0.5 * q * tau * e * (e + 2.0)  # q·τ/2·(1 − a²)
-    eye = np.eye(3)
-    out = np.block([[q_pp * eye, q_pv * eye], [q_pv * eye, q_vv * eye]])
+    # [[q_pp·I, q_pv·I], [q_pv·I, q_vv·I]], assembled by slices: np.block's Python machinery cost a third
+    # of a tracker step (dt jitters frame to frame on a live log, so the memo rarely hits)
+    out = np.empty((6, 6))
+    out[:3, :3] = q_pp * _I3
+    out[:3, 3:] = q_pv * _I3
+    out[3:, :3] = out[:3, 3:]
+    out[3:, 3:] = q_vv * _I3
     out.setflags(write=False)
     return out
 
