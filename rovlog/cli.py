@@ -181,9 +181,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         flags = " | STOPPED" if operator.stop else " | MANUAL" if operator.manual else ""
         print("\r" + line + flags + "   ", end="", file=sys.stderr, flush=True)
 
+    if tty:  # (the warm-up: a second from the kernels' cache, about a minute without it; overwritten by the status)
+        print("readying the pipeline (after an install, `rovlog warm-up` does this beforehand) ...", end="",
+              file=sys.stderr, flush=True)  # fmt: skip
     try:
         runner = LiveRunner(config, MonotonicClock(), rcfg, status=status if tty else None, operator=operator)
     except (RecorderError, ValueError, KeyError) as exc:
+        if tty:
+            print(file=sys.stderr)  # (off the readying line)
         _err(str(exc).strip("'\""))
         return EXIT_BAD_INPUT
     try:
