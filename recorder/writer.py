@@ -269,7 +269,9 @@ class LogWriter:
             return self.path
         return split_part(self.path, len(self.paths))
 
-    def _open(self) -> None:
+    def _open(self, starts_at: int | None = None) -> None:
+        """Open the next file. ``starts_at``: the log time of the message that begins it (a split), at
+        which the sticky topics' latest messages are repeated."""
         path = self._next_path()
         try:
             self._file = open(path, "wb")
@@ -299,7 +301,10 @@ class LogWriter:
         self._pending = 0
         self._file.flush()
         for topic, (log_time, publish_time, seq, data) in sorted(self._last_sticky.items()):
-            self._write(topic, log_time, publish_time, seq, data)
+            # logged again at the file's start (its publish time, sequence and bytes as they were): at
+            # their first log time, every part's timeline in Foxglove would begin at the series' start
+            # (part 30 of a dive with hours of nothing before its first frame), and so would its duration
+            self._write(topic, log_time if starts_at is None else max(log_time, starts_at), publish_time, seq, data)
         log.info("writing %s", path)
 
     def _channel(self, topic: str) -> int:
@@ -357,7 +362,7 @@ class LogWriter:
                 self._open()
             elif self._should_split(log_time):
                 self._finish_file()
-                self._open()
+                self._open(starts_at=log_time)
             self._write(topic, log_time, publish_time, sequence, data)
         except OSError as exc:  # (WriteFailed: what was written before stays readable)
             if self.lost_messages > lost_before:  # taken, into the chunk whose write failed

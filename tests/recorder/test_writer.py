@@ -78,6 +78,14 @@ def test_split_by_duration_gives_complete_numbered_files_with_sticky_calibration
         assert report.complete
         assert report.metadata["rovlog"]["split_index"] == str(i)
         assert msgs[0].topic == lf.TOPIC_CALIBRATION  # each file is self-contained
+        first, rest = msgs[0], msgs[1:]
+        # repeated at the part's first log time (its own times and bytes as sent), so a part's timeline
+        # and duration are its own, not the series' from its start
+        assert first.log_time == rest[0].log_time and (first.publish_time, first.sequence) == (0, 1)
+        assert first.data == lf.encode_calibration(NOMINAL_PRO_CAMERA, 0)
+        with open(p, "rb") as f:
+            stats = make_reader(f).get_summary().statistics
+        assert stats.message_start_time == rest[0].log_time
         seqs += [m.sequence for m in msgs if m.topic == lf.TOPIC_COMPASS]
         with open(p, "rb") as f:
             assert make_reader(f).get_summary() is not None
