@@ -8,7 +8,8 @@
    off and back (most frames without a fish, the estimator's cheap case), and the vehicle following the
    fish (the fish in view: the estimator's full work on most frames).
 2. Telemetry-only replay: messages per second (target ≥ 200,000/s).
-3. ``--jobs 2`` speed-up over ``--jobs 1`` on four logs (target ≥ 1.8×; the machine has 2 cores).
+3. ``--jobs 2`` speed-up over ``--jobs 1`` on four logs (target ≥ 1.8×; the machine has 2 cores), beside
+   what the machine itself gives two processes of a CPU-bound Python loop in the same rounds.
 4. Memory: the peak of traced memory (tracemalloc: every Python and numpy allocation) while ``replay
    --check`` and ``compare --truth`` run over the first 15 s and over the whole 60 s of the following
    dive — bounded by chunks and windows, it should not grow with the length.
@@ -27,6 +28,7 @@ import sys
 import tempfile
 import time
 import tracemalloc
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -118,6 +120,17 @@ def _frame_steps(path: Path) -> list[tuple[lf.LogMessage, float | None, float | 
             heading, depth_m, _, _, _ = _frame_inputs(m, None, compass, depth)
             out.append((m, heading, depth_m))
     return out
+
+
+_SPIN_N = 2_000_000
+
+
+def _spin(n: int) -> int:
+    """A CPU-bound loop of pure Python (no I/O, no allocation to speak of): what two cores give two processes."""
+    x = 0
+    for i in range(n):
+        x += i * i
+    return x
 
 
 def _bytes_read() -> int:
@@ -223,6 +236,7 @@ def main() -> None:
             make_log(p, args.seconds / 3, seed=10 + i)
             logs.append(p)
         times = {1: float("inf"), 2: float("inf")}
+        spin = {1: float("inf"), 2: float("inf")}  # the machine's own: a CPU-bound loop, 4 times, in 1 and 2 processes
         for _ in range(args.rounds):  # (interleaved, the best of each: as above)
             for jobs in (1, 2):
                 outd = dd / f"jobs{jobs}"
@@ -230,10 +244,20 @@ def main() -> None:
                 t0 = time.perf_counter()
                 run_jobs([ReplayJob([p], outd / p.name) for p in logs], config=None, workers=jobs)
                 times[jobs] = min(times[jobs], time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                if jobs == 1:
+                    for _ in range(4):
+                        _spin(_SPIN_N)
+                else:
+                    with ProcessPoolExecutor(max_workers=2) as pool:
+                        list(pool.map(_spin, [_SPIN_N] * 4))
+                spin[jobs] = min(spin[jobs], time.perf_counter() - t0)
         same = all((dd / "jobs1" / p.name).read_bytes() == (dd / "jobs2" / p.name).read_bytes() for p in logs)
         print("\n== four logs: --jobs 1 vs --jobs 2 ==")
         print(f"--jobs 1 {times[1]:.2f} s, --jobs 2 {times[2]:.2f} s: speed-up {times[1] / times[2]:.2f}x "
               f"(target >= 1.8x); outputs identical: {same}")  # fmt: skip
+        print(f"the machine's own, for scale: a CPU-bound Python loop run 4 times in 1 process and in 2: "
+              f"speed-up {spin[1] / spin[2]:.2f}x")  # fmt: skip
 
         print("\n== memory: peak traced while replaying with --check and comparing with --truth ==")
         run = dd / "run.mcap"  # the following dive with live outputs, as rovlog run leaves one
