@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ import numpy as np
 from recorder import logformat as lf
 from recorder.errors import LogFormatError
 from recorder.writer import check_writable
+from replay.errors import ViewerUnavailable, ViewerUnreachable
 
 log = logging.getLogger(__name__)
 
@@ -380,6 +382,31 @@ def _show(v: _Viewer, m: lf.LogMessage, label: str, primary: bool, has_truth: bo
         v.link_status(m)
 
 
+def _spawn_viewer(rec: Any, bp: Any) -> None:
+    """A Rerun viewer spawned and ``rec`` connected to it: the ``rerun`` installed beside this Python
+    (a virtual environment's, whose bin/ need not be on PATH), else the one on PATH."""
+    import rerun as rr
+
+    beside = Path(sys.executable).with_name("rerun")  # (not resolved: a venv's python is a symlink)
+    try:
+        rr.spawn(executable_path=str(beside) if beside.is_file() else None, default_blueprint=bp, recording=rec)
+    except RuntimeError as exc:  # (rerun_bindings: no viewer executable, or it would not start)
+        raise ViewerUnavailable(_first_line(exc)) from None
+
+
+def _first_line(exc: BaseException) -> str:
+    """The first non-empty line of an error's text, without its full stop (rerun's run to a page)."""
+    return next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), type(exc).__name__).rstrip(".")
+
+
+def _flush(rec: Any) -> None:
+    """Everything logged to ``rec`` delivered; :class:`ViewerUnreachable` if its viewer never answered."""
+    try:
+        rec.flush()
+    except RuntimeError as exc:  # (rerun_bindings: a gRPC sink that could not connect)
+        raise ViewerUnreachable(_first_line(exc)) from None
+
+
 def open_recording(name: str, labels: list[str], *, save: Path | None = None, spawn: bool = False,
                    connect: str | None = None) -> tuple[Any, _Viewer]:  # fmt: skip
     """A Rerun recording with the default blueprint, to a file, a spawned viewer or a running one."""
@@ -392,7 +419,7 @@ def open_recording(name: str, labels: list[str], *, save: Path | None = None, sp
     if save is not None:
         rec.save(str(save), default_blueprint=bp)
     elif spawn:
-        rec.spawn(default_blueprint=bp)
+        _spawn_viewer(rec, bp)
     elif connect:
         rec.connect_grpc(connect, default_blueprint=bp)
     v = _Viewer(rec, ViewStats())
@@ -413,7 +440,10 @@ class LiveView:
         dispatch(self.viewer, m, "run", True, self.has_truth, True)
 
     def close(self) -> None:
-        self.rec.flush()
+        try:
+            _flush(self.rec)
+        except ViewerUnreachable as exc:  # (the dive itself is in the log: said, not raised)
+            log.warning("%s", exc)
         self.rec.disconnect()
         for problem in self.viewer.bad.problems("not shown"):
             log.warning("%s", problem)
@@ -448,7 +478,7 @@ def view(
         for m in _messages(path, start_s, end_s, report):
             dispatch(v, m, label, i == 0, has_truth, has_live)
         v.stats.problems.extend([*report.problems, *v.bad.problems("not shown")])
-    rec.flush()
+    _flush(rec)
     if save is not None:
         rec.disconnect()
     return v.stats

@@ -167,6 +167,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from processing.config import RovlogConfig, load_config
     from recorder.errors import RecorderError
     from recorder.live import LiveRunner, Operator
+    from replay.errors import ReplayError
 
     try:
         rcfg = load_config(Path(args.config)) if args.config else RovlogConfig()
@@ -193,7 +194,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:
         live_view = _live_view(args, f"run-{Path(args.out).stem}", has_truth=bool(args.truth))
-    except RecorderError as exc:  # (--rerun-save somewhere it cannot be written)
+    except (RecorderError, ReplayError) as exc:  # (--rerun-save somewhere it cannot be written; no viewer)
         _err(str(exc))
         return EXIT_BAD_INPUT
     if live_view is not None:
@@ -249,6 +250,7 @@ def _add_rerun_flags(p: argparse.ArgumentParser) -> None:
 # -- rovlog view --------------------------------------------------------------------------------------------
 def cmd_view(args: argparse.Namespace) -> int:
     from recorder.errors import RecorderError
+    from replay.errors import ReplayError
     from replay.view import view
 
     logs = [Path(p) for p in [args.log, *([args.other] if args.other else [])]]
@@ -261,7 +263,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         stats = view(logs, save=Path(args.save) if args.save else None, spawn=args.spawn, connect=args.connect,
                      start_s=args.start, end_s=args.end, image_hz=args.image_hz,
                      jpeg_quality=args.jpeg_quality)  # fmt: skip
-    except (RecorderError, ValueError) as exc:
+    except (RecorderError, ReplayError, ValueError) as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
     for problem in stats.problems:
@@ -292,6 +294,7 @@ def _hash_cache_dir(args: argparse.Namespace) -> Path | None:
 def cmd_replay(args: argparse.Namespace) -> int:
     from processing.config import load_config
     from recorder.errors import RecorderError
+    from replay.errors import ReplayError
     from replay.jobs import ReplayJob, group_inputs, run_jobs
 
     if any(_no_log_file(p) for p in args.logs):
@@ -320,7 +323,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     try:
         has_truth = bool(streaming) and TOPIC_TRUTH in log_topics(groups[0][0])
         live_view = _live_view(args, f"replay-{groups[0][0].stem}", has_truth=has_truth)
-    except RecorderError as exc:  # (a log that is not one; --rerun-save somewhere it cannot be written)
+    except (RecorderError, ReplayError) as exc:  # (not a log; --rerun-save somewhere it cannot be written; no viewer)
         _err(str(exc))
         return EXIT_BAD_INPUT
     try:

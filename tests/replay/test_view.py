@@ -137,3 +137,36 @@ def test_the_search_window_is_drawn_on_the_image(tmp_path: Path) -> None:
     assert view(str(out), "--save", str(rrd)).returncode == 0
     ents = rrd_entities(rrd)
     assert "Boxes2D:half_sizes" in ents["/world/vehicle/camera/image/window"]
+
+
+def _our_lines(stderr: str) -> list[str]:
+    return [ln for ln in stderr.splitlines() if ln.startswith("rovlog")]  # (not the viewer's own log lines)
+
+
+def test_no_viewer_to_spawn_is_one_line_not_a_traceback(tmp_path: Path) -> None:
+    # this Python under another name, in a folder without a rerun beside it, and no rerun on PATH
+    import site
+
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python").symlink_to(sys.executable)
+    env = {**ENV, "PATH": "/usr/bin:/bin", "PYTHONPATH": os.pathsep.join([str(REPO), *site.getsitepackages()])}
+    r = subprocess.run([str(bin_dir / "python"), "-m", "rovlog.cli", "view", str(REPO / "logs" / "sample-pro4.mcap"),
+                        "--spawn"], capture_output=True, text=True, timeout=120, env=env)  # fmt: skip
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert _our_lines(r.stderr) == [
+        "rovlog: cannot spawn a Rerun viewer: Failed to find Rerun Viewer executable in PATH (save the recording "
+        "to a file instead, or give a running viewer's URL)"
+    ]
+
+
+def test_a_viewer_that_never_answers_is_one_line_not_a_traceback(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    r = view(str(REPO / "logs" / "sample-pro4.mcap"), "--connect", f"rerun+http://127.0.0.1:{port}/proxy")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    ours = _our_lines(r.stderr)
+    assert len(ours) == 1 and ours[0].startswith("rovlog: the Rerun viewer could not be reached: ") and str(port) in ours[0]
