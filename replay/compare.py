@@ -323,6 +323,21 @@ def _tolerance(tol: Mapping[str, float], topic: str, key: str) -> float:
     return 0.0
 
 
+def _unmatched(named: Mapping[str, str], seen: Mapping[str, set[str]]) -> list[str]:
+    """A line for each ``--tolerance`` or ``--ignore`` name (``named``: name → its flag) that no field of
+    the frames compared answers to (by :func:`_names`, or as ``TOPIC.FIELD``): a misspelt name would
+    otherwise be ignored without a word."""
+    if not named:
+        return []
+    answered: set[str] = set()
+    for topic, keys in seen.items():
+        for key in keys:
+            for n in _names(key):
+                answered.update((n, f"{topic}.{n}"))
+    return [f"{flag} {name}: no field of the outputs compared has that name (FIELD, TOPIC.FIELD, or a name "
+            "fields lie under such as cov)" for name, flag in named.items() if name not in answered]  # fmt: skip
+
+
 Run = Path | Sequence[Path]
 """One run's log: a file, or the files of a split series in order."""
 
@@ -389,6 +404,8 @@ def compare(
     for name, topic, key, _ in PANELS:
         panels.setdefault(topic, []).append((key, name))
     t0: int | None = None
+    named = {**{n: "--tolerance" for n in tol}, **{n: "--ignore" for n in ignore}}
+    seen: dict[str, set[str]] = {t: set() for t in lf.LIVE_OUTPUT_TOPICS}
 
     def pair(topic: str, seq: int, t_ns: int, x: dict[str, Any], y: dict[str, Any]) -> None:
         cmp.frames_common[topic] += 1
@@ -398,12 +415,16 @@ def compare(
             cmp.mode_mismatches += 1
         stats, others = cmp.fields[topic], cmp.values[topic]
         xa = _leaves(x, {})
+        if named:  # (the fields there are, for the names --tolerance and --ignore gave: checked at the end)
+            seen[topic].update(xa)
         if y is x:  # the same bytes in both runs (the usual case in a regression gate): count, nothing differs
             for k, v in xa.items():
                 if _is_number(v) and not (ignore and _ignored(topic, k, ignore)):
                     (stats.get(k) or stats.setdefault(k, FieldStats())).count += 1
             return
         ya = _leaves(y, {})
+        if named:
+            seen[topic].update(ya)
         for k in sorted(xa.keys() | ya.keys()):
             va, vb = xa.get(k), ya.get(k)
             if (ignore and _ignored(topic, k, ignore)) or (va is None and vb is None):
@@ -456,6 +477,7 @@ def compare(
                     break
                 del w[k]
     cmp.within_tolerance = not cmp.out_of_tolerance()
+    unmatched = _unmatched(named, seen)
     if truth is not None and truth.seen:
         cmp.truth = {"a": accuracy[0].result(), "b": accuracy[1].result()}
     # what could not be read (a truncated or damaged log): compared as far as it goes, and said so
@@ -463,6 +485,7 @@ def compare(
     cmp.problems = list(dict.fromkeys(p for r in every for p in r.problems))
     for bm in (*bad, *((truth.bad,) if truth is not None else ())):
         cmp.problems.extend(bm.problems())
+    cmp.problems.extend(unmatched)
     cmp.t0_ns = t0
     for tag, reps in (("a", side_reports[0]), ("b", side_reports[1])):
         marks = [m for rep in reps if (m := rep.metadata.get("rovlog.replay", {}).get("counterfactual_from_ns"))]

@@ -118,3 +118,20 @@ def test_every_field_is_compared_nested_numbers_and_text_too(tmp_path: Path) -> 
     assert compare(a, b, tol, ignore_fields=["stage"]).within_tolerance
     assert compare(a, b, ignore_fields=["/track/observation.tail_line", "stage", "inputs"]).within_tolerance
     assert not compare(a, b, ignore_fields=["/track/state.stage", "tail_line", "inputs"]).within_tolerance
+
+
+def test_a_tolerance_or_ignore_that_names_no_field_is_said(tmp_path: Path) -> None:
+    a = tmp_path / "a.mcap"
+    _outputs_log(a)
+    tol = {"tail_line": 0.3, "/track/state.range_m": 0.1, "cov": 1.0, "heading_deg": 0.5, "rnage_m": 0.1}
+    c = compare(a, a, tol, ignore_fields=["stage", "inputs", "/track/state.stage", "stgae"])
+    assert c.within_tolerance  # (a misnamed one changes nothing but is said)
+    assert c.problems == [
+        "--tolerance rnage_m: no field of the outputs compared has that name (FIELD, TOPIC.FIELD, or a name "
+        "fields lie under such as cov)",
+        "--ignore /track/state.stage: no field of the outputs compared has that name (FIELD, TOPIC.FIELD, or "
+        "a name fields lie under such as cov)",
+        "--ignore stgae: no field of the outputs compared has that name (FIELD, TOPIC.FIELD, or a name fields "
+        "lie under such as cov)",
+    ]
+    assert compare(a, a, {"range_m": 0.1}).problems == []
