@@ -52,6 +52,25 @@ def _positive_int(text: str) -> int:
     return n
 
 
+def _seconds_in(text: str) -> float:
+    """``--start`` / ``--end``: seconds into the log, a finite number ≥ 0."""
+    try:
+        s = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected seconds into the log") from None
+    if not (math.isfinite(s) and s >= 0.0):
+        raise argparse.ArgumentTypeError(f"{text}: expected seconds into the log, 0 or more")
+    return s
+
+
+def _bad_span(args: argparse.Namespace) -> bool:
+    """True, and said, when ``--end`` is not after ``--start`` (nothing would be read)."""
+    if args.start is not None and args.end is not None and args.end <= args.start:
+        _err(f"--end {args.end:g} is not after --start {args.start:g}")
+        return True
+    return False
+
+
 def _no_log_file(path: str | Path) -> bool:
     """True, and said, when ``path`` is not a file that could be a log."""
     p = Path(path)
@@ -259,6 +278,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     if not (args.save or args.spawn or args.connect):
         _err("say where the recording goes: --save OUT.rrd, --spawn or --connect URL")
         return EXIT_BAD_INPUT
+    if _bad_span(args):
+        return EXIT_BAD_INPUT
     try:
         stats = view(logs, save=Path(args.save) if args.save else None, spawn=args.spawn, connect=args.connect,
                      start_s=args.start, end_s=args.end, image_hz=args.image_hz,
@@ -297,7 +318,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from replay.errors import ReplayError
     from replay.jobs import ReplayJob, group_inputs, run_jobs
 
-    if any(_no_log_file(p) for p in args.logs):
+    if any(_no_log_file(p) for p in args.logs) or _bad_span(args):
         return EXIT_BAD_INPUT
     signal.signal(signal.SIGTERM, _interrupt)  # (a CI job's timeout: as Ctrl-C, no output left half-written)
     try:
@@ -631,8 +652,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_r.add_argument("--out", required=True, help="OUT.mcap (one log) or a directory (several logs)")
     p_r.add_argument("--config", metavar="FILE", help="TOML config (default: the one the log was made with)")
     p_r.add_argument("--check", action="store_true", help="fail unless the live outputs are reproduced exactly")
-    p_r.add_argument("--start", type=float, metavar="S", help="start this many seconds into the log")
-    p_r.add_argument("--end", type=float, metavar="S", help="stop this many seconds into the log")
+    p_r.add_argument("--start", type=_seconds_in, metavar="S", help="start this many seconds into the log")
+    p_r.add_argument("--end", type=_seconds_in, metavar="S", help="stop this many seconds into the log")
     p_r.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="worker processes for several logs")
     p_r.add_argument("--engine", choices=("local", "ray"), default="local")
     p_r.add_argument("--with-inputs", action="store_true", help="copy the inputs into the output too")
@@ -664,8 +685,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--save", metavar="OUT.rrd", help="write a .rrd file (no display needed)")
     v.add_argument("--spawn", action="store_true", help="spawn a Rerun viewer")
     v.add_argument("--connect", metavar="URL", help="send to a running viewer (gRPC URL)")
-    v.add_argument("--start", type=float, metavar="S")
-    v.add_argument("--end", type=float, metavar="S")
+    v.add_argument("--start", type=_seconds_in, metavar="S", help="from this many seconds into the log")
+    v.add_argument("--end", type=_seconds_in, metavar="S", help="up to this many seconds into the log")
     v.add_argument("--image-hz", type=float, metavar="HZ",
                    help="draw at most this many camera frames a second of log time (a long dive's .rrd stays small)")
     v.add_argument("--jpeg-quality", type=int, metavar="Q", help="draw raw frames as JPEG of this quality (1..100)")

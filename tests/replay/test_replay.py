@@ -303,6 +303,14 @@ def test_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
         assert r.returncode == 2 and r.stderr.startswith(said) and r.stderr.count("\n") == 1, (args, r.stderr)
     r = rovlog("replay", str(bad), "--out", str(tmp_path / "r.mcap"), "--jobs", "0")
     assert r.returncode == 2 and "argument --jobs: 0: expected 1 or more" in r.stderr
+    # a span that holds nothing, or seconds that are not: refused, not replayed into an empty output
+    for cmd, out in (("replay", ("--out", str(tmp_path / "r.mcap"))), ("view", ("--save", str(tmp_path / "v.rrd")))):
+        r = rovlog(cmd, str(GOLDEN), *out, "--start", "5", "--end", "2")
+        assert r.returncode == 2 and r.stderr == "rovlog: --end 2 is not after --start 5\n", r.stderr
+        for flag, value in (("--start", "-3"), ("--end", "nan"), ("--start", "soon")):
+            r = rovlog(cmd, str(GOLDEN), *out, flag, value)
+            assert r.returncode == 2 and f"argument {flag}: " in r.stderr and "expected seconds into the log" in r.stderr
+    assert not (tmp_path / "r.mcap").exists() and not (tmp_path / "v.rrd").exists()
     # an output that is the input: refused, and the log is left as it is
     r = rovlog("replay", str(bad), "--out", str(tmp_path / "." / "bad.mcap"))
     assert r.returncode == 2 and r.stderr == (f"rovlog: cannot write {bad}: is the input {bad}: give the replay's "
