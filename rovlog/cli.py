@@ -177,7 +177,20 @@ def cmd_record(args: argparse.Namespace) -> int:
         f"recorded {result.duration_s:.1f} s: {result.frames} frames ({result.frames_dropped} dropped), "
         f"{result.telemetry} telemetry replies, {result.messages} messages, {result.bytes_written / 1e6:.1f} MB -> {files}"
     )
+    if _nothing_came_in("record", result):
+        return EXIT_FAILED
     return EXIT_FAILED if result.write_errors else EXIT_OK
+
+
+def _nothing_came_in(command: str, result: Any) -> bool:
+    """True, and said, when a recording holds not one camera frame nor one telemetry reply: a wrong
+    device or URL, a vehicle or camera switched off. (The recorder keeps trying both the whole time, as
+    it should for a tether that comes up late; a recording of nothing is still a failed one.)"""
+    if result.frames or result.telemetry:
+        return False
+    print(f"rovlog {command}: nothing came in: no camera frame and no telemetry reply in {result.duration_s:.1f} s "
+          "(the lines above say why)", file=sys.stderr)  # fmt: skip
+    return True
 
 
 # -- rovlog run ---------------------------------------------------------------------------------------------
@@ -246,6 +259,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         f"frame-to-command latency {latency}; "
         f"{result.bytes_written / 1e6:.1f} MB -> {', '.join(str(p) for p in result.paths)}"
     )
+    if _nothing_came_in("run", result):
+        return EXIT_FAILED
     return EXIT_FAILED if result.write_errors else EXIT_OK
 
 

@@ -208,6 +208,23 @@ def test_bad_arguments_fail_fast_with_one_line(tmp_path: Path) -> None:
     assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.parametrize("command", ["record", "run"])
+def test_a_recording_of_nothing_fails_and_says_why(tmp_path: Path, command: str) -> None:
+    # a wrong device and a wrong camera: kept trying for the whole second (a tether may come up late),
+    # the file is written, and the exit says the recording holds nothing
+    out = tmp_path / "o.mcap"
+    r = subprocess.run(
+        [*ROVLOG, command, "--link", str(tmp_path / "no-such-port"), "--camera", str(tmp_path / "no-such.mp4"),
+         "--out", str(out), "--duration", "1", *(["--no-keys"] if command == "run" else [])],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode == 1, r.stderr
+    ours = [ln for ln in r.stderr.splitlines() if ln.startswith(f"rovlog {command}: ")]
+    assert any("no-such-port" in ln for ln in ours) and any("no-such.mp4" in ln for ln in ours)
+    assert ours[-1].startswith(f"rovlog {command}: nothing came in: no camera frame and no telemetry reply in ")
+    assert "Traceback" not in r.stderr and lf.TOPIC_CALIBRATION in {m.topic for m in lf.iter_log(out)}
+
+
 @pytest.mark.parametrize("fmt", ["json", "yaml"])
 def test_calibration_files(tmp_path: Path, fmt: str) -> None:
     from recorder.calibration import load_calibration
