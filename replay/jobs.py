@@ -30,10 +30,15 @@ class ReplayJob:
 
 def group_inputs(paths: list[Path]) -> list[list[Path]]:
     """Files of one split series (``stem_000.mcap``, ``stem_001.mcap`` …, consecutive) form one group;
-    every other file is a group of its own. Order within a series is by index."""
+    every other file is a group of its own. Order within a series is by index. ``ValueError`` for a file
+    given twice, or a series with a part missing."""
     groups: dict[str, list[tuple[int, Path]]] = {}
     order: list[str] = []
+    given: dict[Path, Path] = {}
     for p in paths:
+        same = given.setdefault(p.resolve(), p)
+        if same is not p:
+            raise ValueError(f"{p}: given twice" + (f" (as {same} too)" if str(same) != str(p) else ""))
         m = SPLIT_PART.match(p.name)
         key = str(p.parent / m["stem"]) if m else str(p)
         if key not in groups:

@@ -348,8 +348,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     out = Path(args.out)
     if len(groups) > 1:
-        out.mkdir(parents=True, exist_ok=True)
         jobs = [ReplayJob(g, out / g[0].name.replace(".mcap", ".replay.mcap")) for g in groups]
+        into: dict[Path, Path] = {}
+        for j in jobs:  # (logs of one name from two folders: the second replay would overwrite the first)
+            first = into.setdefault(j.out, j.inputs[0])
+            if first is not j.inputs[0]:
+                _err(f"{first} and {j.inputs[0]} would both be replayed into {j.out}: replay them into "
+                     "separate --out directories")  # fmt: skip
+                return EXIT_BAD_INPUT
+        out.mkdir(parents=True, exist_ok=True)
     else:
         jobs = [ReplayJob(groups[0], out)]
     show = sys.stderr.isatty() and not args.quiet

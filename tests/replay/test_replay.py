@@ -311,6 +311,18 @@ def test_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
             r = rovlog(cmd, str(GOLDEN), *out, flag, value)
             assert r.returncode == 2 and f"argument {flag}: " in r.stderr and "expected seconds into the log" in r.stderr
     assert not (tmp_path / "r.mcap").exists() and not (tmp_path / "v.rrd").exists()
+    # a log given twice; two logs of one name that would be replayed into one output
+    twin = tmp_path / "elsewhere" / GOLDEN.name
+    twin.parent.mkdir()
+    twin.write_bytes(GOLDEN.read_bytes())
+    outd = tmp_path / "outd"
+    r = rovlog("replay", str(GOLDEN), str(GOLDEN.parent / "." / GOLDEN.name), "--out", str(outd))
+    assert r.returncode == 2 and r.stderr == f"rovlog: {GOLDEN}: given twice\n", r.stderr
+    r = rovlog("replay", str(GOLDEN), str(twin), "--out", str(outd))
+    assert r.returncode == 2 and r.stderr == (f"rovlog: {GOLDEN} and {twin} would both be replayed into "
+                                              f"{outd / 'dive-seed21.replay.mcap'}: replay them into separate "
+                                              "--out directories\n")  # fmt: skip
+    assert not outd.exists()
     # an output that is the input: refused, and the log is left as it is
     r = rovlog("replay", str(bad), "--out", str(tmp_path / "." / "bad.mcap"))
     assert r.returncode == 2 and r.stderr == (f"rovlog: cannot write {bad}: is the input {bad}: give the replay's "
