@@ -575,20 +575,28 @@ def cmd_info(args: argparse.Namespace) -> int:
     from recorder.info import format_info, log_info
 
     status = EXIT_OK
+    several: list[dict[str, Any]] = []  # (--json of several files: one array, every file in it)
     for path in args.files:
         if _no_log_file(path):
             status = EXIT_BAD_INPUT
+            several.append({"path": str(path), "error": "a directory, not a log file" if Path(path).is_dir()
+                            else "no such file"})  # fmt: skip
             continue
         try:
             info = log_info(path, verify=args.verify)
         except RecorderError as exc:
             _err(str(exc))
             status = EXIT_BAD_INPUT
+            several.append({"path": str(path), "error": str(exc)})
             continue
-        if args.json:
+        if args.json and len(args.files) > 1:
+            several.append(info.to_json())
+        elif args.json:
             print(json.dumps(info.to_json(), indent=2, sort_keys=True))
         else:
             print(format_info(info))
+    if args.json and len(args.files) > 1:
+        print(json.dumps(several, indent=2, sort_keys=True))
     return status
 
 
@@ -722,7 +730,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", help="summarise a log")
     i.add_argument("files", nargs="+", metavar="FILE")
-    i.add_argument("--json", action="store_true", help="one JSON object per file")
+    i.add_argument("--json", action="store_true", help="the file as a JSON object; several files: a JSON array "
+                   "of them (one that could not be read as {path, error})")  # fmt: skip
     i.add_argument("--verify", action="store_true",
                    help="read every chunk (decompressed, CRC checked) and count every message, even of a file "
                         "whose summary describes it")  # fmt: skip

@@ -110,3 +110,23 @@ def test_a_damaged_chunk_is_found_by_verify(tmp_path: Path) -> None:
     assert fast["from_summary"] and fast["skipped_chunks"] == 0 and fast["message_count"] == 118
     assert not full["from_summary"] and full["skipped_chunks"] == 1 and full["message_count"] < 118
     assert "CRC mismatch" in full["problems"][0]
+
+
+def test_json_of_several_files_is_one_array_with_the_unreadable_ones_in_it(tmp_path: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    golden = Path(__file__).resolve().parents[1] / "golden" / "dive-seed21.mcap"
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"junk")
+    cmd = [sys.executable, "-m", "rovlog.cli", "info", "--json"]
+    r = subprocess.run([*cmd, str(golden), str(junk), str(tmp_path / "none.mcap")], capture_output=True, text=True,
+                       timeout=60)  # fmt: skip
+    assert r.returncode == 2
+    files = json.loads(r.stdout)  # one document, whatever was unreadable
+    assert [f["path"] for f in files] == [str(golden), str(junk), str(tmp_path / "none.mcap")]
+    assert files[0]["message_count"] == 679 and "not an MCAP file" in files[1]["error"]
+    assert files[2]["error"] == "no such file"
+    one = subprocess.run([*cmd, str(golden)], capture_output=True, text=True, timeout=60)
+    assert one.returncode == 0 and json.loads(one.stdout) == files[0]  # one file: its object, as before
