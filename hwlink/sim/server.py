@@ -144,7 +144,11 @@ class Simulator:
         self.link_path = self.pty_path
         if config.link_path:
             link = Path(config.link_path)
-            if link.is_symlink() or link.exists():
+            if link.exists() and not link.is_symlink():  # (a typo'd device or a file: never deleted)
+                for fd in (self._master, self._slave):
+                    os.close(fd)
+                raise ValueError(f"--link-path {link}: exists and is not a symlink: not replaced")
+            if link.is_symlink():  # (an earlier simulator's, dangling or not)
                 link.unlink()
             link.symlink_to(self.pty_path)
             self.link_path = str(link)

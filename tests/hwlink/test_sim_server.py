@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import threading
+from pathlib import Path
 from typing import Any
+
+import pytest
 
 from hwlink.clock import MonotonicClock
 from hwlink.link import LinkConfig, RovLink, TelemetrySample
@@ -50,3 +54,19 @@ def test_a_simulator_never_started_stops_at_once() -> None:
     stopper.start()
     stopper.join(10.0)
     assert not stopper.is_alive()  # (it used to wait for an HTTP server loop that never ran)
+
+
+def test_link_path_replaces_a_symlink_but_never_a_file(tmp_path: Path) -> None:
+    precious = tmp_path / "ttyUSB0"
+    precious.write_text("not a link")
+    with pytest.raises(ValueError, match="exists and is not a symlink: not replaced"):
+        Simulator(SimConfig(seed=3, link_path=str(precious)), MonotonicClock())
+    assert precious.read_text() == "not a link"
+    stale = tmp_path / "rov"
+    stale.symlink_to(tmp_path / "gone")  # an earlier simulator's, dangling
+    sim = Simulator(SimConfig(seed=3, link_path=str(stale)), MonotonicClock())
+    try:
+        assert stale.is_symlink() and os.readlink(stale) == sim.pty_path
+    finally:
+        sim.stop()
+    assert not stale.exists() and not stale.is_symlink()
