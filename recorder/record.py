@@ -96,12 +96,20 @@ class Recorder:
         self.protocol = get_protocol(config.protocol)
         self.codec = lf.get_image_codec(config.image_codec)
         check_writable(Path(config.out))
-        if not config.overwrite:
-            split = config.split_size_mb is not None or config.split_duration_s is not None
-            existing = existing_logs(Path(config.out), split)
-            if existing:
-                raise UnwritableOutput(existing[0], "exists: a recorded dive is not overwritten (--overwrite "
-                                       "replaces it)")  # fmt: skip
+        split = config.split_size_mb is not None or config.split_duration_s is not None
+        existing = existing_logs(Path(config.out), split)
+        if existing and not config.overwrite:
+            raise UnwritableOutput(existing[0], "exists: a recorded dive is not overwritten (--overwrite "
+                                   "replaces it)")  # fmt: skip
+        if existing and split:
+            # the old series replaced whole: a part beyond the new one's last would otherwise stay, numbered
+            # as if it followed it, and a replay of dive_*.mcap would take the old dive's end for the new one's
+            for old in existing:
+                try:
+                    old.unlink()
+                except OSError as exc:
+                    raise UnwritableOutput(old, f"cannot remove the old series' part: {exc.strerror or exc}") from exc
+            log.info("--overwrite: removed the old series' %d part(s), %s …", len(existing), existing[0])
         if config.calibration is not None:
             self.calibration: CameraIntrinsics = load_calibration(config.calibration)
             self.calibration_source = str(config.calibration)

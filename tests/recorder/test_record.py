@@ -395,3 +395,22 @@ def test_a_recorded_dive_is_not_overwritten_unless_asked(sim: SimProcess, tmp_pa
     (tmp_path / "series_000.mcap").write_bytes(before)
     r = record(sim, tmp_path / "series.mcap", "--split-duration", "5", duration=1.0)
     assert r.returncode == 2 and f"cannot write {tmp_path / 'series_000.mcap'}: exists" in r.stderr
+
+
+def test_overwrite_replaces_a_split_series_whole(tmp_path: Path) -> None:
+    out = tmp_path / "dive.mcap"
+    old = [tmp_path / f"dive_{i:03d}.mcap" for i in range(4)]
+    for p in old:
+        p.write_bytes(b"the old dive")
+    other = tmp_path / "dive_notes.txt"
+    other.write_text("not a part")
+    base = [*ROVLOG, "record", "--link", str(tmp_path / "no-port"), "--camera", str(tmp_path / "no.mp4"),
+            "--out", str(out), "--split-duration", "60", "--duration", "0.5"]  # fmt: skip
+    r = subprocess.run(base, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "dive_000.mcap: exists" in r.stderr
+    assert all(p.read_bytes() == b"the old dive" for p in old)  # refused: nothing touched
+    r = subprocess.run([*base, "--overwrite"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1  # (it recorded nothing: no port, no camera)
+    # the new series is one part; the old one's later parts did not stay on as if they followed it
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dive_000.mcap", "dive_notes.txt"]
+    assert old[0].read_bytes() != b"the old dive" and other.read_text() == "not a part"
