@@ -387,7 +387,8 @@ def compare(
     points kept per plot line. A run (``a``, ``b``, each of ``truth_from``) is one file or the files of a
     split series, in order."""
     tol = dict(tolerances or {})
-    ignore = frozenset(ignore_fields or ())
+    ignore_given = list(dict.fromkeys(ignore_fields or ()))  # (in the order given, each once)
+    ignore = frozenset(ignore_given)
     cmp = Comparison(run_name(a), run_name(b))
     for topic in lf.LIVE_OUTPUT_TOPICS:
         cmp.frames_a[topic] = cmp.frames_b[topic] = cmp.frames_common[topic] = 0
@@ -404,7 +405,8 @@ def compare(
     for name, topic, key, _ in PANELS:
         panels.setdefault(topic, []).append((key, name))
     t0: int | None = None
-    named = {**{n: "--tolerance" for n in tol}, **{n: "--ignore" for n in ignore}}
+    # (in the order given: ``ignore`` is a set, whose order changes with the interpreter's string hashing)
+    named = {**{n: "--tolerance" for n in tol}, **{n: "--ignore" for n in ignore_given}}
     seen: dict[str, set[str]] = {t: set() for t in lf.LIVE_OUTPUT_TOPICS}
 
     def pair(topic: str, seq: int, t_ns: int, x: dict[str, Any], y: dict[str, Any]) -> None:
