@@ -71,13 +71,20 @@ def _bad_span(args: argparse.Namespace) -> bool:
     return False
 
 
-def _no_log_file(path: str | Path) -> bool:
-    """True, and said, when ``path`` is not a file that could be a log."""
+def _why_not_a_log_file(path: str | Path) -> str | None:
+    """Why ``path`` is not a file that could be a log, or None when it is one."""
     p = Path(path)
     if p.is_file():
-        return False
-    _err(f"{p}: a directory, not a log file" if p.is_dir() else f"{p}: no such file")
-    return True
+        return None
+    return "a directory, not a log file" if p.is_dir() else "no such file"
+
+
+def _no_log_file(path: str | Path) -> bool:
+    """True, and said, when ``path`` is not a file that could be a log."""
+    why = _why_not_a_log_file(path)
+    if why is not None:
+        _err(f"{Path(path)}: {why}")
+    return why is not None
 
 
 # -- rovlog sim ----------------------------------------------------------------------------------------
@@ -177,9 +184,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         f"recorded {result.duration_s:.1f} s: {result.frames} frames ({result.frames_dropped} dropped), "
         f"{result.telemetry} telemetry replies, {result.messages} messages, {result.bytes_written / 1e6:.1f} MB -> {files}"
     )
-    if _nothing_came_in("record", result):
-        return EXIT_FAILED
-    return EXIT_FAILED if result.write_errors else EXIT_OK
+    return EXIT_FAILED if _nothing_came_in("record", result) or result.write_errors else EXIT_OK
 
 
 def _nothing_came_in(command: str, result: Any) -> bool:
@@ -259,9 +264,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         f"frame-to-command latency {latency}; "
         f"{result.bytes_written / 1e6:.1f} MB -> {', '.join(str(p) for p in result.paths)}"
     )
-    if _nothing_came_in("run", result):
-        return EXIT_FAILED
-    return EXIT_FAILED if result.write_errors else EXIT_OK
+    return EXIT_FAILED if _nothing_came_in("run", result) or result.write_errors else EXIT_OK
 
 
 def _live_view(args: argparse.Namespace, name: str, has_truth: bool) -> LiveView | None:
@@ -575,12 +578,13 @@ def cmd_info(args: argparse.Namespace) -> int:
     from recorder.info import format_info, log_info
 
     status = EXIT_OK
-    several: list[dict[str, Any]] = []  # (--json of several files: one array, every file in it)
+    as_array = args.json and len(args.files) > 1  # (several files: one JSON array, every file in it)
+    several: list[dict[str, Any]] = []
     for path in args.files:
-        if _no_log_file(path):
+        if (why := _why_not_a_log_file(path)) is not None:
+            _err(f"{Path(path)}: {why}")
             status = EXIT_BAD_INPUT
-            several.append({"path": str(path), "error": "a directory, not a log file" if Path(path).is_dir()
-                            else "no such file"})  # fmt: skip
+            several.append({"path": str(path), "error": why})
             continue
         try:
             info = log_info(path, verify=args.verify)
@@ -589,13 +593,13 @@ def cmd_info(args: argparse.Namespace) -> int:
             status = EXIT_BAD_INPUT
             several.append({"path": str(path), "error": str(exc)})
             continue
-        if args.json and len(args.files) > 1:
+        if as_array:
             several.append(info.to_json())
         elif args.json:
             print(json.dumps(info.to_json(), indent=2, sort_keys=True))
         else:
             print(format_info(info))
-    if args.json and len(args.files) > 1:
+    if as_array:
         print(json.dumps(several, indent=2, sort_keys=True))
     return status
 

@@ -125,6 +125,9 @@ class Simulator:
     """Runs the world in real time on the injected clock until :meth:`stop`."""
 
     def __init__(self, config: SimConfig, clock: Clock) -> None:
+        link = Path(config.link_path) if config.link_path else None
+        if link is not None and link.exists() and not link.is_symlink():  # (a typo'd device or a file: never deleted)
+            raise ValueError(f"--link-path {link}: exists and is not a symlink: not replaced")
         self.config = config
         self.protocol: ProtocolSpec = get_protocol(config.protocol)
         self._clock = clock
@@ -142,12 +145,7 @@ class Simulator:
         tty.setraw(self._slave)
         self.pty_path = os.ttyname(self._slave)
         self.link_path = self.pty_path
-        if config.link_path:
-            link = Path(config.link_path)
-            if link.exists() and not link.is_symlink():  # (a typo'd device or a file: never deleted)
-                for fd in (self._master, self._slave):
-                    os.close(fd)
-                raise ValueError(f"--link-path {link}: exists and is not a symlink: not replaced")
+        if link is not None:
             if link.is_symlink():  # (an earlier simulator's, dangling or not)
                 link.unlink()
             link.symlink_to(self.pty_path)
