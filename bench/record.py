@@ -34,6 +34,7 @@ from hwlink.camera_model import NOMINAL_PRO_CAMERA  # noqa: E402
 from hwlink.clock import MonotonicClock  # noqa: E402
 from hwlink.messages import STOP  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
+from recorder.digest import HashCache  # noqa: E402
 from recorder.record import RecordConfig, Recorder  # noqa: E402
 from recorder.writer import LogWriter, WriterConfig  # noqa: E402
 
@@ -74,11 +75,12 @@ def bare_write(path: Path, images: list[bytes], telemetry: list[bytes]) -> float
     return time.perf_counter() - t0
 
 
-def ours_write(path: Path, images: list[bytes], telemetry: list[bytes], level: int = 1) -> float:
+def ours_write(path: Path, images: list[bytes], telemetry: list[bytes], level: int = 1,
+               hash_cache: HashCache | None = None) -> float:  # fmt: skip
     t0 = time.perf_counter()
     topics = {lf.TOPIC_IMAGE: lf.RAW_IMAGE, lf.TOPIC_COMPASS: lf.COMPASS}
     w = LogWriter(path, topics, metadata={"bench": "1"}, monotonic_ns=time.monotonic_ns,
-                  config=WriterConfig(zstd_level=level))  # fmt: skip
+                  config=WriterConfig(zstd_level=level), hash_cache=hash_cache)  # fmt: skip
     k = 0
     for i, img in enumerate(images):
         w.write(lf.TOPIC_IMAGE, i, i, i, img)
@@ -95,19 +97,22 @@ def throughput(frames: list[np.ndarray]) -> None:
     telemetry = [lf.COMPASS.encode({"heading_deg": float(i), "pitch_deg": 0.0, "roll_deg": 0.0}) for i in range(100)]
     total_mb = sum(map(len, images)) / 1e6
     with tempfile.TemporaryDirectory() as d:
-        bare, ours, ours3 = [], [], []
+        bare, ours, ours3, hashed = [], [], [], []
         for _ in range(5):
             bare.append(bare_write(Path(d) / "bare.mcap", images, telemetry))
             ours.append(ours_write(Path(d) / "ours.mcap", images, telemetry))
             ours3.append(ours_write(Path(d) / "ours3.mcap", images, telemetry, level=3))
+            hashed.append(ours_write(Path(d) / "hashed.mcap", images, telemetry, hash_cache=HashCache(Path(d) / "h")))
             sizes = {n: os.path.getsize(Path(d) / n) for n in ("bare.mcap", "ours.mcap", "ours3.mcap")}
-    b, o, o3 = statistics.median(bare), statistics.median(ours), statistics.median(ours3)
+    b, o, o3, oh = (statistics.median(x) for x in (bare, ours, ours3, hashed))
     print("== write throughput, 300 frames 640x480 BGR + 900 telemetry, median of 5 ==")
     print(f"bare mcap Writer (zstd 3)     : {total_mb / b:8.1f} MB/s  file {sizes['bare.mcap'] / 1e6:6.1f} MB")
     print(f"rovlog LogWriter (zstd 1, default): {total_mb / o:8.1f} MB/s  file {sizes['ours.mcap'] / 1e6:6.1f} MB")
     print(f"rovlog LogWriter (zstd 3)     : {total_mb / o3:8.1f} MB/s  file {sizes['ours3.mcap'] / 1e6:6.1f} MB")
     print(f"ratio ours/bare, same level 3 : {b / o3:8.3f}   (target >= 0.9)")
     print(f"ratio ours default/bare       : {b / o:8.3f}")
+    print(f"rovlog LogWriter (zstd 1), each file's SHA-256 taken as written (rovlog record's default): "
+          f"{total_mb / oh:8.1f} MB/s, {oh / o:.3f}x the time")  # fmt: skip
 
 
 class FakeCapture:
@@ -153,11 +158,14 @@ def start_sim() -> tuple[subprocess.Popen[str], dict[str, str]]:
     return proc, json.loads(proc.stdout.readline())
 
 
-def sustained(frames: list[np.ndarray], fps: float, seconds: float, link: str, link_hz: float) -> dict[str, float]:
+def sustained(frames: list[np.ndarray], fps: float, seconds: float, link: str, link_hz: float,
+              hashed: bool = True) -> dict[str, float]:  # fmt: skip
+    """A recording of ``frames`` from a capture at ``fps``; ``hashed``: each file's SHA-256 taken as it is
+    written and kept in a hash cache, as ``rovlog record`` does by default."""
     with tempfile.TemporaryDirectory() as d:
         cfg = RecordConfig(
             link=link, camera="0", out=Path(d) / "s.mcap", duration_s=seconds, link_rate_hz=link_hz,
-            image_codec="raw", compression="zstd",
+            image_codec="raw", compression="zstd", hash_cache=Path(d) / "hashes" if hashed else None,
         )  # fmt: skip
         rec = Recorder(cfg, MonotonicClock(), open_capture=lambda src: FakeCapture(frames, fps))
         r0 = resource.getrusage(resource.RUSAGE_SELF)
@@ -195,6 +203,9 @@ def main() -> None:
             f"telemetry {s['telemetry_hz']:.1f} Hz; written {s['mb_per_s']:.1f} MB/s"
         )
         print(f"recorder CPU: {100 * s['cpu_share']:.1f} % of one core (target <= 15 %)")
+        bare = sustained(frames, 30.0, args.seconds, ends["link"], 100.0, hashed=False)
+        print(f"  the same with --no-hash-cache (no SHA-256 taken as the file is written): "
+              f"{100 * bare['cpu_share']:.1f} % of one core, dropped {bare['dropped']:.0f}")  # fmt: skip
 
         print(f"\n== 1920x1080 BGR: largest rate without drops ({args.hd_seconds:g} s per trial) ==")
         hd = scene_frames(10, (1920, 1080))

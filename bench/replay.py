@@ -286,19 +286,26 @@ def main() -> None:
         took, read, frames_late = {}, {}, {}
         hashes = HashCache(dd / "hashes")
         FileDigest(follow, hashes).hexdigest()  # (a replay before this one kept the dive's SHA-256)
-        ways = (("index", follow, None), ("read through", through, None), ("index, hash cached", follow, hashes))
+        # the dive as rovlog's writer leaves it with a hash cache (record, run and recover share the writer):
+        # its SHA-256 taken as it was written, so that even its first replay knows it
+        written = dd / "written.mcap"
+        recover(follow, written, hash_cache=(written_hashes := HashCache(dd / "hashes-written")))
+        ways = (("index", follow, None), ("read through", through, None), ("index, hash cached", follow, hashes),
+                ("index, just written", written, written_hashes))  # fmt: skip
         for _ in range(max(3, args.rounds)):  # (interleaved, the best of each)
             for name, path, cache in ways:
                 r0, t0 = _bytes_read(), time.perf_counter()
                 frames_late[name] = replay([path], dd / "late.mcap", start_s=start, hash_cache=cache).frames
                 took[name], read[name] = min(took.get(name, float("inf")), time.perf_counter() - t0), _bytes_read() - r0
         for name, _, _ in ways:
-            print(f"{name:>18}: the last {args.seconds - start:g} s ({frames_late[name]} frames) in {took[name]:.3f} s; "
+            print(f"{name:>19}: the last {args.seconds - start:g} s ({frames_late[name]} frames) in {took[name]:.3f} s; "
                   f"{read[name] / 2**20:.1f} MiB read in all (the file: {len(data) / 2**20:.1f} MiB)")  # fmt: skip
         print(f"through the index: {took['read through'] / took['index']:.2f}x faster (without the hash cache the "
               "whole file is read once, for the SHA-256 the output names it by; through the index, the chunks "
               "before --start are hashed, not decompressed or parsed); with the dive's SHA-256 already in "
-              f"rovlog replay's hash cache, {took['read through'] / took['index, hash cached']:.1f}x faster")  # fmt: skip
+              f"rovlog replay's hash cache, {took['read through'] / took['index, hash cached']:.1f}x faster; "
+              f"written by rovlog with the hash cache (its first replay), "
+              f"{took['read through'] / took['index, just written']:.1f}x faster")  # fmt: skip
 
         print("\n== rovlog info of the dive: from its summary and its writer's counts, against --verify ==")
         took = {}

@@ -15,6 +15,11 @@ file system gives them (device, inode, size, modification and change times, path
 again — the same dive from ``--start`` near its end, or a CI set of logs replayed on every change — is
 not read whole again only to be named. A file written since it was hashed has a new change time, which
 no program can set back, so its entry no longer applies.
+
+A log is hashed as it is written, too: a :class:`WrittenDigest` sees every byte the writer writes
+(:meth:`WrittenDigest.writing` wraps the file), and a file closed whole goes into the cache under its
+state then. The first replay of a dive just recorded — from ``--start`` near its end of a dive of hours
+— then reads only what it replays.
 """
 
 from __future__ import annotations
@@ -85,6 +90,11 @@ class HashCache:
             log.warning("hash cache %s: not a SHA-256: %s hashed again", entry, state.path)
             return None
         return text
+
+    def forget(self, state: FileState) -> None:
+        """Drop the entry of the file in ``state`` (a file removed), if there is one."""
+        with contextlib.suppress(OSError):
+            self._entry(state).unlink(missing_ok=True)
 
     def put(self, state: FileState, hexdigest: str) -> None:
         """Keep ``hexdigest`` as the SHA-256 of the file in ``state``."""
@@ -232,3 +242,75 @@ class _DigestingFile:
 
     def fileno(self) -> int:
         return self._f.fileno()
+
+
+class WrittenDigest:
+    """The SHA-256 of a file as it is written: every byte through :meth:`writing`'s wrapper, which is all
+    the writer does to the file (it never seeks back). :meth:`keep` then puts it in a :class:`HashCache`
+    under the closed file's state, so that a reader names the file by its hash without reading it whole."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._hash = hashlib.sha256()
+        self.written = 0
+        """Bytes written through the wrapper so far."""
+        self.broken = False
+        """A write, flush or close failed (a full disk): what the file holds is not known byte for byte."""
+
+    def writing(self, f: BinaryIO) -> BinaryIO:
+        """``f`` (open for writing at its start), with every write seen by this digest."""
+        return _DigestedOutput(f, self)  # type: ignore[return-value]
+
+    def keep(self, cache: HashCache) -> FileState | None:
+        """Once the file is closed: its SHA-256 into ``cache``, unless a write failed or the file is not
+        (now) exactly the bytes written. The state it was kept under, or None."""
+        if self.broken:
+            return None
+        try:
+            state = FileState.of(self.path)
+        except OSError:
+            return None
+        if state.size != self.written:  # (written to by something else as well)
+            return None
+        cache.put(state, self._hash.hexdigest())
+        return state
+
+
+class _DigestedOutput:
+    """A binary file open for writing whose writes a :class:`WrittenDigest` sees; ``tell`` as the file's.
+    No ``seek``: a writer that seeks back would make the hash of the writes not the file's."""
+
+    def __init__(self, f: BinaryIO, digest: WrittenDigest) -> None:
+        self._f = f
+        self._digest = digest
+
+    def write(self, data: bytes) -> int:
+        d = self._digest
+        try:
+            n = self._f.write(data)
+        except BaseException:  # (part of it may be in the file: re-raised as it was)
+            d.broken = True
+            raise
+        if n != memoryview(data).nbytes:  # (a short write: only a non-blocking file gives one)
+            d.broken = True
+        else:
+            d._hash.update(data)
+            d.written += n
+        return n
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def flush(self) -> None:
+        try:
+            self._f.flush()
+        except BaseException:
+            self._digest.broken = True
+            raise
+
+    def close(self) -> None:
+        try:
+            self._f.close()
+        except BaseException:
+            self._digest.broken = True
+            raise

@@ -23,6 +23,7 @@ from hwlink.link import CommandSample, LinkConfig, LinkEvent, LinkMessage, RovLi
 from hwlink.protocols import get_protocol
 from recorder import logformat as lf
 from recorder.calibration import load_calibration
+from recorder.digest import HashCache
 from recorder.errors import LogFormatError, UnwritableOutput, WriteFailed
 from recorder.sources import CameraSource, Frame, SourceEvent, TruthLine, TruthSource
 from recorder.writer import SPLIT_PART, LogWriter, WriterConfig, check_writable, split_part
@@ -52,6 +53,9 @@ class RecordConfig:
     notes: str = ""
     extra_metadata: Mapping[str, str] = field(default_factory=dict)
     overwrite: bool = False  # replace an existing log at ``out`` (never by default: it is a recorded dive)
+    hash_cache: Path | None = None
+    """Where each file's SHA-256, taken as it is written, is kept (:class:`~recorder.digest.HashCache`): the
+    first replay of the dive then names it without reading it whole. None: not kept."""
 
 
 @dataclass
@@ -152,6 +156,7 @@ class Recorder:
                 compression=config.compression, split_size_bytes=split_bytes, split_duration_s=config.split_duration_s
             ),
             sticky=lf.STICKY_TOPICS,
+            hash_cache=HashCache(config.hash_cache) if config.hash_cache is not None else None,
         )
 
     def _metadata(self) -> dict[str, str]:

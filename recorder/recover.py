@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from recorder import logformat as lf
-from recorder.digest import FileDigest
+from recorder.digest import FileDigest, HashCache
 from recorder.errors import RecorderError, UnwritableOutput
 from recorder.writer import LogWriter, WriterConfig
 
@@ -53,21 +53,24 @@ class Recovered:
         return said
 
 
-def recover(source: Path, out: Path, *, config: WriterConfig | None = None) -> Recovered:
+def recover(
+    source: Path, out: Path, *, config: WriterConfig | None = None, hash_cache: HashCache | None = None
+) -> Recovered:
     """Rewrite what ``source`` holds into ``out`` (a whole, indexed log). ``RecorderError`` (and no output
-    left) when ``source`` is not MCAP at all, is of a newer format, or ``out`` cannot be written."""
+    left) when ``source`` is not MCAP at all, is of a newer format, or ``out`` cannot be written.
+    ``hash_cache``: where the SHA-256s of both files, taken as they are read and written, are kept."""
     source, out = Path(source), Path(out)
     if out.exists() and out.samefile(source):
         raise UnwritableOutput(out, f"is the input {source}: give the recovered log another name")
     res = Recovered(source, out)
     attachments = list(lf.iter_attachments(source))  # (declared before the first message: at the start)
     report = res.report = lf.ReadReport(str(source))
-    digest = FileDigest(source)
+    digest = FileDigest(source, hash_cache)
     writer: LogWriter | None = None
     try:
         for m in lf.iter_log(source, report=report, digest=digest):
             if writer is None:  # the source's rovlog metadata is read by now: it comes first in the file
-                writer = _writer(out, report, attachments, config)
+                writer = _writer(out, report, attachments, config, hash_cache)
             if m.topic not in writer.topics:
                 declared = report.declared[m.topic]  # (the schema as the source has it: copied unchanged)
                 if not declared.schema_name:
@@ -81,7 +84,7 @@ def recover(source: Path, out: Path, *, config: WriterConfig | None = None) -> R
             res.topics[m.topic] += 1
             res.messages += 1
         if writer is None:  # (no message at all: the metadata and attachments are still worth keeping)
-            writer = _writer(out, report, attachments, config)
+            writer = _writer(out, report, attachments, config, hash_cache)
         res.attachments = len(attachments)
         for name, data in sorted(report.metadata.items()):
             if name not in (lf.METADATA_NAME, lf.TOPIC_STATS_METADATA, RECOVER_METADATA):
@@ -101,13 +104,14 @@ def recover(source: Path, out: Path, *, config: WriterConfig | None = None) -> R
 
 
 def _writer(
-    out: Path, report: lf.ReadReport, attachments: list[tuple[str, str, bytes]], config: WriterConfig | None
+    out: Path, report: lf.ReadReport, attachments: list[tuple[str, str, bytes]], config: WriterConfig | None,
+    hash_cache: HashCache | None,
 ) -> LogWriter:
     meta = dict(report.metadata.get(lf.METADATA_NAME, {}))
     meta.pop("split_index", None)  # (the writer adds its own when it splits)
     # deterministic: chunks close by size, never on a timer (the same source gives the same bytes)
     writer = LogWriter(out, {}, metadata=meta, monotonic_ns=lambda: 0,
-                       config=config or WriterConfig(flush_interval_s=float("inf")))  # fmt: skip
+                       config=config or WriterConfig(flush_interval_s=float("inf")), hash_cache=hash_cache)  # fmt: skip
     for name, media_type, data in attachments:
         writer.add_attachment_on_open(name, media_type, data)
     return writer

@@ -24,6 +24,7 @@ from mcap.opcode import Opcode
 from mcap.records import Chunk, ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
+from recorder.digest import FileState, HashCache, WrittenDigest
 from recorder.errors import UnwritableOutput, WriteFailed
 from recorder.logformat import METADATA_NAME, PROFILE, TOPIC_STATS_METADATA, TopicSpec, TopicStats
 
@@ -231,7 +232,10 @@ class LogWriter:
         monotonic_ns: Callable[[], int],
         config: WriterConfig | None = None,
         sticky: Collection[str] = (),
+        hash_cache: HashCache | None = None,
     ) -> None:
+        """``hash_cache``: where each file's SHA-256, taken as it is written, is kept once the file is closed
+        whole (:class:`~recorder.digest.WrittenDigest`), so that a replay names it without reading it all."""
         self.config = config or WriterConfig()
         if self.config.compression not in COMPRESSIONS:
             raise ValueError(f"unknown compression {self.config.compression!r}; known: {', '.join(COMPRESSIONS)}")
@@ -258,6 +262,9 @@ class LogWriter:
         self._pending = 0
         self._stats: dict[str, TopicStats] = {}  # the current file's, by topic (TOPIC_STATS_METADATA)
         self._write_failed = False  # in the current file: its contents may not be what was counted
+        self._hash_cache = hash_cache
+        self._digest: WrittenDigest | None = None  # the current file's, with a hash cache
+        self._kept: list[FileState] = []  # the files whose SHA-256 went into the hash cache
         self.closed = False
 
     @property
@@ -274,9 +281,11 @@ class LogWriter:
         which the sticky topics' latest messages are repeated."""
         path = self._next_path()
         try:
-            self._file = open(path, "wb")
+            raw: BinaryIO = open(path, "wb")
         except OSError as exc:
             raise UnwritableOutput(path, exc.strerror or str(exc)) from exc
+        self._digest = WrittenDigest(path) if self._hash_cache is not None else None
+        self._file = raw if self._digest is None else self._digest.writing(raw)
         self.paths.append(path)
         w = _LevelledWriter(
             self._file,
@@ -431,22 +440,30 @@ class LogWriter:
         self._file.flush()
         self.bytes_closed += self._file.tell()
         self._file.close()
+        if self._digest is not None and self._hash_cache is not None and not self._write_failed:
+            kept = self._digest.keep(self._hash_cache)
+            if kept is not None:
+                self._kept.append(kept)
         self._drop_writer()
 
     def _drop_writer(self) -> None:
         # the current file is done with (finished, or given up): what its chunks lost stays counted
         self._lost_closed = self.lost_messages
-        self._file, self._writer = None, None
+        self._file, self._writer, self._digest = None, None, None
 
     def abandon(self) -> None:
         """Give the output up (an input that cannot be read, a full disk, an interruption): closed as far as
-        it can be, and its files removed, so that none is left half-written."""
+        it can be, and its files removed, so that none is left half-written (nor kept in the hash cache)."""
+        cache, self._hash_cache = self._hash_cache, None
         try:
             self.close()
         except WriteFailed as exc:  # (closed all the same; removed next)
             log.debug("%s", exc)
         for path in self.paths:
             path.unlink(missing_ok=True)
+        if cache is not None:
+            for state in self._kept:
+                cache.forget(state)
 
     def close(self) -> None:
         """Finish the file (summary, indexes, footer). Safe to call twice. ``WriteFailed`` when that cannot

@@ -150,7 +150,7 @@ def _record_config(args: argparse.Namespace, split: bool, config_source: str | N
         split_size_mb=args.split_size if split else None, split_duration_s=args.split_duration if split else None,
         calibration=Path(args.calibration) if args.calibration else None, link_rate_hz=args.link_rate,
         operator=args.operator or "", site=args.site or "", notes=args.notes or "", extra_metadata=extra,
-        overwrite=args.overwrite,
+        overwrite=args.overwrite, hash_cache=_hash_cache_dir(args),
     )  # fmt: skip
 
 
@@ -317,7 +317,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 # -- rovlog replay ------------------------------------------------------------------------------------------
 def _hash_cache_dir(args: argparse.Namespace) -> Path | None:
-    """Where replay keeps its inputs' SHA-256s (recorder.digest.HashCache): --hash-cache, else
+    """Where the logs' SHA-256s are kept (recorder.digest.HashCache): --hash-cache, else
     $ROVLOG_HASH_CACHE, else the user's cache directory ($XDG_CACHE_HOME or ~/.cache, then rovlog/sha256);
     None with --no-hash-cache."""
     if args.no_hash_cache:
@@ -606,6 +606,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 # -- rovlog recover ----------------------------------------------------------------------------------------
 def cmd_recover(args: argparse.Namespace) -> int:
+    from recorder.digest import HashCache
     from recorder.errors import RecorderError
     from recorder.recover import recover
     from recorder.writer import check_writable
@@ -618,7 +619,8 @@ def cmd_recover(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:
         check_writable(out)
-        res = recover(Path(args.log), out)
+        cache_dir = _hash_cache_dir(args)
+        res = recover(Path(args.log), out, hash_cache=None if cache_dir is None else HashCache(cache_dir))
     except RecorderError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
@@ -627,6 +629,15 @@ def cmd_recover(args: argparse.Namespace) -> int:
     print(f"recovered {res.messages} messages of {len(res.topics)} topic(s) and {res.attachments} attachment(s) "
           f"from {args.log} -> {out}")  # fmt: skip
     return EXIT_OK
+
+
+def _add_hash_cache_flags(p: argparse.ArgumentParser, where: str, without: str) -> None:
+    """--hash-cache DIR | --no-hash-cache (:func:`_hash_cache_dir`): one cache for every command that reads
+    or writes logs whole, so that a replay names a log by its SHA-256 without reading it all again."""
+    cache = p.add_mutually_exclusive_group()
+    cache.add_argument("--hash-cache", metavar="DIR", help=f"where {where} (default: $ROVLOG_HASH_CACHE, "
+                       "else ~/.cache/rovlog/sha256)")  # fmt: skip
+    cache.add_argument("--no-hash-cache", action="store_true", help=without)
 
 
 def _add_capture_flags(p: argparse.ArgumentParser, image_codec: str) -> None:
@@ -646,6 +657,8 @@ def _add_capture_flags(p: argparse.ArgumentParser, image_codec: str) -> None:
     p.add_argument("--site", help="dive site, stored in the metadata")
     p.add_argument("--notes", help="free-text notes, stored in the metadata")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    _add_hash_cache_flags(p, "the SHA-256 of each file written is kept, for its replays",
+                          "keep no SHA-256 of the files written")  # fmt: skip
 
 
 # -- parser ------------------------------------------------------------------------------------------------
@@ -692,10 +705,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_r.add_argument("--engine", choices=("local", "ray"), default="local")
     p_r.add_argument("--with-inputs", action="store_true", help="copy the inputs into the output too")
     p_r.add_argument("--quiet", action="store_true", help="no progress bar")
-    cache = p_r.add_mutually_exclusive_group()
-    cache.add_argument("--hash-cache", metavar="DIR", help="where the inputs' SHA-256s are kept between "
-                       "replays (default: $ROVLOG_HASH_CACHE, else ~/.cache/rovlog/sha256)")  # fmt: skip
-    cache.add_argument("--no-hash-cache", action="store_true", help="hash every input whole, keep nothing")
+    _add_hash_cache_flags(p_r, "the inputs' SHA-256s are kept between replays",
+                          "hash every input whole, keep nothing")  # fmt: skip
     p_r.add_argument("--json", action="store_true", help="print each log's outcome as JSON (for machines)")
     _add_rerun_flags(p_r)
     p_r.set_defaults(func=cmd_replay)
@@ -730,6 +741,8 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("log", metavar="LOG")
     rc.add_argument("--out", required=True, help="the recovered FILE.mcap")
     rc.add_argument("--overwrite", action="store_true", help="replace an existing FILE.mcap")
+    _add_hash_cache_flags(rc, "the SHA-256s of the log and the recovered file are kept, for their replays",
+                          "keep no SHA-256")  # fmt: skip
     rc.set_defaults(func=cmd_recover)
 
     i = sub.add_parser("info", help="summarise a log")

@@ -51,6 +51,15 @@ def pytest_sessionstart(session: pytest.Session) -> None:
                     returncode=2)  # fmt: skip
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _no_users_hash_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """The SHA-256s of the logs the session's wider fixtures record (a module's ``rovlog run`` dive, made
+    before any test's own cache is set) go to a directory of the session's, never to the user's cache."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ROVLOG_HASH_CACHE", str(tmp_path_factory.mktemp("session-hash-cache")))
+        yield
+
+
 @pytest.fixture(autouse=True)
 def _own_hash_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
     """Each test's ``rovlog replay`` (in process or as a subprocess) keeps its inputs' SHA-256s in a

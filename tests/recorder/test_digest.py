@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from recorder.digest import FileDigest, HashCache
+from recorder.digest import FileDigest, HashCache, WrittenDigest
 
 # a reader's moves: ("read", n) reads n bytes (-1: to the end); ("seek", offset, whence)
 moves = st.lists(
@@ -160,3 +160,42 @@ def test_a_damaged_or_unwritable_cache_is_said_and_the_hash_taken_all_the_same(
         assert FileDigest(path, unwritable).hexdigest() == want
         assert FileDigest(path, unwritable).hexdigest() == want
     assert caplog.text.count("cannot be written") == 1  # said once
+
+
+def test_a_file_is_hashed_as_it_is_written_and_kept_once_closed_whole(tmp_path: Path) -> None:
+    cache = HashCache(tmp_path / "cache")
+    path = tmp_path / "w.bin"
+    data = os.urandom(50_000)
+    digest = WrittenDigest(path)
+    with open(path, "wb") as raw:
+        f = digest.writing(raw)
+        for i in range(0, len(data), 7000):  # (bytes and a memoryview: what a writer hands a file)
+            f.write(data[i : i + 3500])
+            f.write(memoryview(data)[i + 3500 : i + 7000])
+        assert f.tell() == len(data) == digest.written
+        f.flush()
+    state = digest.keep(cache)
+    assert state is not None and state.size == len(data)
+    read = FileDigest(path, cache)
+    assert read.cached and read.hexdigest() == hashlib.sha256(data).hexdigest()  # known, not read
+    assert read.hashed_bytes == 0
+    cache.forget(state)  # (the file removed: its entry with it)
+    assert not list(cache.directory.iterdir()) and not FileDigest(path, cache).cached
+
+
+def test_a_written_file_is_not_kept_if_a_write_failed_or_it_changed_after(tmp_path: Path) -> None:
+    cache = HashCache(tmp_path / "cache")
+    path = tmp_path / "w.bin"
+    digest = WrittenDigest(path)
+    with open(path, "wb") as raw:
+        digest.writing(raw).write(b"x" * 1000)
+    with open(path, "ab") as other:  # written to after the writer closed it: not the bytes it wrote
+        other.write(b"y")
+    assert digest.keep(cache) is None and not cache.directory.exists()
+    # a full disk (Linux's /dev/full: every write of the buffer fails with ENOSPC)
+    full = WrittenDigest(Path("/dev/full"))
+    with pytest.raises(OSError), open("/dev/full", "wb") as raw:
+        f = full.writing(raw)
+        f.write(b"x" * 100)  # (buffered)
+        f.flush()  # (fails)
+    assert full.broken and full.keep(cache) is None and not cache.directory.exists()

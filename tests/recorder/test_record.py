@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import signal
@@ -16,6 +17,7 @@ import pytest
 from mcap.reader import NonSeekingReader, SeekingReader
 
 from recorder import logformat as lf
+from recorder.digest import FileDigest, HashCache
 from tests.conftest import SimProcess, limited_to
 
 ROVLOG = [sys.executable, "-m", "rovlog.cli"]
@@ -108,8 +110,9 @@ def test_record_pro4_from_simulator(sim: SimProcess, tmp_path: Path) -> None:
 def test_record_pro3(sim_factory: type[SimProcess], tmp_path: Path) -> None:
     sim = sim_factory("--protocol", "pro3", "--seed", "4")
     out = tmp_path / "pro3.mcap"
-    r = record(sim, out, "--image-codec", "png", duration=2.5)
+    r = record(sim, out, "--image-codec", "png", "--no-hash-cache", duration=2.5)
     assert r.returncode == 0, r.stderr
+    assert not Path(os.environ["ROVLOG_HASH_CACHE"]).exists() or not any(Path(os.environ["ROVLOG_HASH_CACHE"]).iterdir())
     compass = [json.loads(m.data) for m in lf.iter_log(out, topics={lf.TOPIC_COMPASS})]
     assert len(compass) > 20 and all(c["pitch_deg"] is None for c in compass)
     depth = [json.loads(m.data) for m in lf.iter_log(out, topics={lf.TOPIC_DEPTH})]
@@ -185,6 +188,12 @@ def test_split_duration(sim: SimProcess, tmp_path: Path) -> None:
         assert report.complete and lf.TOPIC_CALIBRATION in topics
         seqs += [m.sequence for m in lf.iter_log(p, topics={lf.TOPIC_COMPASS})]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    # each part's SHA-256, taken as it was written, is in the hash cache (by default $ROVLOG_HASH_CACHE,
+    # which tests/conftest.py sets per test): its first replay names it without reading it whole
+    cache = HashCache(os.environ["ROVLOG_HASH_CACHE"])
+    for p in parts:
+        d = FileDigest(p, cache)
+        assert d.cached and d.hexdigest() == hashlib.sha256(p.read_bytes()).hexdigest(), p
 
 
 def test_bad_arguments_fail_fast_with_one_line(tmp_path: Path) -> None:

@@ -3,7 +3,9 @@ the same messages, schemas, metadata and attachments."""
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +16,7 @@ from mcap.reader import make_reader
 from hwlink.camera_model import NOMINAL_PRO_CAMERA
 from hwlink.clock import ManualClock
 from recorder import logformat as lf
-from recorder.digest import FileDigest
+from recorder.digest import FileDigest, HashCache
 from recorder.errors import NotAnMcapFile, UnwritableOutput
 from recorder.info import log_info
 from recorder.recover import RECOVER_METADATA, recover
@@ -133,6 +135,10 @@ def test_recover_cli(tmp_path: Path) -> None:
     n = len(_messages(cut))
     assert r.stdout == f"recovered {n} messages of 4 topic(s) and 1 attachment(s) from {cut} -> {out}\n"
     assert r.stderr.startswith(f"rovlog recover: {cut}: unreadable after byte ")
+    cache = HashCache(os.environ["ROVLOG_HASH_CACHE"])  # (tests/conftest.py: the test's own)
+    for path in (cut, out):  # both hashed whole, as read and as written: kept for their replays
+        d = FileDigest(path, cache)
+        assert d.cached and d.hexdigest() == hashlib.sha256(path.read_bytes()).hexdigest(), path
     # an existing output is not written over unless asked; the input never
     r = subprocess.run([*ROVLOG, "recover", str(cut), "--out", str(out)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr == f"rovlog: {out} exists: give another --out, or --overwrite to replace it\n"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
 import os
 import resource
@@ -20,6 +21,7 @@ from mcap.stream_reader import StreamReader
 from hwlink.camera_model import NOMINAL_PRO_CAMERA
 from hwlink.clock import ManualClock
 from recorder import logformat as lf
+from recorder.digest import FileDigest, HashCache
 from recorder.errors import UnwritableOutput
 from recorder.info import log_info
 from recorder.writer import LogWriter, WriterConfig, check_writable
@@ -214,6 +216,31 @@ def test_a_chunk_that_zstd_hardly_shrinks_is_stored_uncompressed(tmp_path: Path,
         assert info.topics[lf.TOPIC_IMAGE].stats.count == 30 and info.report.complete
 
 
+def test_each_file_closed_whole_is_in_the_hash_cache_and_none_given_up(tmp_path: Path) -> None:
+    # every part of a split series hashed as it is written: a replay names each without reading it; the
+    # part still open is not there yet, and a writer given up (abandon) leaves no entry for its files
+    cache = HashCache(tmp_path / "cache")
+    clock = ManualClock()
+
+    def writer(name: str) -> LogWriter:
+        w = LogWriter(tmp_path / name, TOPICS, metadata={"log_format_version": "1"}, monotonic_ns=clock.monotonic_ns,
+                      config=WriterConfig(chunk_size=4096, split_size_bytes=20_000), hash_cache=cache)  # fmt: skip
+        for i in range(3000):
+            w.write(lf.TOPIC_COMPASS, i * 10_000_000, i * 10_000_000, i, lf.COMPASS.encode({"heading_deg": i / 100}))
+        return w
+
+    w = writer("s.mcap")
+    assert len(w.paths) >= 4 and not FileDigest(w.paths[-1], cache).cached  # (still being written)
+    w.close()
+    for p in w.paths:
+        d = FileDigest(p, cache)
+        assert d.cached and d.hexdigest() == hashlib.sha256(p.read_bytes()).hexdigest(), p
+    assert len(list(cache.directory.iterdir())) == len(w.paths)
+    gone = writer("gone.mcap")
+    gone.abandon()
+    assert not any(p.exists() for p in gone.paths) and len(list(cache.directory.iterdir())) == len(w.paths)
+
+
 def test_compression_saving_must_be_a_fraction(tmp_path: Path) -> None:
     for bad in (-0.1, 1.0, float("nan")):
         with pytest.raises(ValueError, match="min_compression_saving"):
@@ -268,12 +295,14 @@ import resource, sys
 from pathlib import Path
 from hwlink.clock import ManualClock
 from recorder import logformat as lf
+from recorder.digest import HashCache
 from recorder.errors import WriteFailed
 from recorder.writer import LogWriter, WriterConfig
 
 clock = ManualClock()
 w = LogWriter(Path(sys.argv[1]), dict(lf.JSON_TOPICS), metadata={"log_format_version": "1"},
-              monotonic_ns=clock.monotonic_ns, config=WriterConfig(chunk_size=4096, compression="none"))
+              monotonic_ns=clock.monotonic_ns, config=WriterConfig(chunk_size=4096, compression="none"),
+              hash_cache=HashCache(sys.argv[2]))
 failed = 0
 for i in range(3000):
     try:
@@ -315,9 +344,10 @@ def test_a_disk_full_for_a_moment_loses_one_chunk_and_leaves_an_index_true_to_th
     # statistics still counted the lost messages and the next chunk's message index kept their entries,
     # pointing into its own bytes. It carries no per-topic counts (rovlog.topics): info reads it through
     path = tmp_path / "full.mcap"
-    r = subprocess.run([sys.executable, "-c", _TRANSIENT_FULL_DISK_WRITER, str(path)], capture_output=True,
-                       text=True, timeout=120, preexec_fn=_soft_file_size_limit(30_000))  # fmt: skip
+    r = subprocess.run([sys.executable, "-c", _TRANSIENT_FULL_DISK_WRITER, str(path), str(tmp_path / "cache")],
+                       capture_output=True, text=True, timeout=120, preexec_fn=_soft_file_size_limit(30_000))  # fmt: skip
     assert r.returncode == 0, r.stderr
+    assert not (tmp_path / "cache").exists()  # (a write of it failed: its bytes are not known, its hash not kept)
     failed, taken, lost = map(int, r.stdout.split())
     assert failed == 1 and taken == 3000 and 0 < lost < 200
     report = lf.ReadReport(str(path))

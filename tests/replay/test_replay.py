@@ -18,6 +18,8 @@ from processing.config import RovlogConfig, dumps_toml, load_config
 from recorder import logformat as lf
 from recorder.digest import HashCache
 from recorder.errors import UnreadableLog
+from recorder.recover import recover
+from recorder.writer import WriterConfig
 from replay.engine import replay
 from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
 from tests.conftest import SimProcess, limited_to
@@ -666,6 +668,26 @@ def test_a_hash_cache_gives_the_same_outputs_and_spares_reading_the_log_before_s
     assert res.frames > 0
     assert _named_inputs(tmp_path / "c2.mcap") == [{"file": run_log.name, "sha256": _sha256(run_copy)}]
     assert _sha256(run_copy) != _sha256(run_log)
+
+
+def test_the_first_replay_of_a_log_just_written_from_start_reads_only_its_end(run_log: Path, tmp_path: Path) -> None:
+    # a log written with a hash cache (rovlog record, run and recover keep each file's SHA-256, taken as it
+    # is written): its first replay from --start near its end reads the chunks it replays, not the file
+    cache = HashCache(tmp_path / "cache")
+    fresh = tmp_path / "fresh.mcap"
+    recover(run_log, fresh, config=WriterConfig(chunk_size=256 * 1024, flush_interval_s=float("inf")), hash_cache=cache)
+    size = fresh.stat().st_size
+    replay([run_log], tmp_path / "warm.mcap", end_s=0.5)  # (what a first replay in a process loads besides
+    before = _bytes_read()  # the log, the kernels' cache among it, loaded before the reads are counted)
+    replay([fresh], tmp_path / "plain.mcap", start_s=4.0)  # without the cache: hashed whole as it is read
+    read_plain = _bytes_read() - before
+    before = _bytes_read()
+    res = replay([fresh], tmp_path / "late.mcap", start_s=4.0, hash_cache=cache)
+    read = _bytes_read() - before
+    # (from a second before --start, and the calibration's chunk: 55 % of this 5 s log; of a dive of hours, seconds)
+    assert res.frames > 0 and read_plain > size and read < 0.7 * size, (read_plain, read, size)
+    assert _named_inputs(tmp_path / "late.mcap") == [{"file": fresh.name, "sha256": _sha256(fresh)}]
+    assert (tmp_path / "late.mcap").read_bytes() == (tmp_path / "plain.mcap").read_bytes()
 
 
 def test_rovlog_replay_keeps_its_hashes_where_it_is_told(run_log: Path, tmp_path: Path) -> None:
