@@ -30,6 +30,7 @@ import io
 import logging
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -302,15 +303,15 @@ class _DigestedOutput:
         return self._f.tell()
 
     def flush(self) -> None:
-        try:
-            self._f.flush()
-        except BaseException:
-            self._digest.broken = True
-            raise
+        self._guarded(self._f.flush)
 
     def close(self) -> None:
+        self._guarded(self._f.close)
+
+    def _guarded(self, op: Callable[[], object]) -> None:
+        # a flush or close that fails may have written part of the buffer: the file is then not known
         try:
-            self._f.close()
+            op()
         except BaseException:
             self._digest.broken = True
             raise
