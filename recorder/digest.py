@@ -109,8 +109,9 @@ class HashCache:
             os.replace(tmp, entry)
         except OSError as exc:
             self._unwritable = True
-            log.warning("hash cache %s: cannot be written (%s): hashes not kept", self.directory,
-                        exc.strerror or exc)  # fmt: skip
+            # (mkdir of a path that is a file says "File exists": what is wrong is that it is not a directory)
+            why = "not a directory" if isinstance(exc, FileExistsError) else exc.strerror or exc
+            log.warning("hash cache %s: cannot be written (%s): hashes not kept", self.directory, why)
             with contextlib.suppress(OSError):  # (a half-written entry, if it was made at all: said above)
                 tmp.unlink(missing_ok=True)
 

@@ -160,6 +160,10 @@ def test_a_damaged_or_unwritable_cache_is_said_and_the_hash_taken_all_the_same(
         assert FileDigest(path, unwritable).hexdigest() == want
         assert FileDigest(path, unwritable).hexdigest() == want
     assert caplog.text.count("cannot be written") == 1  # said once
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="recorder.digest"):  # the cache's own path a file
+        assert FileDigest(path, HashCache(blocked)).hexdigest() == want
+    assert f"hash cache {blocked}: cannot be written (not a directory): hashes not kept" in caplog.text
 
 
 def test_a_file_is_hashed_as_it_is_written_and_kept_once_closed_whole(tmp_path: Path) -> None:
