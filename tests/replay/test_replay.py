@@ -16,7 +16,7 @@ import pytest
 
 from processing.config import RovlogConfig, dumps_toml, load_config
 from recorder import logformat as lf
-from recorder.digest import HashCache
+from recorder.digest import FileDigest, HashCache
 from recorder.errors import UnreadableLog
 from recorder.recover import recover
 from recorder.writer import WriterConfig
@@ -43,6 +43,9 @@ def run_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
         assert r.returncode == 0, r.stderr
     finally:
         sim.stop()
+    # its SHA-256, taken as it was written, in the hash cache (tests/conftest.py: the session's) at its close
+    cached = FileDigest(out, HashCache(os.environ["ROVLOG_HASH_CACHE"]))
+    assert cached.cached and cached.hexdigest() == hashlib.sha256(out.read_bytes()).hexdigest()
     return out
 
 
