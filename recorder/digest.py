@@ -119,10 +119,11 @@ class HashCache:
 class FileDigest:
     """The SHA-256 of the file at ``path``, from the reads of :meth:`reading`'s wrappers and its own."""
 
-    def __init__(self, path: str | Path, cache: HashCache | None = None) -> None:
+    def __init__(self, path: str | Path, cache: HashCache | None = None, *, refresh: bool = False) -> None:
         """With a ``cache`` that already has this file's SHA-256 as the file now is, nothing is hashed: the
         reads go by, and :meth:`hexdigest` gives the cached one (unless the file changed meanwhile). One
-        taken here is kept in it, if the file did not change while it was read."""
+        taken here is kept in it, if the file did not change while it was read. ``refresh``: the cache's
+        entry is not used but put anew (a check of the bytes themselves: the cache cannot see bit rot)."""
         self.path = Path(path)
         self._hash = hashlib.sha256()
         self._hashed = 0  # the bytes [0, _hashed) are in the hash
@@ -136,7 +137,7 @@ class FileDigest:
                 self._state = FileState.of(self.path)
             except OSError:  # (the reader says so, when it opens it)
                 return
-            self._hex = cache.get(self._state)
+            self._hex = None if refresh else cache.get(self._state)
             self.cached = self._hex is not None
 
     @property

@@ -6,10 +6,15 @@ info`` describes one. Any other file (another writer's, a killed recorder's, one
 with its summary) — or any file with ``verify`` — is read through, one chunk in memory at a time: every
 chunk decompressed and its CRC checked, every message counted. A truncated file is reported as truncated,
 and a damaged chunk as skipped.
+
+The file's SHA-256 is taken as it is read through (``verify``: always afresh, whatever the hash cache
+says), and kept in the hash cache if one is given, for the replays that name the file by it; a file
+described from its summary shows the cache's, when the cache has it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from dataclasses import dataclass, field
@@ -18,6 +23,7 @@ from typing import Any, BinaryIO
 
 from mcap.summary import Summary
 
+from recorder.digest import FileDigest, FileState, HashCache
 from recorder.errors import RecorderError
 from recorder.logformat import (
     TOPIC_STATS_METADATA,
@@ -49,6 +55,8 @@ class LogInfo:
     size_bytes: int = 0
     from_summary: bool = False
     """Described from the summary and the writer's counts (no chunk read), not by reading the file through."""
+    sha256: str | None = None
+    """The file's SHA-256: taken as it was read through, or the hash cache's; None when neither."""
 
     @property
     def duration_s(self) -> float:
@@ -88,26 +96,36 @@ class LogInfo:
             "topics": topics,
             "metadata": {k: v for k, v in self.report.metadata.items() if k != TOPIC_STATS_METADATA},
             "from_summary": self.from_summary,
+            "sha256": self.sha256,
         }
 
 
-def log_info(path: str | Path, *, verify: bool = False) -> LogInfo:
+def log_info(path: str | Path, *, verify: bool = False, hash_cache: HashCache | None = None) -> LogInfo:
     """Summarise a log: from its summary when a rovlog writer closed it (unless ``verify``), else by reading
-    it through. Raises :class:`recorder.errors.NotAnMcapFile` if it is not MCAP at all."""
+    it through, with its SHA-256 (module docstring). Raises :class:`recorder.errors.NotAnMcapFile` if it
+    is not MCAP at all."""
     path = str(path)
     if not verify:
         with open_log(path) as f:
             info = _from_summary(f, path)
         if info is not None:
+            if hash_cache is not None:  # (what the cache knows of the file as it is now; nothing read)
+                with contextlib.suppress(OSError):
+                    info.sha256 = hash_cache.get(FileState.of(Path(path)))
             return info
     report = ReadReport(path)
     info = LogInfo(path=path, report=report, size_bytes=Path(path).stat().st_size)
-    for m in iter_log(path, report=report):
+    digest = FileDigest(path, hash_cache, refresh=verify)
+    for m in iter_log(path, report=report, digest=digest):
         t = info.topics.get(m.topic)
         if t is None:
             t = info.topics[m.topic] = _TopicStats(m.schema_name, m.message_encoding)
         t.stats.add(m.log_time, m.sequence, len(m.data))
     info.start_ns, info.end_ns = _span([t.stats for t in info.topics.values()])
+    try:
+        info.sha256 = digest.hexdigest()  # (read to its end: taken by now, unless the file went away since)
+    except OSError as exc:
+        report.add_problem(f"{path}: its SHA-256 could not be taken: {exc.strerror or exc}")
     return info
 
 
@@ -178,6 +196,8 @@ def format_info(info: LogInfo) -> str:
         "read:      " + ("its summary and its writer's counts (--verify reads every chunk)" if j["from_summary"]
                          else "every chunk"),
     ]
+    if j["sha256"]:
+        lines.append(f"sha256:    {j['sha256']}" + (" (from the hash cache)" if j["from_summary"] else ""))
     if j["skipped_chunks"] or j["skipped_regions"]:
         lines.append(f"skipped:   {j['skipped_chunks']} damaged chunk(s), {j['skipped_regions']} damaged stretch(es) "
                      "of records")  # fmt: skip

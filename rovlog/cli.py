@@ -574,10 +574,12 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
 
 # -- rovlog info -------------------------------------------------------------------------------------------
 def cmd_info(args: argparse.Namespace) -> int:
+    from recorder.digest import HashCache
     from recorder.errors import RecorderError
     from recorder.info import format_info, log_info
 
     status = EXIT_OK
+    cache_dir = _hash_cache_dir(args)
     as_array = args.json and len(args.files) > 1  # (several files: one JSON array, every file in it)
     several: list[dict[str, Any]] = []
     for path in args.files:
@@ -587,7 +589,7 @@ def cmd_info(args: argparse.Namespace) -> int:
             several.append({"path": str(path), "error": why})
             continue
         try:
-            info = log_info(path, verify=args.verify)
+            info = log_info(path, verify=args.verify, hash_cache=None if cache_dir is None else HashCache(cache_dir))
         except RecorderError as exc:
             _err(str(exc))
             status = EXIT_BAD_INPUT
@@ -751,7 +753,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "of them (one that could not be read as {path, error})")  # fmt: skip
     i.add_argument("--verify", action="store_true",
                    help="read every chunk (decompressed, CRC checked) and count every message, even of a file "
-                        "whose summary describes it")  # fmt: skip
+                        "whose summary describes it, and take its SHA-256 afresh")  # fmt: skip
+    _add_hash_cache_flags(i, "the SHA-256s of the files read through are kept, for their replays",
+                          "keep no SHA-256, show none but one taken now")  # fmt: skip
     i.set_defaults(func=cmd_info)
     return p
 

@@ -3,6 +3,11 @@ through; any other file, and any file with ``verify``, read through."""
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -11,6 +16,7 @@ from mcap.writer import Writer
 from hwlink.camera_model import NOMINAL_PRO_CAMERA
 from hwlink.clock import ManualClock
 from recorder import logformat as lf
+from recorder.digest import FileState, HashCache
 from recorder.info import format_info, log_info
 from recorder.writer import LogWriter, WriterConfig
 
@@ -21,6 +27,8 @@ REFERENCE_SAMPLE = Path(__file__).resolve().parents[2] / "logs" / "sample-pro4.m
 def _same_but_how_read(path: Path) -> dict:
     fast, full = log_info(path).to_json(), log_info(path, verify=True).to_json()
     assert fast.pop("from_summary") and not full.pop("from_summary")
+    # (read through, the file's SHA-256 is taken; from the summary, without a hash cache, it is not known)
+    assert fast.pop("sha256") is None and full.pop("sha256") == hashlib.sha256(path.read_bytes()).hexdigest()
     assert fast == full
     return fast
 
@@ -113,10 +121,6 @@ def test_a_damaged_chunk_is_found_by_verify(tmp_path: Path) -> None:
 
 
 def test_json_of_several_files_is_one_array_with_the_unreadable_ones_in_it(tmp_path: Path) -> None:
-    import json
-    import subprocess
-    import sys
-
     golden = Path(__file__).resolve().parents[1] / "golden" / "dive-seed21.mcap"
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"junk")
@@ -130,3 +134,25 @@ def test_json_of_several_files_is_one_array_with_the_unreadable_ones_in_it(tmp_p
     assert files[2]["error"] == "no such file"
     one = subprocess.run([*cmd, str(golden)], capture_output=True, text=True, timeout=60)
     assert one.returncode == 0 and json.loads(one.stdout) == files[0]  # one file: its object, as before
+
+
+def test_info_shows_the_sha256_it_takes_or_the_hash_cache_has_and_verify_takes_it_afresh(tmp_path: Path) -> None:
+    path = tmp_path / "dive.mcap"
+    _dive(path).close()
+    want = hashlib.sha256(path.read_bytes()).hexdigest()
+    cmd = [sys.executable, "-m", "rovlog.cli", "info", str(path)]
+
+    def info(*flags: str) -> dict:
+        r = subprocess.run([*cmd, "--json", *flags], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout)
+
+    assert info()["sha256"] is None  # described from its summary: nothing read, nothing known yet
+    assert info("--verify")["sha256"] == want  # read through: taken, and kept ($ROVLOG_HASH_CACHE, the test's)
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert f"sha256:    {want} (from the hash cache)" in again.stdout.splitlines()  # known, still nothing read
+    assert info("--no-hash-cache")["sha256"] is None
+    # the cache cannot see bytes that rot in place: --verify does not take its word, and puts it right
+    cache = HashCache(os.environ["ROVLOG_HASH_CACHE"])
+    cache.put(FileState.of(path), "0" * 64)
+    assert info()["sha256"] == "0" * 64 and info("--verify")["sha256"] == want and info()["sha256"] == want
