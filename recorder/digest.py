@@ -132,6 +132,10 @@ class FileDigest:
         self._state: FileState | None = None  # the file when the digest began (with a cache)
         self.cached = False
         """The digest came from the cache."""
+        self.on_fill: Callable[[int, int], None] | None = None
+        """Called as the digest reads for itself what the reader did not (the bytes before ``--start``, the
+        rest after ``--end``), after each block: (bytes of the file hashed so far, up to which byte it
+        reads now). A reader waits for these: a progress bar can say why."""
         if cache is not None:
             try:
                 self._state = FileState.of(self.path)
@@ -167,12 +171,16 @@ class FileDigest:
 
     def _fill(self, f: BinaryIO, upto: int | None) -> None:
         # hash from f's position (== _hashed) up to byte ``upto`` (None: the end of the file)
+        report = self.on_fill
+        target = upto if upto is not None or report is None else os.fstat(f.fileno()).st_size
         while upto is None or self._hashed < upto:
             block = f.read(_BLOCK if upto is None else min(_BLOCK, upto - self._hashed))
             if not block:
                 return
             self._hash.update(block)
             self._hashed += len(block)
+            if report is not None:
+                report(self._hashed, max(target or 0, self._hashed))
 
     def finish(self, f: BinaryIO) -> None:
         """Hash the rest of the file through ``f`` (open on it; moved to its end): the reader is done."""

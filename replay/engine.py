@@ -187,12 +187,15 @@ def replay(
     progress: Callable[[int, int], None] | None = None,
     tap: Callable[[lf.LogMessage], None] | None = None,
     hash_cache: HashCache | None = None,
+    hashing: Callable[[int, int], None] | None = None,
 ) -> ReplayResult:
     """Replay one log (or one split series, in order) into ``out``. ``check``: compare every replayed
     output with the live one as the replay goes (``result.divergence``, :class:`~replay.check.OutputCheck`).
     ``tap`` sees every input message and every replayed output (``--rerun`` streams them to a viewer).
     ``hash_cache``: the inputs' SHA-256s already taken (an input in it is not hashed again, and from
-    ``--start`` is not read before it), and where those taken now are kept."""
+    ``--start`` is not read before it), and where those taken now are kept. ``hashing`` sees the replay
+    wait for an input's SHA-256 (:attr:`~recorder.digest.FileDigest.on_fill`: the bytes before
+    ``start_s``, the rest after ``end_s``), with the input's bytes hashed so far and the byte it reads to."""
     paths = [Path(p) for p in paths]
     same = next((p for p in paths if Path(out).exists() and Path(out).samefile(p)), None)
     if same is not None:  # (writing it would destroy the log being read)
@@ -219,6 +222,8 @@ def replay(
     # each input's SHA-256 from the reading itself (no second pass over a dive of hours): known at the end,
     # so the metadata naming the inputs is the output's last record (rovlog.replay)
     digests = [FileDigest(p, hash_cache) for p in paths]
+    for d in digests:
+        d.on_fill = hashing
     topics: dict[str, lf.TopicSpec] = dict(lf.JSON_OUTPUT_TOPICS)
     # deterministic output: chunks close by size only, never on a timer (there is no wall clock here)
     writer = LogWriter(out, topics, metadata=meta, monotonic_ns=lambda: 0,

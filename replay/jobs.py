@@ -62,7 +62,7 @@ def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None,
     bar = _ProgressBar(job.inputs[0].name, frame_count(job.inputs, start_s, end_s)) if progress else None
     try:
         res = replay(job.inputs, job.out, config=config, start_s=start_s, end_s=end_s, with_inputs=with_inputs,
-                     check=check, progress=bar.update if bar else None, tap=tap,
+                     check=check, progress=bar.update if bar else None, hashing=bar.hashing if bar else None, tap=tap,
                      hash_cache=None if hash_cache is None else HashCache(hash_cache))  # fmt: skip
     except RecorderError as exc:  # this log is unreadable: said in its summary, the others still replay
         if bar:
@@ -187,14 +187,38 @@ def frame_count(paths: list[Path], start_s: float | None = None, end_s: float | 
 
 
 class _ProgressBar:
-    """A one-line progress bar with the replay speed; only on a terminal."""
+    """A one-line progress bar with the replay speed; only on a terminal. While the replay waits for the
+    input's SHA-256 (the bytes before --start, the rest after --end, when the hash cache does not have
+    it), the line says so, with how far it is; that time is not counted in the frame rate."""
+
+    HASHING_SHOWN_FROM = 8 << 20
+    """Bytes left to hash from which the wait is shown (a smaller one passes before it could be read)."""
+    HASHING_EVERY_S = 0.2
 
     def __init__(self, name: str, total: int | None) -> None:
         self.name = name
         self.total = total
-        self.t0 = time.perf_counter()
+        self.started = self.t0 = time.perf_counter()  # (t0: the frame rate's, which leaves the waits out)
+        self._wait_since: float | None = None  # a wait for the hash: when it began, was last said, last seen
+        self._wait_said: float | None = None
+        self._wait_seen = 0.0
+
+    def hashing(self, done: int, upto: int) -> None:
+        now = time.perf_counter()
+        if self._wait_since is None:
+            self._wait_since, self._wait_said = now, None
+        self._wait_seen = now
+        if self._wait_said is None and upto - done < self.HASHING_SHOWN_FROM and now - self._wait_since < self.HASHING_EVERY_S:
+            return  # (a short wait: over before it could be read)
+        if self._wait_said is None or done >= upto or now - self._wait_said >= self.HASHING_EVERY_S:
+            print(f"\r{self.name}: taking its SHA-256 (not in the hash cache): {done / 2**20:,.0f} of {upto / 2**20:,.0f} "
+                  "MiB" + " " * 20, end="", file=sys.stderr, flush=True)  # fmt: skip
+            self._wait_said = now
 
     def update(self, frames: int, messages: int) -> None:
+        if self._wait_since is not None:  # (a wait for the hash ended: not counted in the frame rate)
+            self.t0 += self._wait_seen - self._wait_since
+            self._wait_since = None
         dt = time.perf_counter() - self.t0
         rate = frames / dt if dt > 0 else 0.0
         if self.total and rate > 0:
@@ -207,6 +231,6 @@ class _ProgressBar:
         print(f"\r{self.name}: {text}", end="", file=sys.stderr, flush=True)
 
     def close(self, frames: int) -> None:
-        print(f"\r{self.name}: {frames} frames in {time.perf_counter() - self.t0:.1f} s" + " " * 20, file=sys.stderr)
+        print(f"\r{self.name}: {frames} frames in {time.perf_counter() - self.started:.1f} s" + " " * 20, file=sys.stderr)
 
 

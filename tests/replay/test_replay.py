@@ -5,6 +5,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import random
+import re
 import shlex
 import shutil
 import subprocess
@@ -14,12 +16,13 @@ from pathlib import Path
 
 import pytest
 
+from hwlink.clock import ManualClock
 from processing.config import RovlogConfig, dumps_toml, load_config
 from recorder import logformat as lf
 from recorder.digest import FileDigest, HashCache
 from recorder.errors import UnreadableLog
 from recorder.recover import recover
-from recorder.writer import WriterConfig
+from recorder.writer import LogWriter, WriterConfig
 from replay.engine import replay
 from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
 from tests.conftest import SimProcess, limited_to
@@ -691,6 +694,46 @@ def test_the_first_replay_of_a_log_just_written_from_start_reads_only_its_end(ru
     assert res.frames > 0 and read_plain > size and read < 0.7 * size, (read_plain, read, size)
     assert _named_inputs(tmp_path / "late.mcap") == [{"file": fresh.name, "sha256": _sha256(fresh)}]
     assert (tmp_path / "late.mcap").read_bytes() == (tmp_path / "plain.mcap").read_bytes()
+
+
+def _long_telemetry_log(path: Path, seconds: int = 40) -> None:
+    """A telemetry-only log of some 12 MB (depth at 1 kHz, padded with random hex that zstd cannot shrink
+    much): long enough that the bytes before a late --start take a while to hash."""
+    clock = ManualClock()
+    w = LogWriter(path, dict(lf.JSON_TOPICS), metadata={"log_format_version": "1"}, monotonic_ns=clock.monotonic_ns,
+                  config=WriterConfig(flush_interval_s=float("inf")))  # fmt: skip
+    rng = random.Random(5)
+    for k in range(seconds * 1000):
+        t = k * 1_000_000
+        w.write(lf.TOPIC_DEPTH, t, t, k, lf.DEPTH.encode({"depth_m": 1.0, "pad": rng.randbytes(300).hex()}))
+    w.close()
+
+
+def test_a_replay_waiting_for_its_inputs_sha256_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the bytes before --start (or after --end) are read for the SHA-256 only, while the replay waits: the
+    # hashing callback sees it, and the progress bar says it (a dive of hours: a minute of it, not a hang)
+    log = tmp_path / "long.mcap"
+    _long_telemetry_log(log)
+    size = log.stat().st_size
+    assert size > 10 << 20
+    seen: list[tuple[int, int]] = []
+    replay([log], tmp_path / "late.mcap", start_s=39.0, hashing=lambda done, upto: seen.append((done, upto)))
+    assert seen and [d for d, _ in seen] == sorted(d for d, _ in seen)
+    gap = [upto for _, upto in seen if upto < size]  # up to the chunks from a second before --start; then,
+    assert gap and 0.8 * size < gap[-1] and (gap[-1], gap[-1]) in seen and seen[-1] == (size, size)  # its summary
+    seen.clear()
+    replay([log], tmp_path / "early.mcap", end_s=1.0, hashing=lambda done, upto: seen.append((done, upto)))
+    assert seen and seen[-1] == (size, size)  # the rest, after --end, at the end
+    cache = HashCache(tmp_path / "cache")
+    FileDigest(log, cache).hexdigest()
+    seen.clear()
+    replay([log], tmp_path / "known.mcap", start_s=39.0, hash_cache=cache, hashing=lambda d, u: seen.append((d, u)))
+    assert not seen  # known: no wait
+    capsys.readouterr()
+    run_jobs([ReplayJob([log], tmp_path / "bar.mcap")], config=None, start_s=39.0, progress=True)
+    err = capsys.readouterr().err
+    # (said as it begins, and when it is done: "N of N MiB")
+    assert re.search(r"long\.mcap: taking its SHA-256 \(not in the hash cache\): ([\d,]+) of \1 MiB", err), err
 
 
 def test_rovlog_replay_keeps_its_hashes_where_it_is_told(run_log: Path, tmp_path: Path) -> None:
