@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 from rovlog.version import git_commit, software_version
 
 if TYPE_CHECKING:
+    from recorder.digest import HashCache
     from replay.view import LiveView
 
 EXIT_OK = 0
@@ -330,6 +331,14 @@ def _hash_cache_dir(args: argparse.Namespace) -> Path | None:
     return Path(base) / "rovlog" / "sha256"
 
 
+def _hash_cache(args: argparse.Namespace) -> HashCache | None:
+    """The hash cache of :func:`_hash_cache_dir`, for the commands that use it in this process."""
+    from recorder.digest import HashCache
+
+    directory = _hash_cache_dir(args)
+    return None if directory is None else HashCache(directory)
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from processing.config import load_config
     from recorder.errors import RecorderError
@@ -574,12 +583,11 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
 
 # -- rovlog info -------------------------------------------------------------------------------------------
 def cmd_info(args: argparse.Namespace) -> int:
-    from recorder.digest import HashCache
     from recorder.errors import RecorderError
     from recorder.info import format_info, log_info
 
     status = EXIT_OK
-    cache_dir = _hash_cache_dir(args)
+    cache = _hash_cache(args)
     as_array = args.json and len(args.files) > 1  # (several files: one JSON array, every file in it)
     several: list[dict[str, Any]] = []
     for path in args.files:
@@ -589,7 +597,7 @@ def cmd_info(args: argparse.Namespace) -> int:
             several.append({"path": str(path), "error": why})
             continue
         try:
-            info = log_info(path, verify=args.verify, hash_cache=None if cache_dir is None else HashCache(cache_dir))
+            info = log_info(path, verify=args.verify, hash_cache=cache)
         except RecorderError as exc:
             _err(str(exc))
             status = EXIT_BAD_INPUT
@@ -608,7 +616,6 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 # -- rovlog recover ----------------------------------------------------------------------------------------
 def cmd_recover(args: argparse.Namespace) -> int:
-    from recorder.digest import HashCache
     from recorder.errors import RecorderError
     from recorder.recover import recover
     from recorder.writer import check_writable
@@ -621,8 +628,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:
         check_writable(out)
-        cache_dir = _hash_cache_dir(args)
-        res = recover(Path(args.log), out, hash_cache=None if cache_dir is None else HashCache(cache_dir))
+        res = recover(Path(args.log), out, hash_cache=_hash_cache(args))
     except RecorderError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
