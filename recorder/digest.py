@@ -145,6 +145,11 @@ class FileDigest:
             self.cached = self._hex is not None
 
     @property
+    def known(self) -> str | None:
+        """The cache's SHA-256 of the file as it was when the digest began, with nothing read; else None."""
+        return self._hex if self.cached else None
+
+    @property
     def hashed_bytes(self) -> int:
         """How much of the file, from its start, is in the hash so far."""
         return self._hashed
@@ -172,7 +177,7 @@ class FileDigest:
     def _fill(self, f: BinaryIO, upto: int | None) -> None:
         # hash from f's position (== _hashed) up to byte ``upto`` (None: the end of the file)
         report = self.on_fill
-        target = upto if upto is not None or report is None else os.fstat(f.fileno()).st_size
+        target = upto if upto is not None else os.fstat(f.fileno()).st_size if report is not None else 0
         while upto is None or self._hashed < upto:
             block = f.read(_BLOCK if upto is None else min(_BLOCK, upto - self._hashed))
             if not block:
@@ -180,7 +185,7 @@ class FileDigest:
             self._hash.update(block)
             self._hashed += len(block)
             if report is not None:
-                report(self._hashed, max(target or 0, self._hashed))
+                report(self._hashed, max(target, self._hashed))  # (a file grown since: its new end)
 
     def finish(self, f: BinaryIO) -> None:
         """Hash the rest of the file through ``f`` (open on it; moved to its end): the reader is done."""

@@ -14,7 +14,6 @@ described from its summary shows the cache's, when the cache has it.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 from dataclasses import dataclass, field
@@ -23,7 +22,7 @@ from typing import Any, BinaryIO
 
 from mcap.summary import Summary
 
-from recorder.digest import FileDigest, FileState, HashCache
+from recorder.digest import FileDigest, HashCache
 from recorder.errors import RecorderError
 from recorder.logformat import (
     TOPIC_STATS_METADATA,
@@ -110,8 +109,7 @@ def log_info(path: str | Path, *, verify: bool = False, hash_cache: HashCache | 
             info = _from_summary(f, path)
         if info is not None:
             if hash_cache is not None:  # (what the cache knows of the file as it is now; nothing read)
-                with contextlib.suppress(OSError):
-                    info.sha256 = hash_cache.get(FileState.of(Path(path)))
+                info.sha256 = FileDigest(path, hash_cache).known
             return info
     report = ReadReport(path)
     info = LogInfo(path=path, report=report, size_bytes=Path(path).stat().st_size)

@@ -454,16 +454,15 @@ class LogWriter:
     def abandon(self) -> None:
         """Give the output up (an input that cannot be read, a full disk, an interruption): closed as far as
         it can be, and its files removed, so that none is left half-written (nor kept in the hash cache)."""
-        cache, self._hash_cache = self._hash_cache, None
         try:
             self.close()
         except WriteFailed as exc:  # (closed all the same; removed next)
             log.debug("%s", exc)
         for path in self.paths:
             path.unlink(missing_ok=True)
-        if cache is not None:
+        if self._hash_cache is not None:
             for state in self._kept:
-                cache.forget(state)
+                self._hash_cache.forget(state)
 
     def close(self) -> None:
         """Finish the file (summary, indexes, footer). Safe to call twice. ``WriteFailed`` when that cannot
