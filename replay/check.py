@@ -27,6 +27,35 @@ class Divergence:
         )
 
 
+PROVENANCE_FIELDS = ("software_version", "git_commit", "config_sha256")
+"""What a log's ``rovlog`` metadata says made its live outputs, and a replay knows of itself."""
+
+
+def provenance_differences(
+    logged: dict[str, str], replaying: dict[str, str], *, config_from_log: bool = False
+) -> list[str]:
+    """How the code and configuration of a replay differ from those that made the log's live outputs
+    (each a dict of :data:`PROVENANCE_FIELDS`; a field missing or empty on either side is unknown, and
+    not a difference), one phrase each: ``--check`` reproduces a log only with the same code and
+    configuration, and a failed check says which of them changed. A commit with uncommitted changes
+    (``-dirty``) differs even from itself: what the changes were is not known. ``config_from_log``: the
+    replay took the log's own configuration (its ``config.json``), so a different hash means this
+    version reads it with parameters added or changed since."""
+    out = []
+    names = {"software_version": "rovlog", "git_commit": "commit", "config_sha256": "configuration"}
+    for key in PROVENANCE_FIELDS:
+        a, b = logged.get(key) or "", replaying.get(key) or ""
+        if not a or not b:
+            continue
+        short = (lambda v: v[:12] + ("-dirty" if v.endswith("-dirty") else "")) if key != "software_version" else str
+        if a != b:
+            why = " (the log's own, read by this version: its parameters changed since)" if key == "config_sha256" and config_from_log else ""
+            out.append(f"{names[key]} {short(a)} live, {short(b)} replayed{why}")
+        elif key == "git_commit" and a.endswith("-dirty"):
+            out.append(f"commit {short(a)} live and replayed, with uncommitted changes")
+    return out
+
+
 def _first_field_difference(a: Any, b: Any, path: str = "") -> tuple[str, Any, Any] | None:
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):

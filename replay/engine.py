@@ -41,7 +41,7 @@ from recorder.digest import FileDigest, HashCache
 from recorder.errors import LogFormatError, RecorderError, UnreadableLog, UnwritableOutput
 from recorder.live import output_messages
 from recorder.writer import LogWriter, WriterConfig
-from replay.check import Divergence, OutputCheck
+from replay.check import PROVENANCE_FIELDS, Divergence, OutputCheck
 from rovlog.version import software_version
 
 log = logging.getLogger(__name__)
@@ -81,6 +81,8 @@ class ReplayResult:
     problems: list[str] = field(default_factory=list)
     had_live_outputs: bool = False
     bad_messages: int = 0  # messages skipped as unusable (garbage in a readable log), said in ``problems``
+    logged_by: dict[str, str] = field(default_factory=dict)  # the log's code and configuration (check.PROVENANCE_FIELDS)
+    config_from_log: bool = False  # replayed with the log's own configuration (its config.json attachment)
 
 
 @dataclass
@@ -201,13 +203,15 @@ def replay(
     if same is not None:  # (writing it would destroy the log being read)
         raise UnwritableOutput(out, f"is the input {same}: give the replay's output another name")
     problems: list[str] = []
+    given = config
     if config is None:
         try:
             config = log_config(paths)
         except LogFormatError as exc:  # replayed all the same, and said so
             problems.append(f"{exc}: replayed with the default configuration")
     cfg = config or RovlogConfig()
-    res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg), problems=problems)
+    res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg), problems=problems,
+                       config_from_log=config is not None and given is None)  # fmt: skip
     # --start and --end count from the log's first message; from --start on, the log is read from a second
     # before it (the telemetry a frame may take is no older), and its calibration: through the index, a
     # closed file's chunks before that are not read at all
@@ -349,6 +353,8 @@ def replay(
         if checker is not None:
             forget_before(_END_OF_LOG)  # (at end_s: none was read of a frame after it)
             res.divergence, short = checker.finish(cut=any(r.truncated for r in reports))
+        made = reports[0].metadata.get(lf.METADATA_NAME, {})
+        res.logged_by = {k: made[k] for k in PROVENANCE_FIELDS if made.get(k)}
         for rep in reports:
             res.problems.extend(rep.problems)
         if short is not None:

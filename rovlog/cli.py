@@ -342,6 +342,7 @@ def _hash_cache(args: argparse.Namespace) -> HashCache | None:
 def cmd_replay(args: argparse.Namespace) -> int:
     from processing.config import load_config
     from recorder.errors import RecorderError
+    from replay.check import provenance_differences
     from replay.errors import ReplayError
     from replay.jobs import ReplayJob, group_inputs, run_jobs
 
@@ -417,6 +418,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 print(f"check: identical to the logged live outputs ({s['outputs']} messages)")
             else:
                 print(f"check FAILED: {s['divergence']}")
+                changed = provenance_differences(s["logged_by"], {"software_version": software_version(),
+                                                 "git_commit": git_commit(), "config_sha256": s["config_sha256"]},
+                                                 config_from_log=s["config_from_log"])  # fmt: skip
+                if changed:  # (the likely cause, said: --check expects the code and configuration of the live run)
+                    print(f"  not the live run's code and configuration: {'; '.join(changed)}")
     if args.json:
         print(json.dumps({"logs": summaries, "summary": _batch_summary(summaries, args.check), "exit": status},
                          indent=2, sort_keys=True))  # fmt: skip

@@ -25,6 +25,7 @@ from recorder.recover import recover
 from recorder.writer import LogWriter, WriterConfig
 from replay.engine import replay
 from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
+from rovlog.version import git_commit, software_version
 from tests.conftest import SimProcess, limited_to
 
 ROVLOG = [sys.executable, "-m", "rovlog.cli"]
@@ -64,6 +65,12 @@ def test_check_reproduces_the_live_outputs_exactly(run_log: Path, tmp_path: Path
     # (a frame the live loop skipped has no window key)
     windows = [json.loads(m.data).get("window") for m in lf.iter_log(run_log, topics={lf.TOPIC_OBSERVATION})]
     assert any(w is not None for w in windows) and windows[0] is None
+    # the code and configuration the live outputs came from, as the log says: its configuration is the
+    # one the replay takes from it, hashed alike
+    res = replay([run_log], tmp_path / "again.mcap")
+    assert res.config_from_log and res.logged_by["config_sha256"] == res.config_sha256
+    assert res.logged_by.get("software_version") == software_version()
+    assert res.logged_by.get("git_commit", "") == git_commit()  # ("" outside a git checkout: then not logged)
 
 
 def test_check_fails_naming_the_first_divergence_when_a_gain_changes(run_log: Path, tmp_path: Path) -> None:
@@ -77,6 +84,14 @@ def test_check_fails_naming_the_first_divergence_when_a_gain_changes(run_log: Pa
     assert r.returncode == 1
     line = next(ln for ln in r.stdout.splitlines() if ln.startswith("check FAILED"))
     assert "/control/command" in line and "field" in line and "logged" in line and "replayed" in line
+    # and the likely cause: not the live run's configuration (the code is the same)
+    why = next(ln for ln in r.stdout.splitlines() if ln.startswith("  not the live run's code and configuration: "))
+    report = lf.ReadReport(str(run_log))
+    for _ in lf.iter_log(run_log, topics=set(), report=report):
+        pass
+    logged = report.metadata[lf.METADATA_NAME]["config_sha256"]
+    assert f"configuration {logged[:12]} live" in why and "(the log's own" not in why
+    assert "rovlog " not in why
     assert "differ from the logged ones from log time" in r.stdout  # the open-loop caveat
 
 
