@@ -8,7 +8,9 @@ tracker, the controller, and the engine's own parts (the output messages and the
 writer, the frame's compass and depth, the input's SHA-256). What no timer covers is the engine's
 reading, ordering and loop, and each layer's own glue. The timers are wrappers put on the functions for
 the timed run only; the untimed replay before it gives the real total, and the difference is the timers'
-own cost.
+own cost. Then the engine alone (the replay with the pipeline's results from memory and no decode), and
+the JPEG decode back to back, between the processing fold's steps, and between a replay's other work:
+what the same work costs where it runs.
 """
 
 from __future__ import annotations
@@ -28,8 +30,10 @@ import cv2
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from hwlink.camera_model import NOMINAL_PRO_CAMERA  # noqa: E402
 from processing import controller, estimator, gabor, pipeline, scaling, segment, tracker  # noqa: E402
 from processing import features as feat  # noqa: E402
+from processing.config import CameraModel, RovlogConfig  # noqa: E402
 from recorder import logformat as lf  # noqa: E402
 from recorder.digest import FileDigest  # noqa: E402
 from recorder.writer import LogWriter  # noqa: E402
@@ -101,6 +105,67 @@ def breakdown(log: Path, out: Path) -> tuple[float, float, int, Counter[str]]:
     return plain, timed, res.frames, acc
 
 
+def engine_alone(log: Path, out: Path, steps: list[Any], rounds: int = 5) -> tuple[float, dict[str, float], int]:
+    """(the engine alone s, the JPEG decode's s by where it runs, frames), each the best of ``rounds``. The
+    engine alone: the replay with each frame's pipeline result taken from memory (recorded in a replay
+    before) and no decode, so that only the reading, ordering, hashing, the frames' compass and depth, the
+    output messages and the writer run — checked to write the same bytes. The decode: the frames decoded
+    back to back, then timed inside the processing fold alone (``steps``: bench/replay.py's, each frame
+    decoded and stepped in turn) and inside a real replay."""
+    results: dict[int, Any] = {}
+    step, frame_image, decode = pipeline.step, engine._frame_image, lf.decode_grey
+
+    def recording(state: Any, inputs: Any, cfg: Any, camera: Any) -> Any:
+        state, outputs = step(state, inputs, cfg, camera)
+        results[inputs.frame_seq] = outputs
+        return state, outputs
+
+    took = {"engine": float("inf"), "back to back": float("inf"), "in the fold": float("inf"), "in the replay": float("inf")}
+    try:
+        pipeline.step = recording  # type: ignore[assignment]
+        engine.replay([log], out)
+        reference = out.read_bytes()
+        pipeline.step = lambda state, inputs, cfg, camera: (state, results[inputs.frame_seq])  # type: ignore[assignment]
+        engine._frame_image = lambda frame, camera: None  # type: ignore[assignment,return-value]
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            engine.replay([log], out)
+            took["engine"] = min(took["engine"], time.perf_counter() - t0)
+        assert out.read_bytes() == reference, "the engine alone wrote other bytes"
+    finally:
+        pipeline.step, engine._frame_image = step, frame_image  # type: ignore[assignment]
+    frames = [m for m in lf.iter_log(log, topics={lf.TOPIC_IMAGE})]
+    spent = [0.0]
+
+    def timed_decode(schema: str, data: bytes) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return decode(schema, data)
+        finally:
+            spent[0] += time.perf_counter() - t0
+
+    cfg, camera = RovlogConfig(), CameraModel.from_intrinsics(NOMINAL_PRO_CAMERA)
+    for _ in range(rounds):  # (interleaved, the best of each)
+        t0 = time.perf_counter()
+        for m in frames:
+            decode(m.schema_name, m.data)
+        took["back to back"] = min(took["back to back"], time.perf_counter() - t0)
+        spent[0] = 0.0
+        state = pipeline.initial_state(cfg)
+        for m, heading, depth in steps:
+            image = timed_decode(m.schema_name, m.data)
+            state, _ = step(state, pipeline.FrameInput(m.log_time, m.sequence, image, heading, depth), cfg, camera)
+        took["in the fold"] = min(took["in the fold"], spent[0])
+        spent[0] = 0.0
+        try:
+            lf.decode_grey = timed_decode  # type: ignore[assignment]
+            engine.replay([log], out)
+        finally:
+            lf.decode_grey = decode  # type: ignore[assignment]
+        took["in the replay"] = min(took["in the replay"], spent[0])
+    return took.pop("engine"), took, len(results)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the benchmark dives")
@@ -125,6 +190,11 @@ def main() -> None:
                 if kids:
                     _line("its own work beyond the parts below", depth + 1, acc[name] - sum(kids), n, timed)
             _line("reading, ordering, the loop (no timer)", 0, timed - covered, n, timed)
+            alone, decode, m = engine_alone(log, dd / "out.mcap", bench._frame_steps(log))
+            print(f"the engine alone (each frame's pipeline result from memory, no decode; the same output bytes): "
+                  f"{1e3 * alone / m:.3f} ms/frame")  # fmt: skip
+            print("the JPEG decode " + ", ".join(f"{where} {1e3 * t / m:.3f}" for where, t in decode.items())
+                  + " ms/frame (best of 5 each, interleaved)")  # fmt: skip
             print()
 
 
