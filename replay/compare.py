@@ -44,10 +44,11 @@ PANELS = (
     ("range", lf.TOPIC_TRACK, "range_m", "range (m)"),
     ("bearing", lf.TOPIC_TRACK, "bearing_deg", "bearing (deg)"),
     ("z", lf.TOPIC_TRACK, "z_m", "Z (m)"),
-    ("port", lf.TOPIC_CONTROL, "port", "port"),
-    ("starboard", lf.TOPIC_CONTROL, "starboard", "starboard"),
-    ("vertical", lf.TOPIC_CONTROL, "vertical", "vertical"),
+    ("port", lf.TOPIC_CONTROL, "port", "port thruster (−1…1)"),
+    ("starboard", lf.TOPIC_CONTROL, "starboard", "starboard thruster (−1…1)"),
+    ("vertical", lf.TOPIC_CONTROL, "vertical", "vertical thruster (−1…1)"),
 )
+"""The report's plots: file name, topic, field, axis label."""
 
 
 @dataclass
@@ -585,19 +586,22 @@ def write_report(c: Comparison, report_dir: Path) -> list[Path]:
 
     report_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, _topic, _key, label in PANELS:
-        fig, ax = plt.subplots(figsize=(9, 3))
-        for tag in "AB":
+    for name, topic, key, label in PANELS:
+        fig, ax = plt.subplots(figsize=(10, 3))
+        colours = {}
+        for tag, path in (("A", c.a), ("B", c.b)):
             s = c.series.get((name, tag))
             xs, ys = s.points() if s is not None else ([], [])
-            ax.plot(xs, ys, label=tag, linewidth=1.0)
+            (line,) = ax.plot(xs, ys, label=f"{tag}: {Path(path).name}", linewidth=1.0)
+            colours[tag] = line.get_color()
         for tag, t_ns in c.counterfactual_from_ns.items():
             if t_ns is not None and c.t0_ns is not None:  # where the run's replay stops being a counterfactual
-                ax.axvline((t_ns - c.t0_ns) / 1e9, color="grey", linestyle="--", linewidth=1.0,
-                           label=f"open loop ({tag.upper()})")  # fmt: skip
-        ax.set_xlabel("log time (s)")
+                ax.axvline((t_ns - c.t0_ns) / 1e9, color=colours[tag.upper()], linestyle="--", linewidth=1.0,
+                           alpha=0.7, label=f"{tag.upper()} open loop from here")  # fmt: skip
+        ax.set_title(f"{topic} {key}", fontsize=9, loc="left")
+        ax.set_xlabel("log time from the first output (s)")
         ax.set_ylabel(label)
-        ax.legend(loc="upper right")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)  # (beside, not over, the lines)
         ax.grid(alpha=0.3)
         fig.tight_layout()
         p = report_dir / f"{name}.png"

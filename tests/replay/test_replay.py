@@ -14,6 +14,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import cv2
 import pytest
 
 from hwlink.clock import ManualClock
@@ -150,7 +151,10 @@ def test_compare_exit_codes(run_log: Path, tmp_path: Path) -> None:
     r = rovlog("compare", str(run_log), str(a), "--truth", "--report", str(tmp_path / "rep"))
     assert r.returncode == 0, r.stdout  # the replay of a run log equals its live outputs
     assert "accuracy against /sim/truth" in r.stdout
-    assert (tmp_path / "rep" / "report.md").exists() and (tmp_path / "rep" / "bearing.png").exists()
+    md = (tmp_path / "rep" / "report.md").read_text()
+    for name in ("range", "bearing", "z", "port", "starboard", "vertical"):  # each a real picture, in the summary
+        png = cv2.imread(str(tmp_path / "rep" / f"{name}.png"))
+        assert png is not None and png.shape[1] > 2 * png.shape[0] and f"]({name}.png)" in md
     cfg = tmp_path / "cfg.toml"
     base = RovlogConfig()
     from dataclasses import replace
