@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import bisect
 import heapq
+import json
 import math
 from array import array
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -609,8 +610,56 @@ def write_report(c: Comparison, report_dir: Path) -> list[Path]:
         plt.close(fig)
         written.append(p)
     md = report_dir / "report.md"
-    body = ["# rovlog compare", "", "```", format_comparison(c), "```", ""]
-    body += [f"![{p.stem}]({p.name})" for p in written]
-    md.write_text("\n".join(body) + "\n")
+    md.write_text(format_markdown(c, [p.name for p in written]))
     written.append(md)
     return written
+
+
+def _md_cell(v: Any) -> str:
+    """A value as a Markdown table cell: its text, a ``|`` escaped, a line break as a space."""
+    text = v if isinstance(v, str) else repr(v) if isinstance(v, float) else json.dumps(v)
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def format_markdown(c: Comparison, plots: list[str]) -> str:
+    """``--report``'s ``report.md``: the verdict, the runs, then :func:`format_comparison`'s sections as
+    Markdown tables (frames, the numeric fields that differ, those that are not numbers, accuracy against
+    truth), what could not be read, and the ``plots`` (file names beside it)."""
+    j = c.to_json()
+    out = [f"# rovlog compare: {Path(c.a).name} and {Path(c.b).name}", ""]
+    out += [f"**{summary_line(c)}**", "", f"- A: `{c.a}`", f"- B: `{c.b}`", ""]
+    out += ["## Frames", "", "| topic | A | B | both |", "|---|---:|---:|---:|"]
+    out += [f"| `{t}` | {n['a']} | {n['b']} | {n['both']} |" for t, n in j["frames"].items()]
+    out += ["", f"Detection mismatches: {c.detection_mismatches}; control mode mismatches: {c.mode_mismatches}.", ""]
+    out += [f"- {line}" for line in c.open_loop_lines()] + ([""] if c.open_loop_lines() else [])
+    rows, same = [], 0
+    for t, fs in j["fields"].items():
+        for k, st in fs.items():
+            if st["max_abs_diff"] == 0.0 and not st["null_mismatch"]:
+                same += 1
+                continue
+            fd = st["first_divergence"]
+            first = f"frame {fd['frame_seq']}: {_md_cell(fd['a'])} → {_md_cell(fd['b'])}" if fd else "–"
+            if st["null_mismatch"]:
+                first += f" ({st['null_mismatch']} frames null in one run)"
+            rows.append(f"| `{t}.{k}` | {st['count']} | {st['max_abs_diff']:.6g} | {st['rms_diff']:.6g} | {first} |")
+    out += ["## Numeric fields that differ", ""]
+    if rows:
+        out += ["| field | frames | max abs diff | RMS diff | first divergence |", "|---|---:|---:|---:|---|", *rows, ""]
+    out += [f"{same} numeric fields identical in every frame both runs have.", ""]
+    differing = [(t, k, v) for t, vs in j["value_mismatches"].items() for k, v in vs.items()]
+    if differing:
+        out += ["## Fields that are not numbers", "", "| field | frames that differ | first divergence |", "|---|---:|---|"]
+        for t, k, v in differing:
+            fd = v["first_divergence"]
+            out.append(f"| `{t}.{k}` | {v['count']} | frame {fd['frame_seq']}: {_md_cell(fd['a'])} → {_md_cell(fd['b'])} |")
+        out.append("")
+    if c.truth:
+        out += ["## Accuracy against /sim/truth", "", "| | A | B |", "|---|---:|---:|"]
+        out += [f"| {k} | {c.truth['a'][k]:.4g} | {c.truth['b'][k]:.4g} |" for k in c.truth["a"]]
+        out.append("")
+    if c.problems:
+        out += ["## Not read", "", *(f"- {_md_cell(p)}" for p in c.problems), ""]
+    if plots:
+        out += ["## Over time", "", *(f"![{Path(name).stem}]({name})" for name in plots), ""]
+    return "\n".join(out)

@@ -1,4 +1,5 @@
-"""compare's bounded parts: the report's plot lines and the truth read alongside the outputs."""
+"""compare's bounded parts: the report's plot lines and the truth read alongside the outputs; the report's
+Markdown summary."""
 
 from __future__ import annotations
 
@@ -14,7 +15,16 @@ from hypothesis import strategies as st
 
 from recorder import logformat as lf
 from recorder.writer import LogWriter, WriterConfig
-from replay.compare import TRUTH_VALID_NS, Series, TruthCursor, compare
+from replay.compare import (
+    TRUTH_VALID_NS,
+    Comparison,
+    FieldStats,
+    Series,
+    TruthCursor,
+    ValueStats,
+    compare,
+    format_markdown,
+)
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "dive-seed21.mcap"
 
@@ -135,3 +145,20 @@ def test_a_tolerance_or_ignore_that_names_no_field_is_said(tmp_path: Path) -> No
         "lie under such as cov)",
     ]
     assert compare(a, a, {"range_m": 0.1}).problems == []
+
+
+def test_the_markdown_summary_has_a_table_row_per_difference_with_its_cells_escaped() -> None:
+    c = Comparison(a="runs/a/dive.mcap", b="runs/b/dive.replay.mcap", within_tolerance=False)
+    c.frames_a = c.frames_b = c.frames_common = {t: 4 for t in lf.LIVE_OUTPUT_TOPICS}
+    c.fields = {lf.TOPIC_CONTROL: {"port": FieldStats(4, 0.25, 0.125, {"frame_seq": 1, "t_ns": 7, "a": 0.5, "b": 0.75}),
+                                   "vertical": FieldStats(4)}}  # fmt: skip
+    c.values = {lf.TOPIC_TRACK: {"status": ValueStats(2, {"frame_seq": 2, "t_ns": 9, "a": "tracking", "b": "a|b\nc"})}}
+    c.problems = ["b.mcap: a damaged chunk | skipped"]
+    md = format_markdown(c, ["range.png"])
+    assert md.startswith("# rovlog compare: dive.mcap and dive.replay.mcap\n\n**NOT within tolerance: ")
+    assert f"| `{lf.TOPIC_CONTROL}` | 4 | 4 | 4 |" in md
+    assert f"| `{lf.TOPIC_CONTROL}.port` | 4 | 0.25 | 0.176777 | frame 1: 0.5 → 0.75 |" in md  # RMS √(0.125/4)
+    assert "1 numeric fields identical" in md and ".vertical`" not in md
+    assert f"| `{lf.TOPIC_TRACK}.status` | 2 | frame 2: tracking → a\\|b c |" in md  # (one cell: | escaped)
+    assert "- b.mcap: a damaged chunk \\| skipped" in md and md.rstrip().endswith("![range](range.png)")
+    assert "## Accuracy against /sim/truth" not in md  # (no --truth)

@@ -152,6 +152,7 @@ def test_compare_exit_codes(run_log: Path, tmp_path: Path) -> None:
     assert r.returncode == 0, r.stdout  # the replay of a run log equals its live outputs
     assert "accuracy against /sim/truth" in r.stdout
     md = (tmp_path / "rep" / "report.md").read_text()
+    assert md.startswith(f"# rovlog compare: {run_log.name} and a.mcap\n\n**within tolerance") and "## Accuracy against /sim/truth" in md
     for name in ("range", "bearing", "z", "port", "starboard", "vertical"):  # each a real picture, in the summary
         png = cv2.imread(str(tmp_path / "rep" / f"{name}.png"))
         assert png is not None and png.shape[1] > 2 * png.shape[0] and f"]({name}.png)" in md
