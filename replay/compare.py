@@ -663,3 +663,33 @@ def format_markdown(c: Comparison, plots: list[str]) -> str:
     if plots:
         out += ["## Over time", "", *(f"![{Path(name).stem}]({name})" for name in plots), ""]
     return "\n".join(out)
+
+
+def format_index_markdown(
+    a: Path, b: Path, rows: list[tuple[str, Comparison | None, str | None]], runs: RunPairs, totals: str, verdict: str
+) -> str:
+    """``--report``'s ``index.md`` for two directories: the verdict, then a table row per pair of runs
+    (``rows``: name, its comparison or the error that kept it from one), each linked to its own
+    ``report.md``, with the track's RMS errors against truth where there are any; the runs only in one
+    directory or not compared; and ``totals``, the text output's count line."""
+    out = [f"# rovlog compare: {a} and {b}", "", f"**{verdict}**", "", f"- A: `{a}`", f"- B: `{b}`", ""]
+    with_truth = any(c is not None and c.truth for _, c, _ in rows)
+    head = "| run | result |" + (" track range RMS A / B (m) | bearing (deg) | Z (m) |" if with_truth else "")
+    out += [head, "|---|---|" + ("---:|---:|---:|" if with_truth else "")]
+    for name, c, error in rows:
+        if c is None:
+            out.append(f"| {_md_cell(name)} | could not be compared: {_md_cell(error or '')} |" + (" | | |" if with_truth else ""))
+            continue
+        row = f"| [{_md_cell(name)}]({name}/report.md) | {_md_cell(summary_line(c))} |"
+        if with_truth:
+            ta, tb = (c.truth or {}).get("a", {}), (c.truth or {}).get("b", {})
+            row += "".join(f" {ta[k]:.4g} / {tb[k]:.4g} |" if k in ta and k in tb else " |"
+                           for k in ("track_range_m_rms", "track_bearing_deg_rms", "track_z_m_rms"))  # fmt: skip
+        out.append(row)
+    out.append("")
+    for label, names in (("Only in A", runs.only_a), ("Only in B", runs.only_b),
+                         ("Two runs of one directory by the same name, not compared", runs.clashes)):  # fmt: skip
+        if names:
+            out += [f"{label}: " + ", ".join(f"`{n}`" for n in names), ""]
+    out += [totals, ""]
+    return "\n".join(out)

@@ -511,7 +511,7 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
     a line each and one to sum up; exit 2 if any could not be compared, else 1 if any differ or a run is
     only in one directory, else 0."""
     from recorder.errors import RecorderError
-    from replay.compare import compare, pair_runs, run_name, summary_line, write_report
+    from replay.compare import compare, format_index_markdown, pair_runs, run_name, summary_line, write_report
 
     if args.truth_from:
         _err("--truth-from: comparing two directories, each pair's truth comes from its own runs")
@@ -565,10 +565,10 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
               f"{len(runs.only_b)} only in B", "within tolerance" if within else "NOT within tolerance"]  # fmt: skip
     text = "\n".join(lines)
     if args.report:
-        links = [f"- [{r['name']}]({r['name']}/report.md)" for r in rows if r["comparison"] is not None]
+        index = format_index_markdown(a, b, [(r["name"], r["comparison"], r["error"]) for r in rows], runs,
+                                      totals=lines[-2], verdict=lines[-1])  # fmt: skip
         try:
-            (Path(args.report) / "index.md").write_text(
-                "# rovlog compare\n\n```\n" + text + "\n```\n\n" + "\n".join(links) + "\n")
+            (Path(args.report) / "index.md").write_text(index)
         except OSError as exc:
             return _report_failed(args, exc)
     if args.json:

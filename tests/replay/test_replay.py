@@ -205,7 +205,11 @@ def test_compare_of_two_directories_pairs_their_runs_by_name(run_log: Path, tmp_
     assert all(p["comparison"]["within_tolerance"] and p["comparison"]["truth"] for p in pairs.values())
     # (the split series is one run, named after its first part as replay names it: the whole dive's frames)
     assert pairs["split_000"]["comparison"]["frames"] == pairs["dive"]["comparison"]["frames"]
-    assert (rep / "index.md").exists() and (rep / "dive" / "report.md").exists() and (rep / "split_000" / "z.png").exists()
+    assert (rep / "dive" / "report.md").exists() and (rep / "split_000" / "z.png").exists()
+    index = (rep / "index.md").read_text()  # a row per pair, linked to its report, the truth errors beside
+    assert index.startswith(f"# rovlog compare: {a} and {b}\n\n**NOT within tolerance**")
+    assert re.search(r"^\| \[dive\]\(dive/report\.md\) \| within tolerance \(\d+ frames\) \| [\d.e-]+ / [\d.e-]+ \|", index, re.M)
+    assert "| [split_000](split_000/report.md) |" in index and "Only in A: `only`" in index
     (a / "only.mcap").unlink()
     r = rovlog("compare", str(a), str(b))
     assert r.returncode == 0 and r.stdout.splitlines()[-1] == "within tolerance", r.stdout + r.stderr
