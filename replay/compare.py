@@ -22,7 +22,7 @@ import heapq
 import json
 import math
 from array import array
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -538,6 +538,24 @@ def summary_line(c: Comparison) -> str:
     return "NOT within tolerance: " + "; ".join(c.out_of_tolerance())
 
 
+def _numeric_differences(j: dict[str, Any]) -> tuple[list[tuple[str, dict[str, Any]]], int]:
+    """Of a comparison's JSON (:meth:`Comparison.to_json`): the numeric fields that differ anywhere, as
+    (``topic.field``, their statistics) in topic and field order, and how many are identical throughout."""
+    differ = [(f"{t}.{k}", st) for t, fs in j["fields"].items() for k, st in fs.items()
+              if st["max_abs_diff"] != 0.0 or st["null_mismatch"]]  # fmt: skip
+    return differ, sum(len(fs) for fs in j["fields"].values()) - len(differ)
+
+
+def _first_divergence_text(st: dict[str, Any], show: Callable[[Any], str], arrow: str, none: str) -> str:
+    """A numeric field's first divergence (``frame N: A's value → B's``, each value by ``show``; ``none``
+    when there is none) and the frames where one run has a value and the other null."""
+    fd = st["first_divergence"]
+    text = f"frame {fd['frame_seq']}: {show(fd['a'])} {arrow} {show(fd['b'])}" if fd else none
+    if st["null_mismatch"]:
+        text += f" ({st['null_mismatch']} frames null in one run)"
+    return text
+
+
 def format_comparison(c: Comparison) -> str:
     j = c.to_json()
     lines = [f"A: {c.a}", f"B: {c.b}", ""]
@@ -547,18 +565,11 @@ def format_comparison(c: Comparison) -> str:
     lines += c.open_loop_lines()
     lines.append("")
     # the numeric fields that differ anywhere (--json lists them all)
-    same = 0
+    differ, same = _numeric_differences(j)
     lines.append(f"{'topic.field':<42} {'count':>6} {'max|d|':>12} {'rms d':>12}  first divergence")
-    for t, fs in j["fields"].items():
-        for k, s in fs.items():
-            if s["max_abs_diff"] == 0.0 and not s["null_mismatch"]:
-                same += 1
-                continue
-            fd = s["first_divergence"]
-            fds = f"frame {fd['frame_seq']}: {fd['a']} -> {fd['b']}" if fd else "-"
-            if s["null_mismatch"]:
-                fds += f" ({s['null_mismatch']} frames null in one run)"
-            lines.append(f"{t + '.' + k:<42} {s['count']:>6} {s['max_abs_diff']:>12.6g} {s['rms_diff']:>12.6g}  {fds}")
+    for name, s in differ:
+        fds = _first_divergence_text(s, str, "->", "-")
+        lines.append(f"{name:<42} {s['count']:>6} {s['max_abs_diff']:>12.6g} {s['rms_diff']:>12.6g}  {fds}")
     lines.append(f"({same} numeric fields identical in every frame both runs have)")
     differing = [(t, k, v) for t, vs in j["value_mismatches"].items() for k, v in vs.items()]
     if differing:
@@ -632,17 +643,11 @@ def format_markdown(c: Comparison, plots: list[str]) -> str:
     out += [f"| `{t}` | {n['a']} | {n['b']} | {n['both']} |" for t, n in j["frames"].items()]
     out += ["", f"Detection mismatches: {c.detection_mismatches}; control mode mismatches: {c.mode_mismatches}.", ""]
     out += [f"- {line}" for line in c.open_loop_lines()] + ([""] if c.open_loop_lines() else [])
-    rows, same = [], 0
-    for t, fs in j["fields"].items():
-        for k, st in fs.items():
-            if st["max_abs_diff"] == 0.0 and not st["null_mismatch"]:
-                same += 1
-                continue
-            fd = st["first_divergence"]
-            first = f"frame {fd['frame_seq']}: {_md_cell(fd['a'])} → {_md_cell(fd['b'])}" if fd else "–"
-            if st["null_mismatch"]:
-                first += f" ({st['null_mismatch']} frames null in one run)"
-            rows.append(f"| `{t}.{k}` | {st['count']} | {st['max_abs_diff']:.6g} | {st['rms_diff']:.6g} | {first} |")
+    differ, same = _numeric_differences(j)
+    rows = []
+    for name, st in differ:
+        first = _first_divergence_text(st, _md_cell, "→", "–")
+        rows.append(f"| `{name}` | {st['count']} | {st['max_abs_diff']:.6g} | {st['rms_diff']:.6g} | {first} |")
     out += ["## Numeric fields that differ", ""]
     if rows:
         out += ["| field | frames | max abs diff | RMS diff | first divergence |", "|---|---:|---:|---:|---|", *rows, ""]
