@@ -395,6 +395,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if live_view is not None:
             live_view.close()
     status = EXIT_OK
+    here: dict[str, str] | None = None  # this rovlog's version and commit, for a failed check
     for s in summaries:
         if s["error"]:
             _err(s["error"])
@@ -418,8 +419,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 print(f"check: identical to the logged live outputs ({s['outputs']} messages)")
             else:
                 print(f"check FAILED: {s['divergence']}")
-                changed = provenance_differences(s["logged_by"], {"software_version": software_version(),
-                                                 "git_commit": git_commit(), "config_sha256": s["config_sha256"]},
+                here = here or {"software_version": software_version(), "git_commit": git_commit()}  # (once)
+                changed = provenance_differences(s["logged_by"], {**here, "config_sha256": s["config_sha256"]},
                                                  config_from_log=s["config_from_log"])  # fmt: skip
                 if changed:  # (the likely cause, said: --check expects the code and configuration of the live run)
                     print(f"  not the live run's code and configuration: {'; '.join(changed)}")
