@@ -717,7 +717,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_r.add_argument("--start", type=_seconds_in, metavar="S", help="start this many seconds into the log")
     p_r.add_argument("--end", type=_seconds_in, metavar="S", help="stop this many seconds into the log")
     p_r.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="worker processes for several logs")
-    p_r.add_argument("--engine", choices=("local", "ray"), default="local")
+    p_r.add_argument("--engine", choices=("local", "ray"), default="local",
+                     help="local worker processes (default), or a Ray cluster: the one running, else a local one")  # fmt: skip
     p_r.add_argument("--with-inputs", action="store_true", help="copy the inputs into the output too")
     p_r.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_hash_cache_flags(p_r, "the inputs' SHA-256s are kept between replays",
