@@ -55,6 +55,25 @@ def group_inputs(paths: list[Path]) -> list[list[Path]]:
     return out
 
 
+def submission_order(jobs: list[ReplayJob]) -> list[int]:
+    """The order in which to hand the jobs to workers: the largest inputs first (bytes on disk, a stand-in
+    for their frames), ties in the given order. With logs of mixed lengths, a long one begun last would
+    keep one worker busy after the others are done; begun first, the short ones fill in beside it. (A
+    file that cannot be looked at counts 0 bytes: its job says why.)"""
+
+    def size(job: ReplayJob) -> int:
+        total = 0
+        for p in job.inputs:
+            try:
+                total += p.stat().st_size
+            except OSError:  # (counted 0: the job itself says what is wrong with it)
+                continue
+        return total
+
+    sizes = [size(j) for j in jobs]
+    return sorted(range(len(jobs)), key=lambda i: -sizes[i])
+
+
 def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None, end_s: float | None,
              with_inputs: bool, check: bool, hash_cache: Path | None, progress: bool = False,
              tap: Any = None) -> dict[str, Any]:  # fmt: skip
@@ -121,7 +140,8 @@ def run_jobs(
     if workers <= 1 or len(jobs) == 1:
         return [_run_one(*a, progress=progress, tap=tap) for a in args]
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_run_tuple, a) for a in args]
+        submitted = {i: pool.submit(_run_tuple, args[i]) for i in submission_order(jobs)}
+        futures = [submitted[i] for i in range(len(args))]  # (the results in the jobs' order)
         try:
             if progress:  # one line per log as it finishes, with the whole run's ETA (on a terminal)
                 done = _JobsProgress(len(futures))
@@ -162,7 +182,8 @@ def _run_ray(args: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
         except ConnectionError:
             ray.init(include_dashboard=False)  # or start a local one
     remote = ray.remote(_run_tuple)
-    return list(ray.get([remote.remote(a) for a in args]))
+    submitted = {i: remote.remote(args[i]) for i in submission_order([a[0] for a in args])}
+    return list(ray.get([submitted[i] for i in range(len(args))]))
 
 
 def frame_count(paths: list[Path], start_s: float | None = None, end_s: float | None = None) -> int | None:

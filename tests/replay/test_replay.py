@@ -25,7 +25,7 @@ from recorder.errors import UnreadableLog
 from recorder.recover import recover
 from recorder.writer import LogWriter, WriterConfig
 from replay.engine import replay
-from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
+from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs, submission_order
 from rovlog.version import git_commit, software_version
 from tests.conftest import SimProcess, limited_to
 
@@ -570,6 +570,25 @@ def test_several_workers_say_each_log_as_it_finishes(run_log: Path, tmp_path: Pa
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("[")]
     assert sorted(ln.split("]")[0] for ln in lines) == ["[1/3", "[2/3", "[3/3"]
     assert all("frames in" in ln and "ETA" in ln for ln in lines)
+
+
+def test_several_workers_begin_with_the_largest_logs_and_answer_in_the_order_given(run_log: Path, tmp_path: Path) -> None:
+    times = sorted(m.log_time for m in lf.iter_log(run_log))
+    short, missing = tmp_path / "short.mcap", tmp_path / "missing.mcap"
+    _copy_without(run_log, short, lambda topic, seq: False, when=lambda t: t < times[len(times) // 3])
+    whole = tmp_path / "whole.mcap"
+    shutil.copy(run_log, whole)
+    jobs = [ReplayJob([p], tmp_path / f"o-{p.name}") for p in (short, missing, whole)]
+    assert submission_order(jobs) == [2, 0, 1]  # the whole dive, its first third, then the file not there (0 bytes)
+    res = run_jobs(jobs, config=None, workers=2)
+    assert [r["inputs"] for r in res] == [[str(short)], [str(missing)], [str(whole)]]
+    assert res[1]["error"] and res[0]["frames"] < res[2]["frames"]
+    alone = run_jobs([ReplayJob([short], tmp_path / "alone.mcap")], config=None, workers=1)
+    assert alone[0]["frames"] == res[0]["frames"] and (tmp_path / "alone.mcap").read_bytes() != b""
+    from replay.golden import digests
+
+    assert {k: v for k, v in digests(tmp_path / "alone.mcap").items() if k != "file"} == {
+        k: v for k, v in digests(tmp_path / "o-short.mcap").items() if k != "file"}  # fmt: skip
 
 
 def test_compare_shows_where_a_replay_stops_being_a_counterfactual(run_log: Path, tmp_path: Path) -> None:
