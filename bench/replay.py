@@ -9,7 +9,8 @@
    fish (the fish in view: the estimator's full work on most frames).
 2. Telemetry-only replay: messages per second (target ≥ 200,000/s).
 3. ``--jobs 2`` speed-up over ``--jobs 1`` on four logs (target ≥ 1.8×; the machine has 2 cores), beside
-   what the machine itself gives two processes of a CPU-bound Python loop in the same rounds.
+   what the machine itself gives two processes of a CPU-bound Python loop in the same rounds; and on four
+   logs of mixed lengths, the longest given last (the largest are handed out first).
 4. Memory: the peak of traced memory (tracemalloc: every Python and numpy allocation) while ``replay
    --check`` and ``compare --truth`` run over the first 15 s and over the whole 60 s of the following
    dive — bounded by chunks and windows, it should not grow with the length.
@@ -258,6 +259,25 @@ def main() -> None:
               f"(target >= 1.8x); outputs identical: {same}")  # fmt: skip
         print(f"the machine's own, for scale: a CPU-bound Python loop run 4 times in 1 process and in 2: "
               f"speed-up {spin[1] / spin[2]:.2f}x")  # fmt: skip
+        # logs of mixed lengths, the longest given last: --jobs hands the largest out first, so the short ones
+        # fill in beside it (given in order, the long one would begin only when two short ones are done)
+        mixed = []
+        for i, share in enumerate((0.1, 0.1, 0.1, 0.3)):
+            p = dd / f"mixed{i}.mcap"
+            make_log(p, args.seconds * share, seed=20 + i)
+            mixed.append(p)
+        took_mixed = {1: float("inf"), 2: float("inf")}
+        for _ in range(args.rounds):
+            for jobs in (1, 2):
+                outd = dd / f"mixed-jobs{jobs}"
+                outd.mkdir(exist_ok=True)
+                t0 = time.perf_counter()
+                run_jobs([ReplayJob([p], outd / p.name) for p in mixed], config=None, workers=jobs)
+                took_mixed[jobs] = min(took_mixed[jobs], time.perf_counter() - t0)
+        print(f"four logs of mixed lengths (three of {args.seconds * 0.1:g} s, then one of {args.seconds * 0.3:g} s): "
+              f"--jobs 1 {took_mixed[1]:.2f} s, --jobs 2 {took_mixed[2]:.2f} s: speed-up "
+              f"{took_mixed[1] / took_mixed[2]:.2f}x (at most 2.00: the longest is half the work; in the order "
+              f"given, 1.50)")  # fmt: skip
 
         print("\n== memory: peak traced while replaying with --check and comparing with --truth ==")
         run = dd / "run.mcap"  # the following dive with live outputs, as rovlog run leaves one
