@@ -405,6 +405,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
             print(f"rovlog replay: {problem}", file=sys.stderr)
         if args.check and s["had_live_outputs"] and s["divergence"] is not None:
             status = max(status, EXIT_FAILED)
+            # the likely cause: --check expects the code and configuration of the live run
+            here = here or {"software_version": software_version(), "git_commit": git_commit()}  # (once)
+            s["not_the_live_run"] = provenance_differences(s["logged_by"], {**here, "config_sha256": s["config_sha256"]},
+                                                           config_from_log=s["config_from_log"])  # fmt: skip
         if args.json:
             continue
         line = (f"replayed {', '.join(s['inputs'])}: {s['frames']} frames ({s['skipped_frames']} skipped live) "
@@ -419,11 +423,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 print(f"check: identical to the logged live outputs ({s['outputs']} messages)")
             else:
                 print(f"check FAILED: {s['divergence']}")
-                here = here or {"software_version": software_version(), "git_commit": git_commit()}  # (once)
-                changed = provenance_differences(s["logged_by"], {**here, "config_sha256": s["config_sha256"]},
-                                                 config_from_log=s["config_from_log"])  # fmt: skip
-                if changed:  # (the likely cause, said: --check expects the code and configuration of the live run)
-                    print(f"  not the live run's code and configuration: {'; '.join(changed)}")
+                if s["not_the_live_run"]:
+                    print(f"  not the live run's code and configuration: {'; '.join(s['not_the_live_run'])}")
     if args.json:
         print(json.dumps({"logs": summaries, "summary": _batch_summary(summaries, args.check), "exit": status},
                          indent=2, sort_keys=True))  # fmt: skip

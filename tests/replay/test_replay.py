@@ -92,6 +92,9 @@ def test_check_fails_naming_the_first_divergence_when_a_gain_changes(run_log: Pa
         pass
     logged = report.metadata[lf.METADATA_NAME]["config_sha256"]
     assert f"configuration {logged[:12]} live" in why and "(the log's own" not in why
+    rj = rovlog("replay", str(run_log), "--out", str(tmp_path / "r.mcap"), "--check", "--config", str(cfg), "--json")
+    (s,) = json.loads(rj.stdout)["logs"]  # (the same, for machines)
+    assert rj.returncode == 1 and "; ".join(s["not_the_live_run"]) == why.split(": ", 1)[1]
     assert "rovlog " not in why
     assert "differ from the logged ones from log time" in r.stdout  # the open-loop caveat
 
