@@ -403,6 +403,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             continue
         for problem in s["problems"]:
             print(f"rovlog replay: {problem}", file=sys.stderr)
+        s["not_the_live_run"] = []
         if args.check and s["had_live_outputs"] and s["divergence"] is not None:
             status = max(status, EXIT_FAILED)
             # the likely cause: --check expects the code and configuration of the live run
