@@ -134,6 +134,14 @@ def _spin(n: int) -> int:
     return x
 
 
+def _timed_jobs(logs: list[Path], out_dir: Path, workers: int) -> float:
+    """Seconds for ``--jobs workers`` to replay ``logs`` into ``out_dir`` (each output named as its input)."""
+    out_dir.mkdir(exist_ok=True)
+    t0 = time.perf_counter()
+    run_jobs([ReplayJob([p], out_dir / p.name) for p in logs], config=None, workers=workers)
+    return time.perf_counter() - t0
+
+
 def _bytes_read() -> int:
     """Bytes this process has read from files so far (the kernel's rchar: page cache or disk alike)."""
     for line in Path("/proc/self/io").read_text().splitlines():
@@ -240,11 +248,7 @@ def main() -> None:
         spin = {1: float("inf"), 2: float("inf")}  # the machine's own: a CPU-bound loop, 4 times, in 1 and 2 processes
         for _ in range(args.rounds):  # (interleaved, the best of each: as above)
             for jobs in (1, 2):
-                outd = dd / f"jobs{jobs}"
-                outd.mkdir(exist_ok=True)
-                t0 = time.perf_counter()
-                run_jobs([ReplayJob([p], outd / p.name) for p in logs], config=None, workers=jobs)
-                times[jobs] = min(times[jobs], time.perf_counter() - t0)
+                times[jobs] = min(times[jobs], _timed_jobs(logs, dd / f"jobs{jobs}", jobs))
                 t0 = time.perf_counter()
                 if jobs == 1:
                     for _ in range(4):
@@ -269,11 +273,7 @@ def main() -> None:
         took_mixed = {1: float("inf"), 2: float("inf")}
         for _ in range(args.rounds):
             for jobs in (1, 2):
-                outd = dd / f"mixed-jobs{jobs}"
-                outd.mkdir(exist_ok=True)
-                t0 = time.perf_counter()
-                run_jobs([ReplayJob([p], outd / p.name) for p in mixed], config=None, workers=jobs)
-                took_mixed[jobs] = min(took_mixed[jobs], time.perf_counter() - t0)
+                took_mixed[jobs] = min(took_mixed[jobs], _timed_jobs(mixed, dd / f"mixed-jobs{jobs}", jobs))
         print(f"four logs of mixed lengths (three of {args.seconds * 0.1:g} s, then one of {args.seconds * 0.3:g} s): "
               f"--jobs 1 {took_mixed[1]:.2f} s, --jobs 2 {took_mixed[2]:.2f} s: speed-up "
               f"{took_mixed[1] / took_mixed[2]:.2f}x (at most 2.00: the longest is half the work; in the order "
