@@ -42,18 +42,26 @@ def provenance_differences(
     replay took the log's own configuration (its ``config.json``), so a different hash means this
     version reads it with parameters added or changed since."""
     out = []
-    names = {"software_version": "rovlog", "git_commit": "commit", "config_sha256": "configuration"}
     for key in PROVENANCE_FIELDS:
         a, b = logged.get(key) or "", replaying.get(key) or ""
         if not a or not b:
             continue
-        short = (lambda v: v[:12] + ("-dirty" if v.endswith("-dirty") else "")) if key != "software_version" else str
         if a != b:
             why = " (the log's own, read by this version: its parameters changed since)" if key == "config_sha256" and config_from_log else ""
-            out.append(f"{names[key]} {short(a)} live, {short(b)} replayed{why}")
+            out.append(f"{_PROVENANCE_NAMES[key]} {_short(key, a)} live, {_short(key, b)} replayed{why}")
         elif key == "git_commit" and a.endswith("-dirty"):
-            out.append(f"commit {short(a)} live and replayed, with uncommitted changes")
+            out.append(f"commit {_short(key, a)} live and replayed, with uncommitted changes")
     return out
+
+
+_PROVENANCE_NAMES = {"software_version": "rovlog", "git_commit": "commit", "config_sha256": "configuration"}
+
+
+def _short(key: str, value: str) -> str:
+    """A provenance value as said: a version whole, a commit or hash by its first 12 digits (and ``-dirty``)."""
+    if key == "software_version":
+        return value
+    return value[:12] + ("-dirty" if value.endswith("-dirty") else "")
 
 
 def _first_field_difference(a: Any, b: Any, path: str = "") -> tuple[str, Any, Any] | None:

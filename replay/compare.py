@@ -538,12 +538,20 @@ def summary_line(c: Comparison) -> str:
     return "NOT within tolerance: " + "; ".join(c.out_of_tolerance())
 
 
-def _numeric_differences(j: dict[str, Any]) -> tuple[list[tuple[str, dict[str, Any]]], int]:
+def _differences(
+    j: dict[str, Any],
+) -> tuple[list[tuple[str, dict[str, Any]]], int, list[tuple[str, dict[str, Any]]]]:
     """Of a comparison's JSON (:meth:`Comparison.to_json`): the numeric fields that differ anywhere, as
-    (``topic.field``, their statistics) in topic and field order, and how many are identical throughout."""
+    (``topic.field``, their statistics) in topic and field order; how many numeric fields are identical
+    throughout; and the fields that are not numbers and differ, the same way."""
     differ = [(f"{t}.{k}", st) for t, fs in j["fields"].items() for k, st in fs.items()
               if st["max_abs_diff"] != 0.0 or st["null_mismatch"]]  # fmt: skip
-    return differ, sum(len(fs) for fs in j["fields"].values()) - len(differ)
+    values = [(f"{t}.{k}", v) for t, vs in j["value_mismatches"].items() for k, v in vs.items()]
+    return differ, sum(len(fs) for fs in j["fields"].values()) - len(differ), values
+
+
+TRACK_RMS = (("range", "track_range_m_rms", "m"), ("bearing", "track_bearing_deg_rms", "deg"), ("Z", "track_z_m_rms", "m"))
+"""The track's RMS errors against truth that a line per pair of runs shows: name, key of ``truth``, unit."""
 
 
 def _first_divergence_text(st: dict[str, Any], show: Callable[[Any], str], arrow: str, none: str) -> str:
@@ -565,19 +573,18 @@ def format_comparison(c: Comparison) -> str:
     lines += c.open_loop_lines()
     lines.append("")
     # the numeric fields that differ anywhere (--json lists them all)
-    differ, same = _numeric_differences(j)
+    differ, same, differing = _differences(j)
     lines.append(f"{'topic.field':<42} {'count':>6} {'max|d|':>12} {'rms d':>12}  first divergence")
     for name, s in differ:
         fds = _first_divergence_text(s, str, "->", "-")
         lines.append(f"{name:<42} {s['count']:>6} {s['max_abs_diff']:>12.6g} {s['rms_diff']:>12.6g}  {fds}")
     lines.append(f"({same} numeric fields identical in every frame both runs have)")
-    differing = [(t, k, v) for t, vs in j["value_mismatches"].items() for k, v in vs.items()]
     if differing:
         lines.append("")
         lines.append(f"{'fields that are not numbers':<42} {'differ':>6}  first divergence")
-        for t, k, v in differing:
+        for name, v in differing:
             fd = v["first_divergence"]
-            lines.append(f"{t + '.' + k:<42} {v['count']:>6}  frame {fd['frame_seq']}: {fd['a']!r} -> {fd['b']!r}")
+            lines.append(f"{name:<42} {v['count']:>6}  frame {fd['frame_seq']}: {fd['a']!r} -> {fd['b']!r}")
     if c.truth:
         lines.append("")
         lines.append(f"{'accuracy against /sim/truth':<36} {'A':>10} {'B':>10}")
@@ -643,7 +650,7 @@ def format_markdown(c: Comparison, plots: list[str]) -> str:
     out += [f"| `{t}` | {n['a']} | {n['b']} | {n['both']} |" for t, n in j["frames"].items()]
     out += ["", f"Detection mismatches: {c.detection_mismatches}; control mode mismatches: {c.mode_mismatches}.", ""]
     out += [f"- {line}" for line in c.open_loop_lines()] + ([""] if c.open_loop_lines() else [])
-    differ, same = _numeric_differences(j)
+    differ, same, differing = _differences(j)
     rows = []
     for name, st in differ:
         first = _first_divergence_text(st, _md_cell, "→", "–")
@@ -652,12 +659,11 @@ def format_markdown(c: Comparison, plots: list[str]) -> str:
     if rows:
         out += ["| field | frames | max abs diff | RMS diff | first divergence |", "|---|---:|---:|---:|---|", *rows, ""]
     out += [f"{same} numeric fields identical in every frame both runs have.", ""]
-    differing = [(t, k, v) for t, vs in j["value_mismatches"].items() for k, v in vs.items()]
     if differing:
         out += ["## Fields that are not numbers", "", "| field | frames that differ | first divergence |", "|---|---:|---|"]
-        for t, k, v in differing:
+        for name, v in differing:
             fd = v["first_divergence"]
-            out.append(f"| `{t}.{k}` | {v['count']} | frame {fd['frame_seq']}: {_md_cell(fd['a'])} → {_md_cell(fd['b'])} |")
+            out.append(f"| `{name}` | {v['count']} | frame {fd['frame_seq']}: {_md_cell(fd['a'])} → {_md_cell(fd['b'])} |")
         out.append("")
     if c.truth:
         out += ["## Accuracy against /sim/truth", "", "| | A | B |", "|---|---:|---:|"]
@@ -679,17 +685,16 @@ def format_index_markdown(
     directory or not compared; and ``totals``, the text output's count line."""
     out = [f"# rovlog compare: {a} and {b}", "", f"**{verdict}**", "", f"- A: `{a}`", f"- B: `{b}`", ""]
     with_truth = any(c is not None and c.truth for _, c, _ in rows)
-    head = "| run | result |" + (" track range RMS A / B (m) | bearing (deg) | Z (m) |" if with_truth else "")
-    out += [head, "|---|---|" + ("---:|---:|---:|" if with_truth else "")]
+    truth_head = "".join(f" track {what} RMS A / B ({unit}) |" for what, _, unit in TRACK_RMS)
+    out += ["| run | result |" + (truth_head if with_truth else ""), "|---|---|" + ("---:|" * len(TRACK_RMS) if with_truth else "")]
     for name, c, error in rows:
         if c is None:
-            out.append(f"| {_md_cell(name)} | could not be compared: {_md_cell(error or '')} |" + (" | | |" if with_truth else ""))
+            out.append(f"| {_md_cell(name)} | could not be compared: {_md_cell(error or '')} |" + (" |" * len(TRACK_RMS) if with_truth else ""))
             continue
         row = f"| [{_md_cell(name)}]({name}/report.md) | {_md_cell(summary_line(c))} |"
         if with_truth:
             ta, tb = (c.truth or {}).get("a", {}), (c.truth or {}).get("b", {})
-            row += "".join(f" {ta[k]:.4g} / {tb[k]:.4g} |" if k in ta and k in tb else " |"
-                           for k in ("track_range_m_rms", "track_bearing_deg_rms", "track_z_m_rms"))  # fmt: skip
+            row += "".join(f" {ta[k]:.4g} / {tb[k]:.4g} |" if k in ta and k in tb else " |" for _, k, _ in TRACK_RMS)
         out.append(row)
     out.append("")
     for label, names in (("Only in A", runs.only_a), ("Only in B", runs.only_b),

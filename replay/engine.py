@@ -203,15 +203,16 @@ def replay(
     if same is not None:  # (writing it would destroy the log being read)
         raise UnwritableOutput(out, f"is the input {same}: give the replay's output another name")
     problems: list[str] = []
-    given = config
+    from_log = False
     if config is None:
         try:
             config = log_config(paths)
+            from_log = config is not None
         except LogFormatError as exc:  # replayed all the same, and said so
             problems.append(f"{exc}: replayed with the default configuration")
     cfg = config or RovlogConfig()
     res = ReplayResult(inputs=paths, out=Path(out), config_sha256=config_hash(cfg), problems=problems,
-                       config_from_log=config is not None and given is None)  # fmt: skip
+                       config_from_log=from_log)  # fmt: skip
     # --start and --end count from the log's first message; from --start on, the log is read from a second
     # before it (the telemetry a frame may take is no older), and its calibration: through the index, a
     # closed file's chunks before that are not read at all

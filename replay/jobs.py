@@ -132,7 +132,7 @@ def run_jobs(
     (:class:`~recorder.digest.HashCache`), shared by the workers, or None to hash every input."""
     args = [(j, config, start_s, end_s, with_inputs, check, hash_cache) for j in jobs]
     if engine == "ray":
-        return _run_ray(args)
+        return _run_ray(args, submission_order(jobs))
     if engine != "local":
         raise ValueError(f"unknown engine {engine!r} (local or ray)")
     if tap is not None and (len(jobs) > 1 or engine != "local"):
@@ -171,7 +171,8 @@ class _JobsProgress:
               file=sys.stderr, flush=True)  # fmt: skip
 
 
-def _run_ray(args: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
+def _run_ray(args: list[tuple[Any, ...]], order: list[int]) -> list[dict[str, Any]]:
+    """Each job's replay as a Ray task, handed out in ``order``; the results in the jobs' order."""
     try:
         import ray  # type: ignore[import-not-found]
     except ImportError:
@@ -182,7 +183,7 @@ def _run_ray(args: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
         except ConnectionError:
             ray.init(include_dashboard=False)  # or start a local one
     remote = ray.remote(_run_tuple)
-    submitted = {i: remote.remote(args[i]) for i in submission_order([a[0] for a in args])}
+    submitted = {i: remote.remote(args[i]) for i in order}
     return list(ray.get([submitted[i] for i in range(len(args))]))
 
 

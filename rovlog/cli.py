@@ -514,7 +514,15 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
     a line each and one to sum up; exit 2 if any could not be compared, else 1 if any differ or a run is
     only in one directory, else 0."""
     from recorder.errors import RecorderError
-    from replay.compare import compare, format_index_markdown, pair_runs, run_name, summary_line, write_report
+    from replay.compare import (
+        TRACK_RMS,
+        compare,
+        format_index_markdown,
+        pair_runs,
+        run_name,
+        summary_line,
+        write_report,
+    )
 
     if args.truth_from:
         _err("--truth-from: comparing two directories, each pair's truth comes from its own runs")
@@ -555,21 +563,22 @@ def _compare_dirs(a: Path, b: Path, args: argparse.Namespace, tol: dict[str, flo
         text = f"could not be compared: {r['error']}" if c is None else summary_line(c)
         if c is not None and c.truth:
             ta, tb = c.truth["a"], c.truth["b"]
-            text += (f"; track RMS against truth, A / B: range {ta['track_range_m_rms']:.4g} / "
-                     f"{tb['track_range_m_rms']:.4g} m, bearing {ta['track_bearing_deg_rms']:.4g} / "
-                     f"{tb['track_bearing_deg_rms']:.4g} deg, Z {ta['track_z_m_rms']:.4g} / {tb['track_z_m_rms']:.4g} m")  # fmt: skip
+            text += "; track RMS against truth, A / B: " + ", ".join(
+                f"{what} {ta[k]:.4g} / {tb[k]:.4g} {unit}" for what, k, unit in TRACK_RMS)  # fmt: skip
         lines.append(f"{r['name']}: {text}")
     for label, names in (("only in A", runs.only_a), ("only in B", runs.only_b),
                          ("two runs of one directory by the same name, not compared", runs.clashes)):  # fmt: skip
         if names:
             lines.append(f"{label}: {', '.join(names)}")
-    lines += ["", f"{len(rows)} pair(s) compared: {len(rows) - len(failed) - len(differ)} within tolerance, "
+    totals = (f"{len(rows)} pair(s) compared: {len(rows) - len(failed) - len(differ)} within tolerance, "
               f"{len(differ)} not, {len(failed)} could not be compared; {len(runs.only_a)} only in A, "
-              f"{len(runs.only_b)} only in B", "within tolerance" if within else "NOT within tolerance"]  # fmt: skip
+              f"{len(runs.only_b)} only in B")  # fmt: skip
+    verdict = "within tolerance" if within else "NOT within tolerance"
+    lines += ["", totals, verdict]
     text = "\n".join(lines)
     if args.report:
         index = format_index_markdown(a, b, [(r["name"], r["comparison"], r["error"]) for r in rows], runs,
-                                      totals=lines[-2], verdict=lines[-1])  # fmt: skip
+                                      totals=totals, verdict=verdict)  # fmt: skip
         try:
             (Path(args.report) / "index.md").write_text(index)
         except OSError as exc:
