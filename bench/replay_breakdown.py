@@ -135,14 +135,8 @@ def engine_alone(log: Path, out: Path, steps: list[Any], rounds: int = 5) -> tup
     finally:
         pipeline.step, engine._frame_image = step, frame_image  # type: ignore[assignment]
     frames = [m for m in lf.iter_log(log, topics={lf.TOPIC_IMAGE})]
-    spent = [0.0]
-
-    def timed_decode(schema: str, data: bytes) -> Any:
-        t0 = time.perf_counter()
-        try:
-            return decode(schema, data)
-        finally:
-            spent[0] += time.perf_counter() - t0
+    spent: Counter[str] = Counter()
+    timed_decode = _timer(decode, "decode", spent)
 
     cfg, camera = RovlogConfig(), CameraModel.from_intrinsics(NOMINAL_PRO_CAMERA)
     for _ in range(rounds):  # (interleaved, the best of each)
@@ -150,19 +144,19 @@ def engine_alone(log: Path, out: Path, steps: list[Any], rounds: int = 5) -> tup
         for m in frames:
             decode(m.schema_name, m.data)
         took["back to back"] = min(took["back to back"], time.perf_counter() - t0)
-        spent[0] = 0.0
+        spent.clear()
         state = pipeline.initial_state(cfg)
         for m, heading, depth in steps:
             image = timed_decode(m.schema_name, m.data)
             state, _ = step(state, pipeline.FrameInput(m.log_time, m.sequence, image, heading, depth), cfg, camera)
-        took["in the fold"] = min(took["in the fold"], spent[0])
-        spent[0] = 0.0
+        took["in the fold"] = min(took["in the fold"], spent["decode"])
+        spent.clear()
         try:
             lf.decode_grey = timed_decode  # type: ignore[assignment]
             engine.replay([log], out)
         finally:
             lf.decode_grey = decode  # type: ignore[assignment]
-        took["in the replay"] = min(took["in the replay"], spent[0])
+        took["in the replay"] = min(took["in the replay"], spent["decode"])
     return took.pop("engine"), took, len(results)
 
 
