@@ -40,9 +40,9 @@ from recorder import logformat as lf
 from recorder.digest import FileDigest, HashCache
 from recorder.errors import LogFormatError, RecorderError, UnreadableLog, UnwritableOutput
 from recorder.live import output_messages
+from recorder.version import software_version
 from recorder.writer import LogWriter, WriterConfig
 from replay.check import PROVENANCE_FIELDS, Divergence, OutputCheck
-from rovlog.version import software_version
 
 log = logging.getLogger(__name__)
 

@@ -3,15 +3,11 @@
 from __future__ import annotations
 
 import subprocess
-from importlib import metadata
 from pathlib import Path
 
+from recorder.version import software_version
 
-def software_version() -> str:
-    try:
-        return metadata.version("rovlog")
-    except metadata.PackageNotFoundError:
-        return "0+unknown"
+__all__ = ("git_commit", "software_version")
 
 
 def git_commit() -> str:
