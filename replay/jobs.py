@@ -1,18 +1,19 @@
-"""Running replays: grouping split series, local worker processes or a Ray cluster, progress.
+"""Running replays: grouping split series, local worker processes or a Ray cluster.
 
 Each job is a pure function of its input files and the configuration, so the results are identical
-whichever engine runs it and however many workers there are.
+whichever engine runs it and however many workers there are. What it takes of the world beyond its files
+is given to it: the clock that times each job (``clock``, seconds; none: no timing) and whoever shows the
+progress (``progress``, ``finished``: the command line's bar and lines, :mod:`rovlog.progress`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import sys
-import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from processing.config import RovlogConfig
 from recorder import logformat as lf
@@ -26,6 +27,23 @@ from replay.engine import replay
 class ReplayJob:
     inputs: list[Path]
     out: Path
+
+
+class ReplayProgress(Protocol):
+    """What one replay tells whoever shows its progress, as it goes (one worker: in the same process)."""
+
+    def update(self, frames: int, messages: int) -> None:
+        """Frames replayed and messages read so far (every 200 messages)."""
+
+    def hashing(self, done: int, upto: int) -> None:
+        """The replay waits for an input's SHA-256: bytes hashed so far, and the byte it reads to."""
+
+    def close(self, frames: int) -> None:
+        """The replay is over (``frames`` replayed; 0 for a log that could not be read)."""
+
+
+Clock = Callable[[], float]
+"""A monotonic clock in seconds (``time.perf_counter``), given by the caller; each job's ``seconds``."""
 
 
 def group_inputs(paths: list[Path]) -> list[list[Path]]:
@@ -75,10 +93,14 @@ def submission_order(jobs: list[ReplayJob]) -> list[int]:
 
 
 def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None, end_s: float | None,
-             with_inputs: bool, check: bool, hash_cache: Path | None, progress: bool = False,
-             tap: Any = None) -> dict[str, Any]:  # fmt: skip
-    t0 = time.perf_counter()
-    bar = _ProgressBar(job.inputs[0].name, frame_count(job.inputs, start_s, end_s)) if progress else None
+             with_inputs: bool, check: bool, hash_cache: Path | None, clock: Clock | None,
+             progress: Callable[[ReplayJob], ReplayProgress] | None = None, tap: Any = None) -> dict[str, Any]:  # fmt: skip
+    t0 = clock() if clock is not None else None
+
+    def seconds() -> float | None:
+        return None if clock is None or t0 is None else clock() - t0
+
+    bar = progress(job) if progress is not None else None
     try:
         res = replay(job.inputs, job.out, config=config, start_s=start_s, end_s=end_s, with_inputs=with_inputs,
                      check=check, progress=bar.update if bar else None, hashing=bar.hashing if bar else None, tap=tap,
@@ -86,8 +108,7 @@ def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None,
     except RecorderError as exc:  # this log is unreadable: said in its summary, the others still replay
         if bar:
             bar.close(0)
-        return {"inputs": [str(p) for p in job.inputs], "out": None, "error": str(exc),
-                "seconds": time.perf_counter() - t0}  # fmt: skip
+        return {"inputs": [str(p) for p in job.inputs], "out": None, "error": str(exc), "seconds": seconds()}
     if bar:
         bar.close(res.frames)
     div = res.divergence if check and res.had_live_outputs else None
@@ -106,7 +127,7 @@ def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None,
         "first_divergence": None if div is None else dataclasses.asdict(div),
         "problems": res.problems,
         "error": None,
-        "seconds": time.perf_counter() - t0,
+        "seconds": seconds(),
     }
 
 
@@ -124,13 +145,18 @@ def run_jobs(
     check: bool = False,
     workers: int = 1,
     engine: str = "local",
-    progress: bool = False,
+    progress: Callable[[ReplayJob], ReplayProgress] | None = None,
+    finished: Callable[[dict[str, Any]], None] | None = None,
+    clock: Clock | None = None,
     tap: Any = None,
     hash_cache: Path | None = None,
 ) -> list[dict[str, Any]]:
-    """Each job's replay, by the chosen engine; ``hash_cache``: the directory of the inputs' SHA-256s
-    (:class:`~recorder.digest.HashCache`), shared by the workers, or None to hash every input."""
-    args = [(j, config, start_s, end_s, with_inputs, check, hash_cache) for j in jobs]
+    """Each job's replay, by the chosen engine; the summaries in the jobs' order. ``hash_cache``: the
+    directory of the inputs' SHA-256s (:class:`~recorder.digest.HashCache`), shared by the workers, or None
+    to hash every input. ``clock``: what times each job (its summary's ``seconds``; None without one).
+    Progress, with one worker (or one job): ``progress`` makes each job's :class:`ReplayProgress`; with
+    several local workers: ``finished`` sees each job's summary as it is done."""
+    args = [(j, config, start_s, end_s, with_inputs, check, hash_cache, clock) for j in jobs]
     if engine == "ray":
         return _run_ray(args, submission_order(jobs))
     if engine != "local":
@@ -143,32 +169,13 @@ def run_jobs(
         submitted = {i: pool.submit(_run_tuple, args[i]) for i in submission_order(jobs)}
         futures = [submitted[i] for i in range(len(args))]  # (the results in the jobs' order)
         try:
-            if progress:  # one line per log as it finishes, with the whole run's ETA (on a terminal)
-                done = _JobsProgress(len(futures))
+            if finished is not None:  # each log as it is done (the command line: a line with the run's ETA)
                 for fut in as_completed(futures):
-                    done.finished(fut.result())
+                    finished(fut.result())
             return [f.result() for f in futures]
         except KeyboardInterrupt:  # stopped: the logs not yet begun are not begun
             pool.shutdown(wait=True, cancel_futures=True)
             raise
-
-
-class _JobsProgress:
-    """``[k/N] log: frames in s; ETA`` on stderr as each of N logs finishes (several workers)."""
-
-    def __init__(self, total: int) -> None:
-        self.total = total
-        self.done = 0
-        self.t0 = time.perf_counter()
-
-    def finished(self, summary: dict[str, Any]) -> None:
-        self.done += 1
-        dt = time.perf_counter() - self.t0
-        eta = dt / self.done * (self.total - self.done)  # (the workers' pace, as the logs so far finished)
-        name = Path(summary["inputs"][0]).name
-        what = "unreadable" if summary["error"] else f"{summary['frames']} frames"
-        print(f"[{self.done}/{self.total}] {name}: {what} in {summary['seconds']:.1f} s; ETA {eta:.0f} s",
-              file=sys.stderr, flush=True)  # fmt: skip
 
 
 def _run_ray(args: list[tuple[Any, ...]], order: list[int]) -> list[dict[str, Any]]:
@@ -208,53 +215,3 @@ def frame_count(paths: list[Path], start_s: float | None = None, end_s: float | 
     for a, b, n in spans:
         total += n * (max(0.0, min(b, hi) - max(a, lo)) / (b - a) if b > a else float(lo <= a <= hi))
     return round(total)
-
-
-class _ProgressBar:
-    """A one-line progress bar with the replay speed; only on a terminal. While the replay waits for the
-    input's SHA-256 (the bytes before --start, the rest after --end, when the hash cache does not have
-    it), the line says so, with how far it is; that time is not counted in the frame rate."""
-
-    HASHING_SHOWN_FROM = 8 << 20
-    """Bytes left to hash from which the wait is shown (a smaller one passes before it could be read)."""
-    HASHING_EVERY_S = 0.2
-
-    def __init__(self, name: str, total: int | None) -> None:
-        self.name = name
-        self.total = total
-        self.started = self.t0 = time.perf_counter()  # (t0: the frame rate's, which leaves the waits out)
-        self._wait_since: float | None = None  # a wait for the hash: when it began, was last said, last seen
-        self._wait_said: float | None = None
-        self._wait_seen = 0.0
-
-    def hashing(self, done: int, upto: int) -> None:
-        now = time.perf_counter()
-        if self._wait_since is None:
-            self._wait_since, self._wait_said = now, None
-        self._wait_seen = now
-        if self._wait_said is None and upto - done < self.HASHING_SHOWN_FROM and now - self._wait_since < self.HASHING_EVERY_S:
-            return  # (a short wait: over before it could be read)
-        if self._wait_said is None or done >= upto or now - self._wait_said >= self.HASHING_EVERY_S:
-            print(f"\r{self.name}: taking its SHA-256 (not in the hash cache): {done / 2**20:,.0f} of {upto / 2**20:,.0f} "
-                  "MiB" + " " * 20, end="", file=sys.stderr, flush=True)  # fmt: skip
-            self._wait_said = now
-
-    def update(self, frames: int, messages: int) -> None:
-        if self._wait_since is not None:  # (a wait for the hash ended: not counted in the frame rate)
-            self.t0 += self._wait_seen - self._wait_since
-            self._wait_since = None
-        dt = time.perf_counter() - self.t0
-        rate = frames / dt if dt > 0 else 0.0
-        if self.total and rate > 0:
-            done = min(1.0, frames / self.total)
-            bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
-            eta = (self.total - frames) / rate
-            text = f"[{bar}] {100 * done:5.1f} % {frames}/{self.total} frames, {rate:6.1f}/s, ETA {eta:5.0f} s"
-        else:
-            text = f"{frames} frames, {messages} messages, {rate:6.1f} frames/s"
-        print(f"\r{self.name}: {text}", end="", file=sys.stderr, flush=True)
-
-    def close(self, frames: int) -> None:
-        print(f"\r{self.name}: {frames} frames in {time.perf_counter() - self.started:.1f} s" + " " * 20, file=sys.stderr)
-
-

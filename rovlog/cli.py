@@ -14,6 +14,7 @@ import shlex
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
@@ -115,8 +116,6 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_warm_up(args: argparse.Namespace) -> int:
-    import time
-
     from hwlink.camera_model import NOMINAL_PRO_CAMERA
     from processing.config import RovlogConfig
     from recorder.calibration import load_calibration
@@ -344,7 +343,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from recorder.errors import RecorderError
     from replay.check import provenance_differences
     from replay.errors import ReplayError
-    from replay.jobs import ReplayJob, group_inputs, run_jobs
+    from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs
+    from rovlog.progress import JobsProgress, ProgressBar
 
     if any(_no_log_file(p) for p in args.logs) or _bad_span(args):
         return EXIT_BAD_INPUT
@@ -373,6 +373,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     else:
         jobs = [ReplayJob(groups[0], out)]
     show = sys.stderr.isatty() and not args.quiet
+
+    def bar(job: ReplayJob) -> ProgressBar:  # (one worker: a bar per log; several: a line as each is done)
+        return ProgressBar(job.inputs[0].name, frame_count(job.inputs, args.start, args.end))
     from recorder.logformat import TOPIC_TRUTH, log_topics
 
     streaming = args.rerun or args.rerun_save
@@ -385,7 +388,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     try:
         summaries = run_jobs(
             jobs, config=config, start_s=args.start, end_s=args.end, with_inputs=args.with_inputs,
-            check=args.check, workers=args.jobs, engine=args.engine, progress=show,
+            check=args.check, workers=args.jobs, engine=args.engine, progress=bar if show else None,
+            finished=JobsProgress(len(jobs)).finished if show else None, clock=time.perf_counter,
             tap=live_view.feed if live_view is not None else None, hash_cache=_hash_cache_dir(args),
         )  # fmt: skip
     except (RecorderError, ValueError) as exc:

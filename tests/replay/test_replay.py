@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import random
@@ -11,8 +12,10 @@ import shlex
 import shutil
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import pytest
@@ -26,6 +29,7 @@ from recorder.recover import recover
 from recorder.writer import LogWriter, WriterConfig
 from replay.engine import replay
 from replay.jobs import ReplayJob, frame_count, group_inputs, run_jobs, submission_order
+from rovlog.progress import JobsProgress, ProgressBar
 from rovlog.version import git_commit, software_version
 from tests.conftest import SimProcess, limited_to
 
@@ -562,17 +566,25 @@ def test_a_batch_replays_past_an_unreadable_log_and_sums_up(run_log: Path, tmp_p
     assert div["t_ns"] <= a["counterfactual_from_ns"] and b["first_divergence"] == div
 
 
-def test_several_workers_say_each_log_as_it_finishes(run_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_several_workers_say_each_log_as_it_finishes(run_log: Path, tmp_path: Path) -> None:
     logs = []
     for i in range(3):
         logs.append(tmp_path / f"d{i}.mcap")
         shutil.copy(run_log, logs[-1])
     jobs = [ReplayJob([p], tmp_path / f"o{i}.mcap") for i, p in enumerate(logs)]
-    res = run_jobs(jobs, config=None, workers=2, progress=True)
+    seen: list[dict[str, Any]] = []
+    out = io.StringIO()
+    lines = JobsProgress(len(jobs), stream=out)
+    res = run_jobs(jobs, config=None, workers=2, clock=time.perf_counter,
+                   finished=lambda s: (seen.append(s), lines.finished(s)))  # fmt: skip
     assert [r["inputs"] for r in res] == [[str(p)] for p in logs]  # in the order given
-    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("[")]
-    assert sorted(ln.split("]")[0] for ln in lines) == ["[1/3", "[2/3", "[3/3"]
-    assert all("frames in" in ln and "ETA" in ln for ln in lines)
+    assert sorted(s["out"] for s in seen) == sorted(r["out"] for r in res)  # each once, as it was done
+    assert all(isinstance(r["seconds"], float) and r["seconds"] > 0 for r in res)
+    said = out.getvalue().splitlines()
+    assert sorted(ln.split("]")[0] for ln in said) == ["[1/3", "[2/3", "[3/3"]
+    assert all("frames in" in ln and "ETA" in ln for ln in said)
+    # without a clock nothing is timed (library code reads no clock of its own)
+    assert all(r["seconds"] is None for r in run_jobs(jobs[:1], config=None))
 
 
 def test_several_workers_begin_with_the_largest_logs_and_answer_in_the_order_given(run_log: Path, tmp_path: Path) -> None:
@@ -755,7 +767,7 @@ def _long_telemetry_log(path: Path, seconds: int = 40) -> None:
     w.close()
 
 
-def test_a_replay_waiting_for_its_inputs_sha256_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_replay_waiting_for_its_inputs_sha256_says_so(tmp_path: Path) -> None:
     # the bytes before --start (or after --end) are read for the SHA-256 only, while the replay waits: the
     # hashing callback sees it, and the progress bar says it (a dive of hours: a minute of it, not a hang)
     log = tmp_path / "long.mcap"
@@ -775,9 +787,10 @@ def test_a_replay_waiting_for_its_inputs_sha256_says_so(tmp_path: Path, capsys: 
     seen.clear()
     replay([log], tmp_path / "known.mcap", start_s=39.0, hash_cache=cache, hashing=lambda d, u: seen.append((d, u)))
     assert not seen  # known: no wait
-    capsys.readouterr()
-    run_jobs([ReplayJob([log], tmp_path / "bar.mcap")], config=None, start_s=39.0, progress=True)
-    err = capsys.readouterr().err
+    bar = io.StringIO()
+    run_jobs([ReplayJob([log], tmp_path / "bar.mcap")], config=None, start_s=39.0,
+             progress=lambda job: ProgressBar(job.inputs[0].name, None, stream=bar))  # fmt: skip
+    err = bar.getvalue()
     # (said as it begins, and when it is done: "N of N MiB")
     assert re.search(r"long\.mcap: taking its SHA-256 \(not in the hash cache\): ([\d,]+) of \1 MiB", err), err
 
