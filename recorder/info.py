@@ -91,6 +91,7 @@ class LogInfo:
             "complete": self.report.complete,
             "skipped_chunks": self.report.skipped_chunks,
             "skipped_regions": self.report.skipped_regions,
+            "salvaged_messages": self.report.salvaged_messages,
             "problems": list(self.report.problems),
             "topics": topics,
             "metadata": {k: v for k, v in self.report.metadata.items() if k != TOPIC_STATS_METADATA},
@@ -199,6 +200,9 @@ def format_info(info: LogInfo) -> str:
     if j["skipped_chunks"] or j["skipped_regions"]:
         lines.append(f"skipped:   {j['skipped_chunks']} damaged chunk(s), {j['skipped_regions']} damaged stretch(es) "
                      "of records")  # fmt: skip
+    if j["salvaged_messages"]:
+        lines.append(f"salvaged:  {j['salvaged_messages']} message(s) from the chunk the end of the file cuts (not "
+                     "CRC-checked)")  # fmt: skip
     lines.append("")
     lines.append(f"{'topic':<22} {'count':>8} {'rate Hz':>9} {'gaps':>6}  {'encoding':<9} schema")
     for name, t in j["topics"].items():

@@ -719,6 +719,7 @@ class ReadReport:
     truncated: bool = False
     skipped_chunks: int = 0
     skipped_regions: int = 0  # damaged stretches of records read past (to the next whole chunk)
+    salvaged_messages: int = 0  # messages read from a chunk cut by the end of the file (not CRC-checked)
     problems: list[str] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     unknown_channel_messages: int = 0
@@ -962,26 +963,98 @@ def _chunk_records(chunk: Chunk) -> list[Any]:
         raise LogFormatError("chunk", f"decompressed to {len(buf)} bytes, expected {chunk.uncompressed_size}")
     if chunk.uncompressed_crc and zlib.crc32(buf) != chunk.uncompressed_crc:
         raise LogFormatError("chunk", "CRC mismatch")
+    out, _ = _inner_records(buf)
+    return out
+
+
+def _inner_records(buf: bytes, cut: bool = False, times: tuple[int, int] | None = None) -> tuple[list[Any], int]:
+    """The records in a chunk's uncompressed bytes (:func:`_chunk_records`) and where the last whole one
+    ends. Raises on a damaged one; with ``cut`` (the bytes stop where a file was cut: :func:`_cut_chunk`),
+    stops instead at the first record that is not whole and sound, or (``times``: the chunk's message start
+    and end time) whose message was not logged in the chunk's span."""
     out: list[Any] = []
     pos, n = 0, len(buf)
     head, msg = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
     while pos < n:
-        if pos + 9 > n:
-            raise LogFormatError("chunk", f"record header cut at byte {pos} of {n}")
-        op, length = head(buf, pos)
-        body, end = pos + 9, pos + 9 + length
-        if end > n:
-            raise LogFormatError("chunk", f"record at byte {pos} overruns the chunk ({length} bytes)")
-        if op == _OP_MESSAGE:
-            if length < 22:
-                raise LogFormatError("chunk", f"message record at byte {pos} too short ({length} bytes)")
-            out.append((*msg(buf, body), buf[body + 22 : end]))
-        elif op == _OP_SCHEMA:
-            out.append(Schema.read(ReadDataStream(io.BytesIO(buf[body:end]))))
-        elif op == _OP_CHANNEL:
-            out.append(Channel.read(ReadDataStream(io.BytesIO(buf[body:end]))))
+        try:
+            if pos + 9 > n:
+                raise LogFormatError("chunk", f"record header cut at byte {pos} of {n}")
+            op, length = head(buf, pos)
+            body, end = pos + 9, pos + 9 + length
+            if end > n:
+                raise LogFormatError("chunk", f"record at byte {pos} overruns the chunk ({length} bytes)")
+            if op == _OP_MESSAGE:
+                if length < 22:
+                    raise LogFormatError("chunk", f"message record at byte {pos} too short ({length} bytes)")
+                record: Any = (*msg(buf, body), buf[body + 22 : end])
+                if times is not None and not times[0] <= record[2] <= times[1]:
+                    raise LogFormatError("chunk", f"message at byte {pos} logged outside the chunk's span")
+            elif op == _OP_SCHEMA:
+                record = Schema.read(ReadDataStream(io.BytesIO(buf[body:end])))
+            elif op == _OP_CHANNEL:
+                record = Channel.read(ReadDataStream(io.BytesIO(buf[body:end])))
+            elif cut and not 0 < op <= _OP_LAST_DEFINED:  # (zeros, or garbage, where the write stopped)
+                raise LogFormatError("chunk", f"opcode 0x{op:02x} at byte {pos}")
+            else:
+                record = None
+        except Exception:  # (mcap's record readers raise many types on damaged bytes)
+            if cut:
+                return out, pos
+            raise
+        if record is not None:
+            out.append(record)
         pos = end
-    return out
+    return out, pos
+
+
+@dataclass(frozen=True)
+class CutChunk:
+    """What could be read of a Chunk record cut by the end of the file (a recorder killed while writing
+    it, a power cut): its whole records up to the cut, which its CRC, over the whole chunk, cannot check."""
+
+    records: list[Any]  # as :func:`_chunk_records` gives them
+    start_ns: int  # the chunk's message start and end time, from its header
+    end_ns: int
+    bytes_read: int  # of its uncompressed records: those whole records
+    bytes_lost: int  # of its uncompressed records: the rest
+
+    @property
+    def messages(self) -> int:
+        return sum(1 for r in self.records if type(r) is tuple)
+
+
+def _cut_chunk(f: BinaryIO, at: int, size: int) -> CutChunk | None:
+    """The start of a Chunk record at byte ``at`` that the end of the file (``size`` bytes) cuts, read as
+    far as it goes: its records uncompressed ("", or zstd and lz4 as far as their blocks are whole), each
+    record whole and sound and its message logged in the chunk's span. None when the bytes there are not
+    the head of a cut chunk."""
+    f.seek(at)
+    buf = f.read(min(size - at, RECORD_SIZE_LIMIT + 9))
+    if len(buf) < _CHUNK_HEAD.size:
+        return None
+    op, length, start, end, usize, _crc, clen = _CHUNK_HEAD.unpack_from(buf)
+    if op != _OP_CHUNK or at + 9 + length <= size or length > RECORD_SIZE_LIMIT or start > end:
+        return None
+    name_end = _CHUNK_HEAD.size + clen
+    if clen not in _COMPRESSIONS or buf[_CHUNK_HEAD.size : name_end] != _COMPRESSIONS[clen] or usize > RECORD_SIZE_LIMIT:
+        return None
+    if len(buf) < name_end + 8:
+        return None
+    records_len = int.from_bytes(buf[name_end : name_end + 8], "little")
+    data = buf[name_end + 8 : name_end + 8 + records_len]
+    compression = _COMPRESSIONS[clen]
+    try:
+        if compression == b"zstd":
+            inner = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+        elif compression == b"lz4":
+            inner = lz4.frame.LZ4FrameDecompressor().decompress(data)
+        else:
+            inner = data
+    except Exception:  # (damaged where the file stops: the whole blocks before it were not returned either)
+        return None
+    inner = inner[:usize]
+    records, whole = _inner_records(inner, cut=True, times=(start, end))
+    return CutChunk(records, start, end, whole, usize - whole)
 
 
 RECORD_SIZE_LIMIT = 512 * 2**20
@@ -1280,6 +1353,13 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
                     f"{path}: unreadable after byte {pos[0]} of {size} "
                     f"(last whole record ends there): {exc or type(exc).__name__}"
                 )
+                cut = _cut_chunk(f, pos[0], size)
+                if cut is not None and cut.records:  # what was written of the chunk being written: all kept
+                    report.salvaged_messages += cut.messages
+                    report.add_problem(f"{path}: the chunk there ({cut.start_ns}..{cut.end_ns} ns) is cut by the end "
+                                       f"of the file: its first {cut.messages} message(s) read, not CRC-checked (the "
+                                       f"CRC covers the whole chunk); {cut.bytes_lost} bytes of its records lost")  # fmt: skip
+                    yield cut.records
             return
         first = False
         good = pos[0]

@@ -368,8 +368,9 @@ class Recorder:
         finally:
             self._shutdown()
         if self.writer.lost_messages:
-            self.problems.append(f"at least {self.writer.lost_messages} message(s) not in the log: lost with the "
-                                 "chunks whose writes failed (rovlog info counts what it holds)")  # fmt: skip
+            self.problems.append(f"{self.writer.lost_messages} message(s) not in the log's index: lost with the "
+                                 "chunks whose writes failed, but for those of them the part a write left holds "
+                                 "(rovlog info counts what the file holds; rovlog recover keeps it)")  # fmt: skip
         if self.write_errors > 1:
             self.problems.append(f"{self.write_errors} writes failed in all")
         if self.truth is not None and (self.truth.bad_lines or self.truth_bad):

@@ -650,3 +650,74 @@ def test_a_tail_of_zeros_a_crash_left_is_where_the_file_ends(tmp_path: Path) -> 
         f"{crashed}: unreadable after byte {end} of {end + 2_000_000} (last whole record ends there): "
         "record: opcode 0x00, which no record has"
     ]
+
+
+def _one_chunk_log(path: Path, n: int, compression: CompressionType) -> tuple[int, int]:
+    """``n`` compass messages (sequence 0 … n − 1) in a first chunk of a few then one big chunk; the big
+    chunk's (start, end) byte."""
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=4 << 20, compression=compression)
+        w.start()
+        sid = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
+        cid = w.register_channel(lf.TOPIC_COMPASS, "json", sid)
+        for i in range(n):
+            w.add_message(cid, i, lf.COMPASS.encode({"heading_deg": (i * 7.31) % 360.0}), i, i)
+            if i == 9:  # (the first chunk closed: the schema and channel are in it)
+                w.flush()
+        w.finish()
+    chunks = _chunks_and_their_messages(path)
+    assert len(chunks) == 2 and chunks[0][2] == list(range(10))
+    return chunks[1][0], chunks[1][1]
+
+
+@pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.ZSTD, CompressionType.LZ4])
+def test_what_was_written_of_a_chunk_the_end_of_the_file_cuts_is_read(tmp_path: Path, compression: CompressionType) -> None:
+    # a recorder killed (or the power cut) while it wrote a chunk: before, the whole chunk was lost; now the
+    # messages written of it are read, said, and counted
+    path = tmp_path / "d.mcap"
+    n = 20_000
+    start, end = _one_chunk_log(path, n, compression)
+    data = path.read_bytes()
+    original = {m.sequence: bytes(m.data) for m in lf.iter_log(path)}
+    cut = tmp_path / "cut.mcap"
+    seen = []
+    for share in (0.25, 0.5, 0.9):
+        at = start + int(share * (end - start))
+        cut.write_bytes(data[:at])
+        report = lf.ReadReport(str(cut))
+        got = [(m.sequence, bytes(m.data)) for m in lf.iter_log(cut, report=report)]
+        k = len(got) - 10
+        assert [s for s, _ in got] == list(range(len(got))) and all(original[s] == d for s, d in got)  # a prefix, intact
+        assert 0 < k < n - 10 and report.truncated and report.salvaged_messages == k, share
+        assert report.problems == [
+            f"{cut}: unreadable after byte {start} of {at} (last whole record ends there): record: opcode 0x06 "
+            "record cut by the end of the file",
+            f"{cut}: the chunk there (10..{n - 1} ns) is cut by the end of the file: its first {k} message(s) read, "
+            f"not CRC-checked (the CRC covers the whole chunk); {report.problems[1].split('; ')[-1]}",
+        ]
+        assert report.problems[1].endswith("bytes of its records lost")
+        seen.append(k)
+    assert seen == sorted(seen)  # the later the cut, the more read
+    if compression == CompressionType.NONE:  # uncompressed: everything before the cut but the last record's part
+        assert abs(seen[1] - (n - 10) / 2) < 0.01 * n
+
+
+def test_a_cut_chunk_gives_no_more_than_its_whole_records(tmp_path: Path) -> None:
+    # every cut inside the chunk, its head included: never a raise, never a message that was not written
+    path = tmp_path / "d.mcap"
+    start, end = _one_chunk_log(path, 400, CompressionType.NONE)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    last = 0
+    for at in [*range(start, start + 80), *range(start + 80, end, 97)]:
+        cut.write_bytes(data[:at])
+        report = lf.ReadReport(str(cut))
+        got = [m.sequence for m in lf.iter_log(cut, report=report)]
+        assert got == list(range(len(got))) and len(got) >= max(10, last), at
+        last = len(got)
+        assert report.truncated and report.salvaged_messages == len(got) - 10
+    # the chunk's head and its records' bytes past what was written: zeros where the write stopped
+    cut.write_bytes(data[: start + (end - start) // 2] + bytes(64))
+    report = lf.ReadReport(str(cut))
+    got = [m.sequence for m in lf.iter_log(cut, report=report)]
+    assert got == list(range(len(got))) and 10 < len(got) < 400 and report.salvaged_messages == len(got) - 10

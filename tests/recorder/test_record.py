@@ -381,11 +381,13 @@ def test_a_full_disk_is_said_in_one_line_and_what_was_written_stays(sim: SimProc
     report = lf.ReadReport(str(out))
     topics = [m.topic for m in lf.iter_log(out, report=report)]
     assert report.truncated and topics.count(lf.TOPIC_IMAGE) >= 2  # (raw frames, 300 kB each)
-    # the count said leaves out the messages of the chunks whose writes failed, said apart (a write the OS
-    # took only in part is not known as lost until the file is read: the count is at least what it holds)
-    lost = next(ln for ln in said if " message(s) not in the log: lost with the chunks whose writes failed" in ln)
+    # the count said leaves out the messages of the chunks whose writes failed, said apart; a write the OS
+    # took in part left the start of its chunk, whose whole messages the reader takes too (salvaged)
+    lost = next(ln for ln in said if " message(s) not in the log's index: lost with the chunks whose writes failed" in ln)
     counted = int(r.stdout.split(" telemetry replies, ")[1].split(" messages")[0])
-    assert len(topics) <= counted and int(lost.split("at least ")[1].split(" ")[0]) > 0
+    n_lost = int(lost.split("rovlog record: ")[1].split(" ")[0])
+    assert n_lost > 0 and len(topics) - report.salvaged_messages <= counted
+    assert report.salvaged_messages <= n_lost
     info = subprocess.run([*ROVLOG, "info", str(out)], capture_output=True, text=True, timeout=60)
     assert info.returncode == 0 and "TRUNCATED" in info.stdout
 

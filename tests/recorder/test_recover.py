@@ -18,7 +18,7 @@ from hwlink.clock import ManualClock
 from recorder import logformat as lf
 from recorder.digest import FileDigest, HashCache
 from recorder.errors import NotAnMcapFile, UnwritableOutput
-from recorder.info import log_info
+from recorder.info import format_info, log_info
 from recorder.recover import RECOVER_METADATA, recover
 from recorder.writer import LogWriter, WriterConfig
 
@@ -183,3 +183,32 @@ def test_a_recovered_run_replays_and_checks_as_the_file_it_came_from(tmp_path: P
     assert (a.divergence, a.counterfactual_from_ns) == (b.divergence, b.counterfactual_from_ns)
     outputs = [_messages(tmp_path / n) for n in ("a.mcap", "b.mcap")]
     assert outputs[0] == outputs[1] and outputs[0]
+
+
+def test_what_was_written_of_the_chunk_a_power_cut_stopped_is_recovered(tmp_path: Path) -> None:
+    # frames (incompressible: the chunks are written uncompressed, as rovlog writes JPEG frames) and
+    # telemetry in chunks of a MiB, the file cut inside the last one: its whole messages are recovered too
+    import random
+
+    rng = random.Random(5)
+    src = tmp_path / "dive.mcap"
+    w = LogWriter(src, TOPICS, metadata={"log_format_version": "1"}, monotonic_ns=ManualClock().monotonic_ns,
+                  config=WriterConfig(chunk_size=1 << 20))  # fmt: skip
+    for i in range(120):
+        t = 10 + i * 50_000_000
+        w.write(lf.TOPIC_COMPASS, t, t, i, lf.COMPASS.encode({"heading_deg": float(i % 360)}))
+        w.write(lf.TOPIC_IMAGE, t + 2, t, i, rng.randbytes(20_000))
+    w.close()
+    data = src.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.75)])
+    info = log_info(cut)
+    j = info.to_json()
+    assert j["truncated"] and j["salvaged_messages"] > 10
+    assert "salvaged:  " in format_info(info)
+    out = tmp_path / "recovered.mcap"
+    res = recover(cut, out)
+    got, whole = _messages(out), _messages(src)
+    assert got == whole[: len(got)] and len(got) == j["message_count"]  # every message read, byte for byte
+    assert 0.7 * len(whole) < len(got) < 0.8 * len(whole)  # what a cut at 3/4 of the bytes leaves
+    assert any("is cut by the end of the file: its first" in p for p in res.problems)

@@ -289,8 +289,10 @@ def test_a_killed_run_replays_with_its_own_configuration_and_checks_up_to_the_cu
     assert res.config_sha256 == config_hash(cfg)  # (before: the defaults, and --check failed at frame 0)
     assert res.frames > 20 and res.divergence is None
     assert any("unreadable after byte" in p for p in res.problems)
-    # (where the cut left a frame's image without its live outputs, the check says it stopped short there)
-    assert all(p.startswith("--check: the log is cut") for p in res.problems[1:])
+    # (what was written of a chunk the cut runs through is read too, and said; where the cut left a frame's
+    # image without its live outputs, the check says it stopped short there)
+    said = [p for p in res.problems[1:] if "is cut by the end of the file: its first" not in p]
+    assert all(p.startswith("--check: the log is cut") for p in said)
     # a replay that does differ is still caught before the cut
     other = tmp_path / "other.toml"
     # (commands capped at 0.05: tracking or searching, the controller commands more within a second)
