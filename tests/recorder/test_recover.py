@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from mcap.summary import Summary
 
 from hwlink.camera_model import NOMINAL_PRO_CAMERA
 from hwlink.clock import ManualClock
@@ -47,7 +48,7 @@ def _dive(path: Path) -> None:
     w.close()
 
 
-def _summary(path: Path):  # type: ignore[no-untyped-def]
+def _summary(path: Path) -> Summary | None:
     with open(path, "rb") as f:
         return make_reader(f).get_summary()
 

@@ -9,6 +9,7 @@ import resource
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
@@ -330,7 +331,7 @@ def _chunk_messages(f: BinaryIO, ci: ChunkIndex) -> int:
     return sum(1 for r in lf._chunk_records(chunk) if type(r) is tuple)
 
 
-def _soft_file_size_limit(n_bytes: int):  # type: ignore[no-untyped-def]
+def _soft_file_size_limit(n_bytes: int) -> Callable[[], None]:
     def limit() -> None:  # (the hard limit left unlimited: the child can lift it again, as space is freed)
         resource.setrlimit(resource.RLIMIT_FSIZE, (n_bytes, resource.RLIM_INFINITY))
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
