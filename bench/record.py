@@ -76,11 +76,11 @@ def bare_write(path: Path, images: list[bytes], telemetry: list[bytes]) -> float
 
 
 def ours_write(path: Path, images: list[bytes], telemetry: list[bytes], level: int = 1,
-               hash_cache: HashCache | None = None) -> float:  # fmt: skip
+               hash_cache: HashCache | None = None, sync: bool = False) -> float:  # fmt: skip
     t0 = time.perf_counter()
     topics = {lf.TOPIC_IMAGE: lf.RAW_IMAGE, lf.TOPIC_COMPASS: lf.COMPASS}
     w = LogWriter(path, topics, metadata={"bench": "1"}, monotonic_ns=time.monotonic_ns,
-                  config=WriterConfig(zstd_level=level), hash_cache=hash_cache)  # fmt: skip
+                  config=WriterConfig(zstd_level=level, sync=sync), hash_cache=hash_cache)  # fmt: skip
     k = 0
     for i, img in enumerate(images):
         w.write(lf.TOPIC_IMAGE, i, i, i, img)
@@ -97,14 +97,15 @@ def throughput(frames: list[np.ndarray]) -> None:
     telemetry = [lf.COMPASS.encode({"heading_deg": float(i), "pitch_deg": 0.0, "roll_deg": 0.0}) for i in range(100)]
     total_mb = sum(map(len, images)) / 1e6
     with tempfile.TemporaryDirectory() as d:
-        bare, ours, ours3, hashed = [], [], [], []
+        bare, ours, ours3, hashed, synced = [], [], [], [], []
         for _ in range(5):
             bare.append(bare_write(Path(d) / "bare.mcap", images, telemetry))
             ours.append(ours_write(Path(d) / "ours.mcap", images, telemetry))
             ours3.append(ours_write(Path(d) / "ours3.mcap", images, telemetry, level=3))
             hashed.append(ours_write(Path(d) / "hashed.mcap", images, telemetry, hash_cache=HashCache(Path(d) / "h")))
+            synced.append(ours_write(Path(d) / "synced.mcap", images, telemetry, sync=True))
             sizes = {n: os.path.getsize(Path(d) / n) for n in ("bare.mcap", "ours.mcap", "ours3.mcap")}
-    b, o, o3, oh = (statistics.median(x) for x in (bare, ours, ours3, hashed))
+    b, o, o3, oh, osy = (statistics.median(x) for x in (bare, ours, ours3, hashed, synced))
     print("== write throughput, 300 frames 640x480 BGR + 900 telemetry, median of 5 ==")
     print(f"bare mcap Writer (zstd 3)     : {total_mb / b:8.1f} MB/s  file {sizes['bare.mcap'] / 1e6:6.1f} MB")
     print(f"rovlog LogWriter (zstd 1, default): {total_mb / o:8.1f} MB/s  file {sizes['ours.mcap'] / 1e6:6.1f} MB")
@@ -113,6 +114,8 @@ def throughput(frames: list[np.ndarray]) -> None:
     print(f"ratio ours default/bare       : {b / o:8.3f}")
     print(f"rovlog LogWriter (zstd 1), each file's SHA-256 taken as written (rovlog record's default): "
           f"{total_mb / oh:8.1f} MB/s, {oh / o:.3f}x the time")  # fmt: skip
+    print(f"rovlog LogWriter (zstd 1), each chunk closed on the timer and the file put on the disk (fdatasync "
+          f"in a thread of its own; rovlog record's default): {total_mb / osy:8.1f} MB/s, {osy / o:.3f}x the time")  # fmt: skip
 
 
 class FakeCapture:

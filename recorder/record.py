@@ -152,8 +152,9 @@ class Recorder:
             topics,
             metadata=self._metadata(),
             monotonic_ns=clock.monotonic_ns,
-            config=WriterConfig(
-                compression=config.compression, split_size_bytes=split_bytes, split_duration_s=config.split_duration_s
+            config=WriterConfig(  # (sync: a power cut loses what a kill does, about the last second)
+                compression=config.compression, split_size_bytes=split_bytes, split_duration_s=config.split_duration_s,
+                sync=True,
             ),
             sticky=lf.STICKY_TOPICS,
             hash_cache=HashCache(config.hash_cache) if config.hash_cache is not None else None,
@@ -373,6 +374,7 @@ class Recorder:
                                  "(rovlog info counts what the file holds; rovlog recover keeps it)")  # fmt: skip
         if self.write_errors > 1:
             self.problems.append(f"{self.write_errors} writes failed in all")
+        self.problems.extend(self.writer.sync_problems)
         if self.truth is not None and (self.truth.bad_lines or self.truth_bad):
             first = f"; the first: {self.truth_first_bad}" if self.truth_bad else ""
             self.problems.append(f"truth: {self.truth.bad_lines} line(s) from {self.truth.url} not JSON objects and "

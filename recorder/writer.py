@@ -5,6 +5,9 @@
 - With ``split_size_bytes`` / ``split_duration_s`` the output is a numbered series
   ``<stem>_000.mcap``, ``<stem>_001.mcap`` …, each a complete MCAP with its own schemas, channels,
   metadata and the latest message of every *sticky* topic (the camera calibration).
+- With ``sync`` (the recorder's), each file's bytes are put on the disk after every chunk closed on the
+  timer and when the file is finished (:class:`~recorder.syncer.Syncer`, in a thread of its own), so that
+  a power cut, too, loses about ``flush_interval_s`` and not what the OS still held in memory.
 - Not thread-safe: one thread owns it (the recorder's writer loop).
 """
 
@@ -27,6 +30,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from recorder.digest import FileState, HashCache, WrittenDigest
 from recorder.errors import UnwritableOutput, WriteFailed
 from recorder.logformat import METADATA_NAME, PROFILE, TOPIC_STATS_METADATA, TopicSpec, TopicStats
+from recorder.syncer import Syncer
 
 log = logging.getLogger(__name__)
 
@@ -190,6 +194,10 @@ class WriterConfig:
     flush_interval_s: float = 1.0
     split_size_bytes: int | None = None
     split_duration_s: float | None = None
+    sync: bool = False
+    """Put each file's bytes on the disk (``fdatasync``, in a thread of its own) after every chunk closed on
+    the timer and when the file is finished: what a power cut loses is then what a kill loses. Off for
+    files made offline (a replay's, a recovery's: made again from their inputs)."""
 
 
 SPLIT_PART = re.compile(r"^(?P<stem>.+)_(?P<index>\d{3})\.mcap$")
@@ -265,6 +273,9 @@ class LogWriter:
         self._hash_cache = hash_cache
         self._digest: WrittenDigest | None = None  # the current file's, with a hash cache
         self._kept: list[FileState] = []  # the files whose SHA-256 went into the hash cache
+        self._syncer: Syncer | None = None  # the current file's, with config.sync
+        self.sync_problems: list[str] = []
+        """Files whose bytes the OS could not put on the disk when asked (one line each, naming the file)."""
         self.closed = False
 
     @property
@@ -286,6 +297,7 @@ class LogWriter:
             raise UnwritableOutput(path, exc.strerror or str(exc)) from exc
         self._digest = WrittenDigest(path) if self._hash_cache is not None else None
         self._file = raw if self._digest is None else self._digest.writing(raw)
+        self._syncer = Syncer(raw.fileno(), path) if self.config.sync else None
         self.paths.append(path)
         w = _LevelledWriter(
             self._file,
@@ -410,6 +422,16 @@ class LogWriter:
             return 0
         return self._file.tell() + self._pending
 
+    def wait_synced(self, timeout: float | None = None) -> bool:
+        """With ``config.sync``: True once the current file's syncs asked for so far are done (False after
+        ``timeout`` seconds); True at once without sync or an open file."""
+        return self._syncer.wait_idle(timeout) if self._syncer is not None else True
+
+    @property
+    def syncs(self) -> int:
+        """The current file's syncs done so far (0 without ``config.sync``)."""
+        return self._syncer.syncs if self._syncer is not None else 0
+
     @property
     def bytes_written(self) -> int:
         return self.bytes_closed + (self._file.tell() if self._file is not None else 0)
@@ -429,6 +451,8 @@ class LogWriter:
                 raise self._failed(exc) from exc
             self._chunk_opened_ns = None
             self._pending = 0
+            if self._syncer is not None:  # (the chunk is with the OS: onto the disk, without waiting for it)
+                self._syncer.request()
 
     def _finish_file(self) -> None:
         if self._writer is None or self._file is None:
@@ -438,6 +462,8 @@ class LogWriter:
             self._writer.add_metadata(TOPIC_STATS_METADATA, {t: st.to_text() for t, st in sorted(self._stats.items())})
         self._writer.finish()
         self._file.flush()
+        if self._syncer is not None:  # (the whole file on the disk before it is called closed)
+            self._syncer.close()
         self.bytes_closed += self._file.tell()
         self._file.close()
         if self._digest is not None and self._hash_cache is not None and not self._write_failed:
@@ -449,7 +475,11 @@ class LogWriter:
     def _drop_writer(self) -> None:
         # the current file is done with (finished, or given up): what its chunks lost stays counted
         self._lost_closed = self.lost_messages
-        self._file, self._writer, self._digest = None, None, None
+        if self._syncer is not None:
+            self._syncer.abandon()  # (finished: already stopped, its last sync done)
+            if self._syncer.error is not None:
+                self.sync_problems.append(self._syncer.error)
+        self._file, self._writer, self._digest, self._syncer = None, None, None, None
 
     def abandon(self) -> None:
         """Give the output up (an input that cannot be read, a full disk, an interruption): closed as far as

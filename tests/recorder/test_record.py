@@ -107,6 +107,20 @@ def test_record_pro4_from_simulator(sim: SimProcess, tmp_path: Path) -> None:
     assert j["metadata"]["rovlog"]["protocol"] == "pro4"
 
 
+def test_a_recording_is_put_on_the_disk_as_it_goes(sim: SimProcess, tmp_path: Path) -> None:
+    # a power cut loses what the OS holds in memory: the recorder syncs each chunk closed on the timer (once a
+    # second) and the file when it is finished, in a thread of its own (-vv shows each sync)
+    out = tmp_path / "dive.mcap"
+    r = subprocess.run(
+        [*ROVLOG, "-vv", "record", "--link", sim.link, "--camera", sim.camera, "--protocol", sim.protocol,
+         "--out", str(out), "--duration", "3"], capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    syncs = [ln for ln in r.stderr.splitlines() if "recorder.syncer" in ln and f"{out}: on the disk (sync " in ln]
+    assert len(syncs) >= 3, r.stderr[-2000:]  # (at least two seconds' chunks, and the finished file)
+    assert syncs[-1].endswith(f"(sync {len(syncs)})") and "could not put" not in r.stderr
+
+
 def test_record_pro3(sim_factory: type[SimProcess], tmp_path: Path) -> None:
     sim = sim_factory("--protocol", "pro3", "--seed", "4")
     out = tmp_path / "pro3.mcap"
