@@ -510,6 +510,8 @@ class LogWriter:
         finally:
             if self._file is not None:  # (finishing failed part way)
                 self.bytes_closed += self._file.tell()
+                if self._syncer is not None:  # (stopped before its file descriptor is closed under it)
+                    self._syncer.abandon()
                 try:
                     self._file.close()
                 except OSError as exc:  # its buffer could not be written either (WriteFailed says so)
