@@ -1041,8 +1041,13 @@ def _cut_chunk(f: BinaryIO, at: int, size: int) -> CutChunk | None:
     if len(buf) < name_end + 8:
         return None
     records_len = int.from_bytes(buf[name_end : name_end + 8], "little")
-    data = buf[name_end + 8 : name_end + 8 + records_len]
-    compression = _COMPRESSIONS[clen]
+    return _salvage(_COMPRESSIONS[clen], buf[name_end + 8 : name_end + 8 + records_len], usize, start, end)
+
+
+def _salvage(compression: bytes, data: bytes, usize: int, start: int, end: int) -> CutChunk | None:
+    """The whole records at the start of a chunk's records ``data`` (its compressed bytes, as far as they
+    were written): decompressed as far as their blocks are whole, each record whole and sound and its
+    message logged in [``start``, ``end``]. None where even that cannot be decompressed."""
     try:
         if compression == b"zstd":
             inner = zstandard.ZstdDecompressor().decompressobj().decompress(data)
@@ -1055,6 +1060,28 @@ def _cut_chunk(f: BinaryIO, at: int, size: int) -> CutChunk | None:
     inner = inner[:usize]
     records, whole = _inner_records(inner, cut=True, times=(start, end))
     return CutChunk(records, start, end, whole, usize - whole)
+
+
+def _zero_tailed(chunk: Chunk) -> tuple[CutChunk, int] | None:
+    """A chunk that did not decompress or whose CRC failed because its bytes end in zeros where their
+    writing stopped (a crash on a file system that had made the file longer than what reached the disk;
+    the caller has seen the zeros run on past the chunk, or the file end there): what it holds before the
+    zeros, as a cut chunk's, and how many zeros. None unless the records read as far as they go end where
+    the zeros begin or in a record the zeros cut (not in garbage: damage)."""
+    data = bytes(chunk.data)
+    stripped = data.rstrip(b"\0")
+    zeros = len(data) - len(stripped)
+    compression = chunk.compression.encode()
+    if zeros == 0 or compression not in _COMPRESSIONS.values():
+        return None
+    cut = _salvage(compression, stripped, chunk.uncompressed_size, chunk.message_start_time, chunk.message_end_time)
+    if cut is None or not cut.records:
+        return None
+    if compression == b"":  # the record after the last whole one must be one the zeros cut
+        rest = stripped[cut.bytes_read :]
+        if rest and len(rest) >= 9 and 9 + int.from_bytes(rest[1:9], "little") <= len(rest):
+            return None  # (a whole record there was refused: garbage, not a cut)
+    return cut, zeros
 
 
 RECORD_SIZE_LIMIT = 512 * 2**20
@@ -1368,6 +1395,18 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
             try:
                 inner = _chunk_records(record)
             except Exception as exc:  # any decompression or CRC failure loses this one chunk only
+                f.seek(pos[0])  # (a crash's zeros run on past the chunk: damage to a whole file's chunk does not)
+                tailed = _zero_tailed(record) if f.read(1) in (b"", b"\0") else None
+                if tailed is not None:  # ... but for what a crash left of it before zeros
+                    cut, zeros = tailed
+                    report.salvaged_messages += cut.messages
+                    report.add_problem(f"{path}: the chunk ending at byte {pos[0]} ({cut.start_ns}..{cut.end_ns} ns) "
+                                       f"ends in {zeros} zero bytes where its writing stopped (a crash): its first "
+                                       f"{cut.messages} message(s) read, not CRC-checked (the CRC covers the whole "
+                                       f"chunk); {cut.bytes_lost} bytes of its records lost")  # fmt: skip
+                    yield cut.records
+                    f.seek(pos[0])
+                    continue
                 report.skip_chunk(f"ending at byte {pos[0]}", record.message_start_time, record.message_end_time, exc)
                 # ... unless its length is damaged too, and it swallowed whole chunks after it
                 start, end = pos[1], pos[0]

@@ -721,3 +721,56 @@ def test_a_cut_chunk_gives_no_more_than_its_whole_records(tmp_path: Path) -> Non
     report = lf.ReadReport(str(cut))
     got = [m.sequence for m in lf.iter_log(cut, report=report)]
     assert got == list(range(len(got))) and 10 < len(got) < 400 and report.salvaged_messages == len(got) - 10
+
+
+@pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.ZSTD])
+def test_a_chunk_a_crash_left_ending_in_zeros_gives_what_it_holds_before_them(tmp_path: Path,
+                                                                             compression: CompressionType) -> None:  # fmt: skip
+    # a file system that made the file longer than what reached the disk (exFAT, XFS after a power cut): the
+    # chunk being written is whole by its length, but from where its writing stopped it is zeros, and so is
+    # the rest of the file. Its CRC fails; what it holds before the zeros is read all the same
+    path = tmp_path / "d.mcap"
+    n = 20_000
+    start, end = _one_chunk_log(path, n, compression)
+    data = path.read_bytes()
+    crashed = tmp_path / "crashed.mcap"
+    stop = start + (end - start) // 2
+    crashed.write_bytes(data[:stop] + bytes(len(data) - stop))
+    report = lf.ReadReport(str(crashed))
+    got = [m.sequence for m in lf.iter_log(crashed, report=report)]
+    k = len(got) - 10
+    assert got == list(range(len(got))) and 0 < k < n - 10 and report.salvaged_messages == k
+    assert report.skipped_chunks == 0 and report.truncated
+    assert report.problems[0] == (
+        f"{crashed}: the chunk ending at byte {end} (10..{n - 1} ns) ends in {end - stop} zero bytes where its "
+        f"writing stopped (a crash): its first {k} message(s) read, not CRC-checked (the CRC covers the whole "
+        f"chunk); {report.problems[0].split('; ')[-1]}"
+    )
+    assert report.problems[1].startswith(f"{crashed}: unreadable after byte {end} of {len(data)}")
+
+
+def test_a_damaged_chunk_of_a_whole_file_is_skipped_whole_even_if_it_ends_in_zeros(tmp_path: Path) -> None:
+    # a chunk whose last message ends in zeros (the black bottom rows of a raw frame), a byte of it flipped
+    # in the middle: damage, not a crash (the file goes on after it), so none of it is taken on trust
+    path = tmp_path / "d.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=1 << 20, compression=CompressionType.NONE)
+        w.start()
+        sid = w.register_schema(lf.COMPASS.schema_name, "jsonschema", lf.COMPASS.schema_bytes())
+        cid = w.register_channel(lf.TOPIC_COMPASS, "json", sid)
+        for i in range(30):
+            w.add_message(cid, i, bytes([1 + i]) * 500 + bytes(2000 if i in (19, 29) else 0), i, i)
+            if i in (9, 19):
+                w.flush()
+        w.finish()
+    chunks = _chunks_and_their_messages(path)
+    assert [c[2] for c in chunks] == [list(range(10)), list(range(10, 20)), list(range(20, 30))]
+    s1, e1, _ = chunks[1]
+    data = bytearray(path.read_bytes())
+    data[(s1 + e1) // 2] ^= 0x40
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    report = lf.ReadReport(str(damaged))
+    got = [m.sequence for m in lf.iter_log(damaged, report=report)]
+    assert got == [*range(10), *range(20, 30)] and report.salvaged_messages == 0 and report.skipped_chunks == 1
+    assert report.complete and "CRC mismatch" in report.problems[0]
