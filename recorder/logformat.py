@@ -1044,20 +1044,30 @@ def _cut_chunk(f: BinaryIO, at: int, size: int) -> CutChunk | None:
     return _salvage(_COMPRESSIONS[clen], buf[name_end + 8 : name_end + 8 + records_len], usize, start, end)
 
 
-def _salvage(compression: bytes, data: bytes, usize: int, start: int, end: int) -> CutChunk | None:
+_SALVAGE_PIECE = 256
+"""Compressed bytes given to the decompressor at a time when salvaging: a block of 4 bytes (an RLE block)
+can expand to 128 KiB, so a piece gives at most 8 MiB past the size the chunk's header states."""
+
+
+def _salvage(compression: bytes, data: bytes, usize: int, start: int, end: int) -> CutChunk:
     """The whole records at the start of a chunk's records ``data`` (its compressed bytes, as far as they
     were written): decompressed as far as their blocks are whole, each record whole and sound and its
-    message logged in [``start``, ``end``]. None where even that cannot be decompressed."""
-    try:
-        if compression == b"zstd":
-            inner = zstandard.ZstdDecompressor().decompressobj().decompress(data)
-        elif compression == b"lz4":
-            inner = lz4.frame.LZ4FrameDecompressor().decompress(data)
-        else:
-            inner = data
-    except Exception:  # (damaged where the file stops: the whole blocks before it were not returned either)
-        return None
-    inner = inner[:usize]
+    message logged in [``start``, ``end``]."""
+    if compression == b"":
+        inner = data[:usize]
+    else:  # fed a little at a time, up to the size the header states: garbage cannot make it expand without end
+        d: Any = zstandard.ZstdDecompressor().decompressobj() if compression == b"zstd" else lz4.frame.LZ4FrameDecompressor()
+        parts: list[bytes] = []
+        got = 0
+        try:
+            for i in range(0, len(data), _SALVAGE_PIECE):
+                parts.append(d.decompress(data[i : i + _SALVAGE_PIECE]))
+                got += len(parts[-1])
+                if got >= usize:
+                    break
+        except Exception as exc:  # (damaged where the file stops: what the whole blocks before it gave is kept)
+            log.debug("salvaging a chunk: decompression stopped after %d bytes: %s", got, exc)
+        inner = b"".join(parts)[:usize]
     records, whole = _inner_records(inner, cut=True, times=(start, end))
     return CutChunk(records, start, end, whole, usize - whole)
 
@@ -1075,7 +1085,7 @@ def _zero_tailed(chunk: Chunk) -> tuple[CutChunk, int] | None:
     if zeros == 0 or compression not in _COMPRESSIONS.values():
         return None
     cut = _salvage(compression, stripped, chunk.uncompressed_size, chunk.message_start_time, chunk.message_end_time)
-    if cut is None or not cut.records:
+    if not cut.records:
         return None
     if compression == b"":  # the record after the last whole one must be one the zeros cut
         rest = stripped[cut.bytes_read :]

@@ -774,3 +774,19 @@ def test_a_damaged_chunk_of_a_whole_file_is_skipped_whole_even_if_it_ends_in_zer
     got = [m.sequence for m in lf.iter_log(damaged, report=report)]
     assert got == [*range(10), *range(20, 30)] and report.salvaged_messages == 0 and report.skipped_chunks == 1
     assert report.complete and "CRC mismatch" in report.problems[0]
+
+
+def test_salvaging_a_chunk_decompresses_no_more_than_its_header_says() -> None:
+    # a cut chunk whose compressed bytes would expand to far more than its stated size (garbage, or a
+    # decompression bomb): fed to the decompressor a little at a time, it stops near the stated size
+    import tracemalloc
+
+    import zstandard
+
+    bomb = zstandard.ZstdCompressor().compress(bytes(64 << 20))  # 64 MiB of zeros in a few KiB
+    assert len(bomb) < 20_000
+    tracemalloc.start()
+    cut = lf._salvage(b"zstd", bomb, 1000, 0, 1)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert cut.records == [] and cut.bytes_read == 0 and peak < 20 << 20
