@@ -87,9 +87,10 @@ class Syncer:
     def _sync(self) -> None:
         with self._sync_lock:
             try:
-                os.fdatasync(self.fd)
-                if not self._dir_synced:  # (a new file is on the disk only once its directory entry is)
-                    self._dir_synced = True
+                # (fdatasync where the OS has it, Linux; fsync elsewhere: macOS and Windows have no fdatasync)
+                getattr(os, "fdatasync", os.fsync)(self.fd)
+                if not self._dir_synced and os.name == "posix":  # (a new file is on the disk only once its
+                    self._dir_synced = True  # directory entry is; Windows cannot open a directory to sync it)
                     _sync_directory(self.path.parent)
                 self.syncs += 1
                 log.debug("%s: on the disk (sync %d)", self.path, self.syncs)
