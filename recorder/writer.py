@@ -297,7 +297,6 @@ class LogWriter:
             raise UnwritableOutput(path, exc.strerror or str(exc)) from exc
         self._digest = WrittenDigest(path) if self._hash_cache is not None else None
         self._file = raw if self._digest is None else self._digest.writing(raw)
-        self._syncer = Syncer(raw.fileno(), path) if self.config.sync else None
         self.paths.append(path)
         w = _LevelledWriter(
             self._file,
@@ -308,6 +307,7 @@ class LogWriter:
         )
         w.start(profile=PROFILE, library="rovlog")
         self._writer = w
+        self._syncer = Syncer(raw.fileno(), path) if self.config.sync else None  # (once the file is begun)
         self._channels = {}
         self._stats = {}
         self._write_failed = False
@@ -321,6 +321,8 @@ class LogWriter:
         self._chunk_opened_ns = None
         self._pending = 0
         self._file.flush()
+        if self._syncer is not None:  # (the file, its header, metadata and attachments on the disk from the start)
+            self._syncer.request()
         for topic, (log_time, publish_time, seq, data) in sorted(self._last_sticky.items()):
             # logged again at the file's start (its publish time, sequence and bytes as they were): at
             # their first log time, every part's timeline in Foxglove would begin at the series' start

@@ -55,12 +55,16 @@ def test_a_file_the_os_cannot_sync_is_said_once_naming_it(caplog: pytest.LogCapt
 def _write_dive(path: Path, sync: bool) -> LogWriter:
     w = LogWriter(path, lf.JSON_TOPICS, metadata={"log_format_version": "1"},
                   monotonic_ns=ManualClock().monotonic_ns, config=WriterConfig(sync=sync))  # fmt: skip
+    seen = [0]
     for i in range(50):
         w.write(lf.TOPIC_COMPASS, i, i, i, lf.COMPASS.encode({"heading_deg": float(i)}))
         if i % 10 == 9:
             w.flush()  # (a chunk closed, as the timer closes them)
             assert w.wait_synced(30)
-            assert w.syncs == (i // 10 + 1 if sync else 0)
+            seen.append(w.syncs)
+    # (the file's start is synced too, perhaps together with the first chunk's: one sync covers every
+    # request made before it began)
+    assert all(a < b for a, b in zip(seen, seen[1:], strict=False)) if sync else set(seen) == {0}
     w.close()
     return w
 
