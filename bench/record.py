@@ -8,6 +8,7 @@ Prints figures; asserts nothing. Run with ``make bench`` or ``.venv/bin/python b
    frames at 30 Hz 640×480 BGR) for ``--seconds``; dropped frames (target 0) and the process's CPU use as
    a share of one core (target ≤ 15 % with zstd).
 3. The largest 1920×1080 BGR frame rate sustained without drops.
+4. A dive left by a crash (cut, or zeros from the cut on): the frames read against those on the disk whole.
 """
 
 from __future__ import annotations
@@ -188,6 +189,50 @@ def sustained(frames: list[np.ndarray], fps: float, seconds: float, link: str, l
     }
 
 
+def cut_dives(seconds: float = 60.0, cuts: int = 20) -> None:
+    """A dive as ``rovlog record`` writes it (JPEG-sized frames at 20 Hz, telemetry, chunks closed each
+    second), then left as a crash leaves it: cut at seeded random points (a kill, or a power cut on a file
+    system that keeps what reached the disk), or with zeros from there to its full length (one that had made
+    the file longer first). What is read of it against the frames whose bytes are on the disk whole."""
+    import random
+
+    rng = random.Random(7)
+    frames = [rng.randbytes(25_000) for _ in range(40)]  # (a 640x480 JPEG's size; random: stored uncompressed)
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "dive.mcap"
+        clock = [0]
+        topics = {lf.TOPIC_IMAGE: lf.COMPRESSED_IMAGE, lf.TOPIC_COMPASS: lf.COMPASS, lf.TOPIC_DEPTH: lf.DEPTH}
+        w = LogWriter(path, topics, metadata={"bench": "1"}, monotonic_ns=lambda: clock[0])
+        for i in range(round(seconds * 20)):
+            clock[0] = t = i * 50_000_000
+            w.write(lf.TOPIC_IMAGE, t, t, i, frames[i % len(frames)])
+            w.write(lf.TOPIC_COMPASS, t + 1, t + 1, i, lf.COMPASS.encode({"heading_deg": float(i % 360)}))
+            w.write(lf.TOPIC_DEPTH, t + 2, t + 2, i, lf.DEPTH.encode({"depth_m": 1.0}))
+        w.close()
+        data = path.read_bytes()
+        ends, at = [], 0  # each frame's last byte in the file
+        for m in lf.iter_log(path, topics={lf.TOPIC_IMAGE}):
+            at = data.index(m.data, at)
+            ends.append(at + len(m.data))
+        crashed = Path(d) / "crashed.mcap"
+        print(f"\n== a {seconds:g} s dive ({len(data) / 2**20:.1f} MiB) left by a crash, {cuts} seeded points each ==")
+        for how in ("cut there (a kill; a power cut)", "zeros from there on (a file system that grew the file first)"):
+            whole = read = salvaged = 0
+            took = 0.0
+            for _ in range(cuts):
+                stop = rng.randrange(len(data) // 10, len(data))
+                crashed.write_bytes(data[:stop] if how.startswith("cut") else data[:stop] + bytes(len(data) - stop))
+                report = lf.ReadReport(str(crashed))
+                t0 = time.perf_counter()
+                read += sum(1 for _ in lf.iter_log(crashed, topics={lf.TOPIC_IMAGE}, report=report))
+                took += time.perf_counter() - t0
+                whole += sum(1 for e in ends if e <= stop)
+                salvaged += report.salvaged_messages
+            print(f"{how}: frames whole on the disk {whole / cuts:.1f}, read {read / cuts:.1f} a crash "
+                  f"(lost: {(whole - read) / cuts:.1f}); messages taken from the chunk being written "
+                  f"{salvaged / cuts:.1f}; read in {1e3 * took / cuts:.0f} ms")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=60.0, help="sustained 640x480 run length")
@@ -196,6 +241,7 @@ def main() -> None:
     cv2.setNumThreads(1)
     frames = scene_frames(30, (640, 480))
     throughput(frames)
+    cut_dives()
 
     proc, ends = start_sim()
     try:
