@@ -735,6 +735,14 @@ class ReadReport:
         self.skipped_chunks += 1
         self.add_problem(f"{self.path}: skipped a damaged chunk {where} ({start_ns}..{end_ns} ns): {exc}")
 
+    def salvage(self, where: str, how: str, cut: CutChunk) -> None:
+        """What a crash left of a chunk (``where`` in the file; ``how`` it ends) read: counted and said."""
+        n = cut.messages
+        self.salvaged_messages += n
+        self.add_problem(f"{self.path}: the chunk {where} ({cut.start_ns}..{cut.end_ns} ns) {how}: its first {n} "
+                         f"message(s) read, not CRC-checked (the CRC covers the whole chunk); {cut.bytes_lost} bytes "
+                         "of its records lost")  # fmt: skip
+
 
 TOPIC_STATS_METADATA = "rovlog.topics"
 """The metadata record a rovlog writer closes each file with: for each topic (key), its :class:`TopicStats`
@@ -1033,12 +1041,10 @@ def _cut_chunk(f: BinaryIO, at: int, size: int) -> CutChunk | None:
     if len(buf) < _CHUNK_HEAD.size:
         return None
     op, length, start, end, usize, _crc, clen = _CHUNK_HEAD.unpack_from(buf)
-    if op != _OP_CHUNK or at + 9 + length <= size or length > RECORD_SIZE_LIMIT or start > end:
+    if op != _OP_CHUNK or at + 9 + length <= size or not _plausible_chunk_head(length, start, end, usize, clen):
         return None
     name_end = _CHUNK_HEAD.size + clen
-    if clen not in _COMPRESSIONS or buf[_CHUNK_HEAD.size : name_end] != _COMPRESSIONS[clen] or usize > RECORD_SIZE_LIMIT:
-        return None
-    if len(buf) < name_end + 8:
+    if buf[_CHUNK_HEAD.size : name_end] != _COMPRESSIONS[clen] or len(buf) < name_end + 8:
         return None
     records_len = int.from_bytes(buf[name_end : name_end + 8], "little")
     return _salvage(_COMPRESSIONS[clen], buf[name_end + 8 : name_end + 8 + records_len], usize, start, end)
@@ -1089,7 +1095,7 @@ def _zero_tailed(chunk: Chunk) -> tuple[CutChunk, int] | None:
         return None
     if compression == b"":  # the record after the last whole one must be one the zeros cut
         rest = stripped[cut.bytes_read :]
-        if rest and len(rest) >= 9 and 9 + int.from_bytes(rest[1:9], "little") <= len(rest):
+        if len(rest) >= 9 and 9 + int.from_bytes(rest[1:9], "little") <= len(rest):
             return None  # (a whole record there was refused: garbage, not a cut)
     return cut, zeros
 
@@ -1231,6 +1237,13 @@ _COMPRESSIONS = {0: b"", 3: b"lz4", 4: b"zstd"}  # by the name's length
 _SCAN_BLOCK = 1 << 20
 
 
+def _plausible_chunk_head(length: int, start: int, end: int, usize: int, clen: int) -> bool:
+    """The fields of a Chunk record's head (:data:`_CHUNK_HEAD`) are a chunk's: a known compression's name
+    length, a record length that holds the fields and is no larger than any real record, start ≤ end time,
+    an uncompressed size no larger either."""
+    return clen in _COMPRESSIONS and 40 + clen <= length <= RECORD_SIZE_LIMIT and start <= end and usize <= RECORD_SIZE_LIMIT
+
+
 def _next_chunk(f: BinaryIO, size: int, after: int) -> int | None:
     """Where the first whole, undamaged Chunk record after byte ``after`` starts, or None: the damaged
     stretch runs to the end. A candidate is an opcode byte 0x06 whose header is a chunk's (a length that
@@ -1245,8 +1258,8 @@ def _next_chunk(f: BinaryIO, size: int, after: int) -> int | None:
         while 0 <= i < _SCAN_BLOCK and i + _CHUNK_HEAD.size <= len(buf):
             at = base + i
             op, length, start, end, usize, _crc, clen = _CHUNK_HEAD.unpack_from(buf, i)
-            if (clen in _COMPRESSIONS and 40 + clen <= length <= min(RECORD_SIZE_LIMIT, size - at - 9)
-                    and start <= end and usize <= RECORD_SIZE_LIMIT and _whole_chunk_at(f, at, length)):  # fmt: skip
+            if (_plausible_chunk_head(length, start, end, usize, clen) and length <= size - at - 9
+                    and _whole_chunk_at(f, at, length)):  # fmt: skip
                 return at
             i = buf.find(b"\x06", i + 1)
         if len(buf) < _SCAN_BLOCK + _CHUNK_HEAD.size:
@@ -1392,10 +1405,7 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
                 )
                 cut = _cut_chunk(f, pos[0], size)
                 if cut is not None and cut.records:  # what was written of the chunk being written: all kept
-                    report.salvaged_messages += cut.messages
-                    report.add_problem(f"{path}: the chunk there ({cut.start_ns}..{cut.end_ns} ns) is cut by the end "
-                                       f"of the file: its first {cut.messages} message(s) read, not CRC-checked (the "
-                                       f"CRC covers the whole chunk); {cut.bytes_lost} bytes of its records lost")  # fmt: skip
+                    report.salvage("there", "is cut by the end of the file", cut)
                     yield cut.records
             return
         first = False
@@ -1409,11 +1419,8 @@ def _file_records(f: BinaryIO, path: str, report: ReadReport) -> Iterator[list[A
                 tailed = _zero_tailed(record) if f.read(1) in (b"", b"\0") else None
                 if tailed is not None:  # ... but for what a crash left of it before zeros
                     cut, zeros = tailed
-                    report.salvaged_messages += cut.messages
-                    report.add_problem(f"{path}: the chunk ending at byte {pos[0]} ({cut.start_ns}..{cut.end_ns} ns) "
-                                       f"ends in {zeros} zero bytes where its writing stopped (a crash): its first "
-                                       f"{cut.messages} message(s) read, not CRC-checked (the CRC covers the whole "
-                                       f"chunk); {cut.bytes_lost} bytes of its records lost")  # fmt: skip
+                    report.salvage(f"ending at byte {pos[0]}", f"ends in {zeros} zero bytes where its writing stopped "
+                                   "(a crash)", cut)  # fmt: skip
                     yield cut.records
                     f.seek(pos[0])
                     continue

@@ -38,7 +38,6 @@ class Syncer:
         self._done = 0  # the requests a finished sync covered
         self._stop = False
         self._dir_synced = False
-        self._sync_lock = threading.Lock()  # (one sync at a time: the thread's, or close's last one)
         self._thread = threading.Thread(target=self._run, name=f"sync {self.path.name}", daemon=True)
         self._thread.start()
 
@@ -85,20 +84,20 @@ class Syncer:
                 self._cond.notify_all()
 
     def _sync(self) -> None:
-        with self._sync_lock:
-            try:
-                # (fdatasync where the OS has it, Linux; fsync elsewhere: macOS and Windows have no fdatasync)
-                getattr(os, "fdatasync", os.fsync)(self.fd)
-                if not self._dir_synced and os.name == "posix":  # (a new file is on the disk only once its
-                    self._dir_synced = True  # directory entry is; Windows cannot open a directory to sync it)
-                    _sync_directory(self.path.parent)
-                self.syncs += 1
-                log.debug("%s: on the disk (sync %d)", self.path, self.syncs)
-            except OSError as exc:
-                if self.error is None:
-                    self.error = (f"{self.path}: the OS could not put the log's bytes on the disk (fdatasync: "
-                                  f"{exc.strerror or exc}); a power cut may lose what it holds in memory")  # fmt: skip
-                    log.warning("%s", self.error)
+        # (the thread's, or close's last one once the thread has ended: never two at once)
+        try:
+            # (fdatasync where the OS has it, Linux; fsync elsewhere: macOS and Windows have no fdatasync)
+            getattr(os, "fdatasync", os.fsync)(self.fd)
+            if not self._dir_synced and os.name == "posix":  # (a new file is on the disk only once its
+                self._dir_synced = True  # directory entry is; Windows cannot open a directory to sync it)
+                _sync_directory(self.path.parent)
+            self.syncs += 1
+            log.debug("%s: on the disk (sync %d)", self.path, self.syncs)
+        except OSError as exc:
+            if self.error is None:
+                self.error = (f"{self.path}: the OS could not put the log's bytes on the disk (fdatasync: "
+                              f"{exc.strerror or exc}); a power cut may lose what it holds in memory")  # fmt: skip
+                log.warning("%s", self.error)
 
 
 def _sync_directory(directory: Path) -> None:

@@ -95,10 +95,10 @@ def submission_order(jobs: list[ReplayJob]) -> list[int]:
 def _run_one(job: ReplayJob, config: RovlogConfig | None, start_s: float | None, end_s: float | None,
              with_inputs: bool, check: bool, hash_cache: Path | None, clock: Clock | None,
              progress: Callable[[ReplayJob], ReplayProgress] | None = None, tap: Any = None) -> dict[str, Any]:  # fmt: skip
-    t0 = clock() if clock is not None else None
+    t0 = clock() if clock is not None else 0.0
 
     def seconds() -> float | None:
-        return None if clock is None or t0 is None else clock() - t0
+        return clock() - t0 if clock is not None else None
 
     bar = progress(job) if progress is not None else None
     try:
